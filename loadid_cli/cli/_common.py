@@ -1,0 +1,192 @@
+"""Shared click options, parameter types and the error guard of every command."""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+import numpy as np
+
+from ..errors import LoadidError
+
+__all__ = [
+    "run_guarded",
+    "SegmentType",
+    "GravityType",
+    "map_option",
+    "model_option",
+    "offsets_option",
+    "segment_option",
+    "reference_option",
+    "gravity_option",
+    "drop_nan_option",
+    "json_option",
+    "output_option",
+    "load_options",
+    "write_text_atomic",
+    "emit",
+    "to_jsonable",
+]
+
+
+def run_guarded(func: Callable[..., Any]) -> Callable[..., Any]:
+    """Decorator: turn library errors into one line and an exit code, never a traceback."""
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return func(*args, **kwargs)
+        except LoadidError as err:
+            click.echo(f"error: {err}", err=True)
+            sys.exit(err.exit_code)
+        except (click.exceptions.Exit, click.ClickException, click.Abort):
+            raise
+        except KeyboardInterrupt:
+            click.echo("interrupted", err=True)
+            sys.exit(130)
+        except Exception as err:  # an internal failure: one line, exit 1
+            if os.environ.get("LOADID_DEBUG"):
+                raise
+            click.echo(
+                f"internal error: {type(err).__name__}: {err} "
+                "(set LOADID_DEBUG=1 for a traceback, and please report it)",
+                err=True,
+            )
+            sys.exit(1)
+
+    return wrapper
+
+
+class SegmentType(click.ParamType):
+    """``START:END`` in seconds; either end may be empty (``50:``, ``:20``)."""
+
+    name = "START:END"
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> tuple[float, float]:
+        if isinstance(value, tuple):
+            return value
+        text = str(value)
+        if ":" not in text:
+            self.fail(f"{text!r} is not START:END (seconds, either end may be empty)", param, ctx)
+        a, b = text.split(":", 1)
+        try:
+            start = float(a) if a.strip() else -math.inf
+            end = float(b) if b.strip() else math.inf
+        except ValueError:
+            self.fail(f"{text!r} is not START:END with numbers in seconds", param, ctx)
+        if not start < end:
+            self.fail(f"{text!r}: START must be before END", param, ctx)
+        return (start, end)
+
+
+class GravityType(click.ParamType):
+    """Three numbers ``gx,gy,gz`` in m/s², world frame."""
+
+    name = "GX,GY,GZ"
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> np.ndarray:
+        if isinstance(value, np.ndarray):
+            return value
+        try:
+            parts = [float(x) for x in str(value).split(",")]
+        except ValueError:
+            parts = []
+        if len(parts) != 3 or not all(math.isfinite(x) for x in parts):
+            self.fail(f"{value!r} is not three numbers gx,gy,gz in m/s²", param, ctx)
+        return np.array(parts)
+
+
+def _existing_file(ctx: Any, param: Any, value: Any) -> Any:
+    if value is not None and not Path(value).is_file():
+        raise click.BadParameter(f"{value}: no such file")
+    return value
+
+
+map_option = click.option(
+    "--map", "mapping", type=click.Path(dir_okay=False), callback=_existing_file,
+    help="TOML mapping file: column/topic names and conventions (see README).",
+)
+model_option = click.option(
+    "--model", type=click.Choice(["single", "stacked", "net"]), default=None,
+    help="Measurement model. Default: single for one sensor, net for several.",
+)
+offsets_option = click.option(
+    "--offsets/--no-offsets", default=True, show_default=True,
+    help="Estimate constant F/T sensor offsets (2.8).",
+)
+segment_option = click.option(
+    "--segment", type=SegmentType(), default=None,
+    help="Use only samples with START <= t < END (seconds; either end may be empty).",
+)
+reference_option = click.option(
+    "--reference", default=None, metavar="NAME",
+    help="Reference sensor {1} (default: the first sensor in the log).",
+)
+gravity_option = click.option(
+    "--gravity", type=GravityType(), default=None,
+    help="Gravity in the world frame, m/s² (default 0,0,-9.81).",
+)
+drop_nan_option = click.option(
+    "--drop-nan", is_flag=True, help="Skip rows with NaN or inf instead of failing.",
+)
+json_option = click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+output_option = click.option(
+    "-o", "--output", type=click.Path(dir_okay=False), default=None,
+    help="Write the output to FILE (atomically) instead of stdout.",
+)
+
+
+def load_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """The options that every command reading a log shares."""
+    for opt in reversed([map_option, reference_option, gravity_option, drop_nan_option]):
+        func = opt(func)
+    return func
+
+
+def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def emit(text: str, output: str | None) -> None:
+    """Print ``text`` or write it atomically to ``output``."""
+    if output:
+        write_text_atomic(output, text if text.endswith("\n") else text + "\n")
+    else:
+        click.echo(text)
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Numpy arrays and scalars to lists and floats; NaN and inf to null."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return to_jsonable(obj.item())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    return obj
+
+
+def dumps(obj: Any) -> str:
+    return json.dumps(to_jsonable(obj), indent=2)

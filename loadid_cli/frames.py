@@ -1,0 +1,270 @@
+"""Rigid-body kinematics: skew matrices, wrench transforms, grasp geometry, derivatives.
+
+Everything here works on numpy arrays and scipy ``Rotation`` objects. The convention for a
+pose is ``(p, R)``: the origin of a frame in world coordinates and the rotation from that frame
+to the world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import savgol_filter
+from scipy.spatial.transform import Rotation
+
+from .types import Recording
+
+__all__ = [
+    "skew",
+    "wrench_transform",
+    "GraspGeometry",
+    "grasp_geometry",
+    "DerivativeSettings",
+    "derivative",
+    "ReferenceKinematics",
+    "reference_kinematics",
+    "SLIP_TOLERANCE_M",
+    "SLIP_TOLERANCE_RAD",
+]
+
+#: A relative sensor pose that moves more than this from its mean is reported as a slip.
+SLIP_TOLERANCE_M = 5e-3
+SLIP_TOLERANCE_RAD = np.deg2rad(1.0)
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Skew-symmetric matrix ``S(v)`` with ``S(v) @ u == cross(v, u)``; works on (..., 3)."""
+    v = np.asarray(v, dtype=float)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1] = -v[..., 2]
+    out[..., 0, 2] = v[..., 1]
+    out[..., 1, 0] = v[..., 2]
+    out[..., 1, 2] = -v[..., 0]
+    out[..., 2, 0] = -v[..., 1]
+    out[..., 2, 1] = v[..., 0]
+    return out
+
+
+def wrench_transform(rotation: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """The 6×6 map of a wrench from a frame {i} into a frame {1}.
+
+    Parameters
+    ----------
+    rotation : ndarray, shape (..., 3, 3)
+        ``R_1i``, rotation from {i} to {1}.
+    position : ndarray, shape (..., 3)
+        ``r_1i``, origin of {i} in {1}.
+
+    Returns
+    -------
+    ndarray, shape (..., 6, 6)
+
+    Notes
+    -----
+    A wrench ``(f_i, n_i)`` acting at the origin of {i} is the wrench
+    ``f = R f_i``, ``n = R n_i + r × (R f_i)`` about the origin of {1}::
+
+        X = [[R, 0], [S(r) R, R]]
+
+    This is the full transform that the grasp matrix (2.10) of the report writes only for
+    aligned frames.
+    """
+    rotation = np.asarray(rotation, dtype=float)
+    out = np.zeros(rotation.shape[:-2] + (6, 6))
+    out[..., :3, :3] = rotation
+    out[..., 3:, 3:] = rotation
+    out[..., 3:, :3] = skew(position) @ rotation
+    return out
+
+
+@dataclass(frozen=True)
+class GraspGeometry:
+    """Constant relative poses of the sensors with respect to the reference sensor.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Sensor names, the reference first.
+    rotations : ndarray, shape (N, 3, 3)
+        ``R_1i``, from sensor {i} to the reference {1}.
+    positions : ndarray, shape (N, 3)
+        ``r_1i``, origin of {i} in {1} (m).
+    max_position_deviation, max_angle_deviation : ndarray, shape (N,)
+        Largest departure of the logged relative pose from its mean (m, rad).
+    """
+
+    names: tuple[str, ...]
+    rotations: np.ndarray
+    positions: np.ndarray
+    max_position_deviation: np.ndarray
+    max_angle_deviation: np.ndarray
+
+    @property
+    def transforms(self) -> np.ndarray:
+        """Wrench transforms ``X_1i`` of every sensor into the reference frame, (N, 6, 6)."""
+        return wrench_transform(self.rotations, self.positions)
+
+    @property
+    def grasp_matrix(self) -> np.ndarray:
+        """The grasp matrix ``G_1 = [X_11 … X_1N]`` (2.9–2.10), shape (6, 6N)."""
+        return np.concatenate(list(self.transforms), axis=1)
+
+    def slips(
+        self, position_tol: float = SLIP_TOLERANCE_M, angle_tol: float = SLIP_TOLERANCE_RAD
+    ) -> list[str]:
+        """One message per sensor whose relative pose moved beyond the tolerances."""
+        out = []
+        for name, dp, da in zip(
+            self.names[1:], self.max_position_deviation[1:], self.max_angle_deviation[1:],
+            strict=True,
+        ):
+            if dp > position_tol or da > angle_tol:
+                out.append(
+                    f"grasp of {name} relative to {self.names[0]} is not rigid: its relative pose "
+                    f"moves by up to {dp * 1e3:.1f} mm and {np.rad2deg(da):.2f} deg "
+                    f"(tolerance {position_tol * 1e3:.1f} mm, {np.rad2deg(angle_tol):.1f} deg)"
+                )
+        return out
+
+
+def grasp_geometry(recording: Recording) -> GraspGeometry:
+    """Measure the relative poses of all sensors from the logged poses.
+
+    The relative pose of a rigid grasp is constant; it is estimated as the mean over the log
+    (chordal mean of the rotations), and the largest departure from it is kept for the slip
+    check.
+    """
+    sensors = recording.ordered_sensors()
+    ref = sensors[0]
+    ref_inv = ref.rotation.inv()
+    rots, poss, dps, das = [], [], [], []
+    for s in sensors:
+        rel_rot = ref_inv * s.rotation
+        rel_pos = ref_inv.apply(s.position - ref.position)
+        mean_rot = rel_rot.mean()
+        mean_pos = rel_pos.mean(axis=0)
+        rots.append(mean_rot.as_matrix())
+        poss.append(mean_pos)
+        dps.append(float(np.max(np.linalg.norm(rel_pos - mean_pos, axis=1))))
+        das.append(float(np.max((mean_rot.inv() * rel_rot).magnitude())))
+    return GraspGeometry(
+        names=tuple(s.name for s in sensors),
+        rotations=np.array(rots),
+        positions=np.array(poss),
+        max_position_deviation=np.array(dps),
+        max_angle_deviation=np.array(das),
+    )
+
+
+@dataclass(frozen=True)
+class DerivativeSettings:
+    """Savitzky–Golay differentiation of a twist into accelerations.
+
+    Attributes
+    ----------
+    window : float
+        Window length in seconds; rounded to an odd number of samples, at least ``order + 2``
+        (and 5). The default 0.05 s is 51 samples at 1 kHz and 5 at 100 Hz.
+    order : int
+        Polynomial order (default 3: exact on cubics, so the bias on a sinusoid of period P is
+        of relative order ``(2π window / P)^4``).
+    """
+
+    window: float = 0.05
+    order: int = 3
+
+    def samples(self, dt: float, n: int) -> int:
+        w = int(round(self.window / dt))
+        w = max(w, self.order + 2, 5)
+        if w % 2 == 0:
+            w += 1
+        if w > n:
+            w = n if n % 2 == 1 else n - 1
+        return w
+
+
+def derivative(t: np.ndarray, x: np.ndarray, settings: DerivativeSettings) -> np.ndarray:
+    """Time derivative of ``x`` (T, k) by a Savitzky–Golay filter (``scipy.signal``).
+
+    Notes
+    -----
+    A Savitzky–Golay filter fits a polynomial of order ``order`` over a sliding window by least
+    squares and differentiates it; for white noise of deviation σ on ``x`` the derivative noise
+    falls as ``window^(-3/2)``. The filter assumes equal spacing: when the stamps jitter by more
+    than 0.1 % the signal is interpolated onto a uniform grid, differentiated there and
+    interpolated back.
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    n = t.shape[0]
+    if n < 5:
+        return np.gradient(x, t, axis=0)
+    dts = np.diff(t)
+    dt = float(np.median(dts))
+    uniform = np.max(np.abs(dts - dt)) <= 1e-3 * dt
+    w = settings.samples(dt, n)
+    order = min(settings.order, w - 1)
+    if uniform:
+        return savgol_filter(x, w, order, deriv=1, delta=dt, axis=0, mode="interp")
+    grid = np.arange(t[0], t[-1] + 0.5 * dt, dt)
+    xg = np.column_stack([np.interp(grid, t, x[:, j]) for j in range(x.shape[1])])
+    dg = savgol_filter(xg, w, order, deriv=1, delta=dt, axis=0, mode="interp")
+    return np.column_stack([np.interp(t, grid, dg[:, j]) for j in range(x.shape[1])])
+
+
+@dataclass(frozen=True)
+class ReferenceKinematics:
+    """Kinematics of the reference sensor frame, expressed in its own axes.
+
+    Attributes
+    ----------
+    acceleration : ndarray, shape (T, 3)
+        Acceleration of the reference origin ``p̈_1`` (m/s²), sensor axes.
+    angular_velocity, angular_acceleration : ndarray, shape (T, 3)
+        ``ω`` and ``ω̇`` (rad/s, rad/s²), sensor axes.
+    gravity : ndarray, shape (T, 3)
+        Gravity ``Rᵀ g`` in sensor axes (m/s²).
+    derived : bool
+        True when the accelerations were computed from the twist.
+    """
+
+    acceleration: np.ndarray
+    angular_velocity: np.ndarray
+    angular_acceleration: np.ndarray
+    gravity: np.ndarray
+    derived: bool
+
+
+def reference_kinematics(
+    recording: Recording, settings: DerivativeSettings | None = None
+) -> ReferenceKinematics:
+    """Kinematics of the reference frame for the regressor, in sensor axes.
+
+    Missing accelerations are differentiated from the world-frame twist, which is the true
+    time derivative (differentiating a body-frame twist would miss the ``ω ×`` terms).
+    """
+    settings = settings or DerivativeSettings()
+    ref = recording.reference_stream
+    derived = ref.linear_acceleration is None or ref.angular_acceleration is None
+    acc = ref.linear_acceleration
+    dw = ref.angular_acceleration
+    if acc is None:
+        acc = derivative(recording.t, ref.linear_velocity, settings)
+    if dw is None:
+        dw = derivative(recording.t, ref.angular_velocity, settings)
+    inv = ref.rotation.inv()
+    return ReferenceKinematics(
+        acceleration=inv.apply(acc),
+        angular_velocity=inv.apply(ref.angular_velocity),
+        angular_acceleration=inv.apply(dw),
+        gravity=inv.apply(np.broadcast_to(recording.gravity, acc.shape)),
+        derived=derived,
+    )
+
+
+def rotation_from_quaternion_columns(
+    qw: np.ndarray, qx: np.ndarray, qy: np.ndarray, qz: np.ndarray
+) -> Rotation:
+    """Rotation from quaternion components given by name (scalar ``qw``)."""
+    return Rotation.from_quat(np.column_stack([qx, qy, qz, qw]))

@@ -1,0 +1,241 @@
+"""Reader of the canonical CSV log format.
+
+One row per sample, a time column ``t`` in seconds, and per sensor the columns
+``<name>.fx fy fz tx ty tz px py pz qw qx qy qz vx vy vz wx wy wz`` and optionally
+``ax ay az dwx dwy dwz``. Other columns are kept as extras.
+"""
+
+from __future__ import annotations
+
+import csv as _csv
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import DataFormatError
+from ..types import Recording
+from .common import check_time, describe_rows, quaternion_rotation, sensor_stream
+from .mapping import Mapping
+
+__all__ = ["REQUIRED_FIELDS", "OPTIONAL_FIELDS", "read_csv", "find_sensors", "write_csv"]
+
+REQUIRED_FIELDS = (
+    "fx", "fy", "fz", "tx", "ty", "tz", "px", "py", "pz", "qw", "qx", "qy", "qz",
+    "vx", "vy", "vz", "wx", "wy", "wz",
+)
+OPTIONAL_FIELDS = ("ax", "ay", "az", "dwx", "dwy", "dwz")
+_KNOWN = set(REQUIRED_FIELDS) | set(OPTIONAL_FIELDS)
+_HEADER_LINES = 2  # a data row's 0-based index + 2 is its line number in the file
+
+
+def find_sensors(columns: list[str]) -> list[str]:
+    """Sensor prefixes in order of first appearance (``arm1`` from ``arm1.fx``)."""
+    seen: list[str] = []
+    for c in columns:
+        if "." in c:
+            prefix, fieldname = c.rsplit(".", 1)
+            if fieldname in _KNOWN and prefix not in seen:
+                seen.append(prefix)
+    return seen
+
+
+def _read_frame(path: Path) -> pd.DataFrame:
+    src = str(path)
+    try:
+        if path.stat().st_size == 0:
+            raise DataFormatError(f"{src}: empty file; expected a CSV log with a header row")
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+        if b"\x00" in head:
+            raise DataFormatError(f"{src}: binary data; expected a CSV text file")
+        df = pd.read_csv(path, skipinitialspace=True, low_memory=False)
+    except FileNotFoundError as err:
+        raise DataFormatError(f"{src}: no such file") from err
+    except pd.errors.EmptyDataError as err:
+        raise DataFormatError(f"{src}: empty file; expected a CSV log with a header row") from err
+    except (pd.errors.ParserError, UnicodeDecodeError, _csv.Error) as err:
+        raise DataFormatError(f"{src}: not a readable CSV file ({err})") from err
+    if df.shape[1] < 2:
+        raise DataFormatError(
+            f"{src}: found {df.shape[1]} column; expected a comma-separated header with t and "
+            "sensor columns such as arm1.fx"
+        )
+    df.columns = [str(c).strip() for c in df.columns]
+    return df
+
+
+def _numeric(df: pd.DataFrame, column: str, src: str) -> np.ndarray:
+    s = df[column]
+    if not pd.api.types.is_numeric_dtype(s):
+        num = pd.to_numeric(s, errors="coerce")
+        bad = np.flatnonzero(num.isna().to_numpy() & s.notna().to_numpy())
+        if bad.size:
+            raise DataFormatError(
+                f"{src}: column {column} has non-numeric value {s.iloc[bad[0]]!r} at "
+                f"{describe_rows(bad + _HEADER_LINES)}; expected numbers"
+            )
+        s = num
+    return s.to_numpy(dtype=float)
+
+
+def read_csv(
+    path: str | Path,
+    mapping: Mapping | None = None,
+    reference: str | None = None,
+    gravity: np.ndarray | None = None,
+    drop_nan: bool = False,
+) -> Recording:
+    """Read a canonical CSV log (see the README for the format).
+
+    Parameters
+    ----------
+    path : str or Path
+    mapping : Mapping, optional
+        Column renames and conventions.
+    reference : str, optional
+        Reference sensor; default the mapping's, else the first sensor in column order.
+    gravity : ndarray, optional
+        World gravity; default the mapping's, else (0, 0, -9.81).
+    drop_nan : bool
+        Skip rows with NaN or inf in a used column instead of failing.
+
+    Raises
+    ------
+    DataFormatError
+        With the file, the column and the rows at fault.
+    """
+    path = Path(path)
+    src = str(path)
+    mapping = mapping or Mapping()
+    df = _read_frame(path)
+    if mapping.columns:
+        missing = [v for v in mapping.columns.values() if v not in df.columns]
+        if missing:
+            raise DataFormatError(
+                f"{src}: column(s) {missing} named in mapping {mapping.source} are not in the "
+                f"file; columns present: {', '.join(df.columns[:30])}"
+            )
+        df = df.rename(columns={v: k for k, v in mapping.columns.items()})
+    if "t" not in df.columns:
+        raise DataFormatError(
+            f"{src}: missing time column 't'; columns present: {', '.join(df.columns[:30])}"
+        )
+    sensors = find_sensors(list(df.columns))
+    if not sensors:
+        raise DataFormatError(
+            f"{src}: no sensor columns found; expected columns such as arm1.fx ... arm1.wz"
+        )
+    for s in sensors:
+        missing = [f"{s}.{f}" for f in REQUIRED_FIELDS if f"{s}.{f}" not in df.columns]
+        if missing:
+            raise DataFormatError(f"{src}: sensor {s} is missing column(s) {', '.join(missing)}")
+        for group in (("ax", "ay", "az"), ("dwx", "dwy", "dwz")):
+            have = [f"{s}.{f}" in df.columns for f in group]
+            if any(have) and not all(have):
+                absent = [f"{s}.{f}" for f, h in zip(group, have, strict=True) if not h]
+                raise DataFormatError(f"{src}: sensor {s} is missing column(s) {', '.join(absent)}")
+    used = ["t"] + [c for c in df.columns if "." in c and c.rsplit(".", 1)[0] in sensors
+                    and c.rsplit(".", 1)[1] in _KNOWN]
+    data = {c: _numeric(df, c, src) for c in used}
+    block = np.column_stack([data[c] for c in used])
+    bad_rows = np.flatnonzero(~np.all(np.isfinite(block), axis=1))
+    keep = slice(None)
+    warnings: list[str] = []
+    if bad_rows.size:
+        bad_cols = [used[j] for j in np.flatnonzero(~np.all(np.isfinite(block[bad_rows]), axis=0))]
+        if not drop_nan:
+            raise DataFormatError(
+                f"{src}: NaN or inf in column(s) {', '.join(bad_cols[:6])} at "
+                f"{describe_rows(bad_rows + _HEADER_LINES)}; fix the log or pass --drop-nan"
+            )
+        keep = np.ones(block.shape[0], dtype=bool)
+        keep[bad_rows] = False
+        warnings.append(f"{src}: dropped {bad_rows.size} row(s) with NaN or inf")
+        data = {c: v[keep] for c, v in data.items()}
+        if not np.any(keep):
+            raise DataFormatError(f"{src}: every row has NaN or inf")
+    t = data["t"] * mapping.time_scale
+    check_time(t, src, "column t", row_offset=_HEADER_LINES)
+
+    def vec(s: str, names: tuple[str, ...]) -> np.ndarray:
+        return np.column_stack([data[f"{s}.{n}"] for n in names])
+
+    streams = []
+    for s in sensors:
+        quat = vec(s, ("qx", "qy", "qz", "qw"))
+        rot = quaternion_rotation(quat, src, f"columns {s}.qw..{s}.qz", row_offset=_HEADER_LINES)
+        has_a = f"{s}.ax" in data
+        has_dw = f"{s}.dwx" in data
+        streams.append(sensor_stream(
+            s, mapping.conventions(s),
+            force=vec(s, ("fx", "fy", "fz")), torque=vec(s, ("tx", "ty", "tz")),
+            position=vec(s, ("px", "py", "pz")), rotation=rot,
+            linear_velocity=vec(s, ("vx", "vy", "vz")),
+            angular_velocity=vec(s, ("wx", "wy", "wz")),
+            linear_acceleration=vec(s, ("ax", "ay", "az")) if has_a else None,
+            angular_acceleration=vec(s, ("dwx", "dwy", "dwz")) if has_dw else None,
+        ))
+    ref = reference or mapping.reference or sensors[0]
+    if ref not in sensors:
+        raise DataFormatError(f"{src}: reference sensor {ref!r} not found; sensors: {sensors}")
+    extras = {}
+    for c in df.columns:
+        if c not in data and pd.api.types.is_numeric_dtype(df[c]):
+            v = df[c].to_numpy(dtype=float)
+            extras[c] = v if isinstance(keep, slice) else v[keep]
+    g = gravity if gravity is not None else mapping.gravity
+    return Recording(
+        t=t,
+        sensors=tuple(streams),
+        reference=ref,
+        gravity=np.array([0.0, 0.0, -9.81]) if g is None else np.asarray(g, dtype=float),
+        source=src,
+        extras=extras,
+        warnings=tuple(warnings),
+        streams=tuple(
+            {"name": s, "type": "csv columns", "count": int(t.size)} for s in sensors
+        ),
+    )
+
+
+def write_csv(recording: Recording, path: str | Path, extras: bool = True) -> None:
+    """Write ``recording`` in the canonical format (world-frame twist, wrench on the load).
+
+    The file is written to a temporary name in the same folder and renamed into place.
+    """
+    import os
+    import tempfile
+
+    cols: dict[str, np.ndarray] = {"t": recording.t}
+    for s in recording.sensors:
+        q = s.rotation.as_quat()
+        parts = {
+            "fx": s.force[:, 0], "fy": s.force[:, 1], "fz": s.force[:, 2],
+            "tx": s.torque[:, 0], "ty": s.torque[:, 1], "tz": s.torque[:, 2],
+            "px": s.position[:, 0], "py": s.position[:, 1], "pz": s.position[:, 2],
+            "qw": q[:, 3], "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2],
+            "vx": s.linear_velocity[:, 0], "vy": s.linear_velocity[:, 1],
+            "vz": s.linear_velocity[:, 2],
+            "wx": s.angular_velocity[:, 0], "wy": s.angular_velocity[:, 1],
+            "wz": s.angular_velocity[:, 2],
+        }
+        if s.linear_acceleration is not None:
+            parts.update(ax=s.linear_acceleration[:, 0], ay=s.linear_acceleration[:, 1],
+                         az=s.linear_acceleration[:, 2])
+        if s.angular_acceleration is not None:
+            parts.update(dwx=s.angular_acceleration[:, 0], dwy=s.angular_acceleration[:, 1],
+                         dwz=s.angular_acceleration[:, 2])
+        cols.update({f"{s.name}.{k}": v for k, v in parts.items()})
+    if extras:
+        cols.update(recording.extras)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        pd.DataFrame(cols).to_csv(tmp, index=False, float_format="%.10g")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

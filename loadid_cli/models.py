@@ -1,0 +1,243 @@
+"""Linear regression models of a rigid load held by one or several F/T sensors.
+
+The Newton–Euler equations of the load, written at the reference sensor's origin and in its
+axes, are linear in the ten inertial parameters (2.4–2.6)::
+
+    h = φ(p̈, ω, ω̇, g) θ,   θ = (m, m c_x, m c_y, m c_z, I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)
+
+The report writes θ with ``c`` in place of ``m c``; the equations are linear only in the first
+moments ``m c``, and ``c = (m c)/m`` is recovered afterwards.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .frames import GraspGeometry, ReferenceKinematics, grasp_geometry, skew
+from .types import OFFSET_AXES, PARAMETER_NAMES, Recording, offset_names
+
+__all__ = [
+    "MODEL_KINDS",
+    "regressor",
+    "LinearModel",
+    "build_model",
+    "default_model_kind",
+]
+
+MODEL_KINDS = ("single", "stacked", "net")
+_WRENCH_AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
+
+
+def _dot_matrix(w: np.ndarray) -> np.ndarray:
+    """``[.ω]`` of the report: ``[.ω] @ (I_xx, I_xy, I_xz, I_yy, I_yz, I_zz) == I @ ω``."""
+    out = np.zeros(w.shape[:-1] + (3, 6))
+    wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]
+    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = wx, wy, wz
+    out[..., 1, 1], out[..., 1, 3], out[..., 1, 4] = wx, wy, wz
+    out[..., 2, 2], out[..., 2, 4], out[..., 2, 5] = wx, wy, wz
+    return out
+
+
+def regressor(
+    acceleration: np.ndarray,
+    angular_velocity: np.ndarray,
+    angular_acceleration: np.ndarray,
+    gravity: np.ndarray,
+) -> np.ndarray:
+    """The single-sensor regressor φ of (2.5), shape (T, 6, 10).
+
+    Parameters
+    ----------
+    acceleration : ndarray, shape (T, 3)
+        Acceleration ``p̈`` of the sensor origin, sensor axes (m/s²).
+    angular_velocity, angular_acceleration : ndarray, shape (T, 3)
+        ``ω`` and ``ω̇`` of the load, sensor axes.
+    gravity : ndarray, shape (T, 3)
+        Gravity in sensor axes (m/s²).
+
+    Returns
+    -------
+    ndarray, shape (T, 6, 10)
+        Rows ``(f_x, f_y, f_z, n_x, n_y, n_z)`` of the wrench that the sensor applies to the
+        load, columns in the order of :data:`loadid_cli.types.PARAMETER_NAMES`.
+
+    Notes
+    -----
+    With ``a = p̈ - g`` and the inertia ``I`` about the sensor origin (2.2)–(2.3)::
+
+        f = m a + (S(ω̇) + S(ω) S(ω)) (m c)
+        n = I ω̇ + ω × (I ω) + (m c) × a = ([.ω̇] + S(ω)[.ω]) vech(I) - S(a) (m c)
+
+    References
+    ----------
+    .. [1] C. G. Atkeson, C. H. An, J. M. Hollerbach, "Estimation of inertial parameters of
+       manipulator loads and links", IJRR 5(3), 1986.
+    """
+    a = np.asarray(acceleration, dtype=float) - np.asarray(gravity, dtype=float)
+    w = np.asarray(angular_velocity, dtype=float)
+    dw = np.asarray(angular_acceleration, dtype=float)
+    sw = skew(w)
+    phi = np.zeros(a.shape[:-1] + (6, 10))
+    phi[..., :3, 0] = a
+    phi[..., :3, 1:4] = skew(dw) + sw @ sw
+    phi[..., 3:, 1:4] = -skew(a)
+    phi[..., 3:, 4:] = _dot_matrix(dw) + sw @ _dot_matrix(w)
+    return phi
+
+
+def default_model_kind(n_sensors: int) -> str:
+    """``single`` for one sensor, ``net`` for several (unbiased by internal wrenches)."""
+    return "single" if n_sensors == 1 else "net"
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """A linear measurement model ``y_k = Φ_k θ + e_k`` built from a recording.
+
+    Attributes
+    ----------
+    kind : {'single', 'stacked', 'net'}
+        ``single``: the reference sensor alone (2.4, 2.8). ``stacked``: every sensor's wrench
+        in its own frame, ``h = G₁⁺ φ θ + h̄`` (2.11), which assumes no internal wrench.
+        ``net``: the sum of all wrenches moved into the reference frame, ``G₁ h = φ θ + h̄₀``;
+        internal wrenches cancel, and only the lumped offset ``h̄₀ = G₁ h̄`` is identifiable.
+    reference : str
+        Reference sensor; θ is about its origin, in its axes.
+    sensors : tuple of str
+        Sensors used, the reference first.
+    offsets : bool
+        Whether offset parameters are appended.
+    parameter_names, output_names : tuple of str
+        Names of the columns of Φ and of the rows of y.
+    grasp : GraspGeometry
+        Relative poses of the sensors used by the wrench transforms.
+    """
+
+    kind: str
+    reference: str
+    sensors: tuple[str, ...]
+    offsets: bool
+    parameter_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    grasp: GraspGeometry
+
+    @property
+    def n_parameters(self) -> int:
+        return len(self.parameter_names)
+
+    @property
+    def n_outputs(self) -> int:
+        return len(self.output_names)
+
+    @property
+    def offset_groups(self) -> tuple[str, ...]:
+        """Owners of offset parameters: sensor names, or ``('lumped',)`` for ``net``."""
+        if not self.offsets:
+            return ()
+        return ("lumped",) if self.kind == "net" else self.sensors
+
+    def measurements(self, recording: Recording, index: slice | np.ndarray = slice(None)):
+        """The measurement vectors ``y``, shape (T, n_outputs)."""
+        wrenches = [recording.sensor(n).wrench[index] for n in self.sensors]
+        if self.kind == "single":
+            return wrenches[0]
+        if self.kind == "stacked":
+            return np.hstack(wrenches)
+        xs = self.grasp.transforms
+        return sum(w @ x.T for w, x in zip(wrenches, xs, strict=True))
+
+    def system(
+        self,
+        recording: Recording,
+        kinematics: ReferenceKinematics,
+        index: slice | np.ndarray = slice(None),
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Regressor and measurements over the samples ``index``.
+
+        Returns
+        -------
+        phi : ndarray, shape (T, n_outputs, n_parameters)
+        y : ndarray, shape (T, n_outputs)
+        """
+        phi0 = regressor(
+            kinematics.acceleration[index],
+            kinematics.angular_velocity[index],
+            kinematics.angular_acceleration[index],
+            kinematics.gravity[index],
+        )
+        y = self.measurements(recording, index)
+        n = phi0.shape[0]
+        if self.kind == "stacked":
+            # (2.11): the measured wrenches are the minimum-norm distribution G₁⁺ of the net
+            # wrench; with non-aligned frames G₁ holds the full wrench transforms.
+            phi0 = np.einsum("ij,tjk->tik", np.linalg.pinv(self.grasp.grasp_matrix), phi0)
+        if not self.offsets:
+            return phi0, y
+        m = self.n_outputs
+        phi = np.zeros((n, m, self.n_parameters))
+        phi[:, :, :10] = phi0
+        phi[:, :, 10:] = np.eye(m)
+        return phi, y
+
+    def internal_wrench(
+        self, recording: Recording, index: slice | np.ndarray = slice(None)
+    ) -> np.ndarray:
+        """The part of the stacked sensor wrenches in the null space of G₁, shape (T, 6N).
+
+        Notes
+        -----
+        ``(I - G₁⁺ G₁) h`` is the internal (squeezing) wrench that no net wrench explains. The
+        stacked model (2.11) is unbiased only if it is constant (then the offsets absorb it).
+        """
+        g = self.grasp.grasp_matrix
+        h = np.hstack([recording.sensor(n).wrench[index] for n in self.sensors])
+        proj = np.eye(g.shape[1]) - np.linalg.pinv(g) @ g
+        return h @ proj.T
+
+
+def build_model(
+    recording: Recording,
+    kind: str | None = None,
+    offsets: bool = True,
+    grasp: GraspGeometry | None = None,
+) -> LinearModel:
+    """Build the model ``kind`` for ``recording`` (default: :func:`default_model_kind`).
+
+    Parameters
+    ----------
+    recording : Recording
+    kind : {'single', 'stacked', 'net'}, optional
+    offsets : bool
+        Append the offset parameters (2.8): six per sensor, or six lumped ones for ``net``.
+    grasp : GraspGeometry, optional
+        Relative poses to use; measured from the recording by default.
+    """
+    n = len(recording.sensors)
+    kind = kind or default_model_kind(n)
+    if kind not in MODEL_KINDS:
+        raise ValueError(f"model must be one of {MODEL_KINDS}, not {kind!r}")
+    grasp = grasp or grasp_geometry(recording)
+    sensors = grasp.names if kind != "single" else grasp.names[:1]
+    if kind == "single":
+        outputs = tuple(f"{sensors[0]}.{a}" for a in _WRENCH_AXES)
+    elif kind == "stacked":
+        outputs = tuple(f"{s}.{a}" for s in sensors for a in _WRENCH_AXES)
+    else:
+        outputs = tuple(f"net.{a}" for a in _WRENCH_AXES)
+    names = PARAMETER_NAMES
+    if offsets:
+        if kind == "net":
+            names = names + tuple(f"lumped/{a}" for a in OFFSET_AXES)
+        else:
+            names = names + tuple(x for s in sensors for x in offset_names(s))
+    return LinearModel(
+        kind=kind,
+        reference=recording.reference,
+        sensors=sensors,
+        offsets=offsets,
+        parameter_names=names,
+        output_names=outputs,
+        grasp=grasp,
+    )
