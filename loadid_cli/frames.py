@@ -258,7 +258,7 @@ def reference_kinematics(
         acceleration=inv.apply(acc),
         angular_velocity=inv.apply(ref.angular_velocity),
         angular_acceleration=inv.apply(dw),
-        gravity=inv.apply(np.broadcast_to(recording.gravity, acc.shape)),
+        gravity=inv.apply(np.tile(np.asarray(recording.gravity, dtype=float), (acc.shape[0], 1))),
         derived=derived,
     )
 

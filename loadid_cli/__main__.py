@@ -1,0 +1,5 @@
+"""``python -m loadid_cli``."""
+
+from loadid_cli.cli import main
+
+main()

@@ -1,0 +1,307 @@
+"""Batch (offline) weighted least squares with honest standard errors."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import EstimationError
+from ..identifiability import GRAVITY_NORM, Combination, Identifiability, analyze, \
+    physical_scales
+from .base import Estimate, Problem
+
+__all__ = ["BatchLeastSquares", "channel_noise", "residual_correlation_length"]
+
+_MICRO = 8  # samples per stored score block (memory: n/8 × p floats)
+
+
+def channel_noise(y: np.ndarray, order: int = 3) -> np.ndarray:
+    """Noise deviation of every column of ``y`` from its ``order``-th differences.
+
+    Notes
+    -----
+    For white noise of deviation σ the ``k``-th difference has variance ``C(2k, k) σ²``
+    (20 σ² for k = 3), while a signal that is smooth at the sample rate is all but removed.
+    The deviation is taken robustly as 1.4826 × the median absolute deviation.
+    """
+    d = np.diff(y, n=order, axis=0)
+    if d.shape[0] < 3:
+        return np.std(y, axis=0)
+    from math import comb
+
+    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    return 1.4826 * mad / np.sqrt(comb(2 * order, order))
+
+
+def residual_correlation_length(e: np.ndarray, level: float = 0.05) -> tuple[int, np.ndarray]:
+    """First lag at which the mean autocorrelation of the residual columns falls below ``level``.
+
+    Returns the lag and the mean autocorrelation function up to it (FFT based).
+    """
+    n = e.shape[0]
+    max_lag = max(1, min(2000, n // 20))
+    x = e - e.mean(axis=0)
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    f = np.fft.rfft(x, nfft, axis=0)
+    ac = np.fft.irfft(f * np.conj(f), nfft, axis=0)[: max_lag + 1]
+    denom = ac[0]
+    good = denom > 0
+    if not np.any(good):
+        return 0, np.ones(1)
+    rho = (ac[:, good] / denom[good]).mean(axis=1)
+    below = np.flatnonzero(rho[1:] < level)
+    lag = int(below[0]) + 1 if below.size else max_lag
+    return lag, rho[: lag + 1]
+
+
+@dataclass(frozen=True)
+class BatchLeastSquares:
+    """Weighted least squares over a whole segment, solved in chunks by QR.
+
+    Parameters
+    ----------
+    threshold : float
+        Largest standard error, in units of a parameter's physical scale, of a direction
+        still called observable (see :mod:`loadid_cli.identifiability`). Default 1.
+    chunk_size : int
+        Samples per chunk; memory does not grow with the log beyond the residuals.
+    weighting : {'noise', 'none'}
+        ``noise`` divides every measured channel by its noise deviation (estimated from
+        third differences), so that a noisy F_z does not drown an accurate torque;
+        ``none`` gives ordinary least squares.
+    robust_covariance : bool
+        Correct the covariance for residuals correlated in time (batch-means sandwich).
+
+    Notes
+    -----
+    Rows are whitened, ``A = W Φ``, and accumulated into one triangular factor by a
+    tall-skinny QR (``[R | Qᵀb]`` of the augmented matrix, chunk after chunk), so the
+    normal equations are never formed. The columns are scaled by the physical parameter
+    scales before the SVD ``R S = U Σ Vᵀ``; the directions that the noise cannot determine
+    are dropped (minimum-norm solution on the observable subspace) and reported.
+
+    The covariance is the sandwich ``(AᵀA)⁺ (Σ_b g_b g_bᵀ) (AᵀA)⁺`` with the score sums
+    ``g_b = Σ_{k∈b} A_kᵀ e_k`` over blocks longer than the residual correlation (batch
+    means), scaled by ``K/(K-1) · n/(n-rank)``; with too few blocks, the classical
+    ``s² (AᵀA)⁺`` times the long-run variance factor ``1 + 2 Σ ρ_l (1 - l/(L+1))``. Both
+    reduce to ``s² (AᵀA)⁻¹`` for white residuals.
+
+    References
+    ----------
+    .. [1] W. K. Newey, K. D. West, "A simple, positive semi-definite, heteroskedasticity and
+       autocorrelation consistent covariance matrix", Econometrica 55(3), 1987.
+    .. [2] C.-H. Menq, J.-H. Borm, "Estimation and observability measure of parameter errors
+       in a robot kinematic model", 1991 (observability, (2.20)–(2.23)).
+    """
+
+    threshold: float = 1.0
+    chunk_size: int = 20000
+    weighting: str = "noise"
+    robust_covariance: bool = True
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.threshold) and self.threshold > 0):
+            raise ValueError("threshold must be a positive number")
+        if self.chunk_size < 1:
+            raise ValueError("chunk_size must be at least 1")
+        if self.weighting not in ("noise", "none"):
+            raise ValueError("weighting must be 'noise' or 'none'")
+
+    # -- helpers -------------------------------------------------------------------------
+    def _weights(self, problem: Problem) -> np.ndarray:
+        y = problem.model.measurements(problem.recording, problem.index)
+        r = y.shape[1]
+        if self.weighting == "none":
+            return np.ones(r)
+        sig = channel_noise(y)
+        scale = np.sqrt(np.mean(y**2, axis=0))
+        floor = 1e-9 * np.maximum(scale, 1.0)
+        return np.maximum(sig, floor)
+
+    def _accumulate(self, problem: Problem, sigma: np.ndarray) -> tuple[np.ndarray, float]:
+        p = problem.model.n_parameters
+        raug = np.zeros((0, p + 1))
+        for chunk in problem.chunks(self.chunk_size):
+            phi, y = problem.model.system(problem.recording, problem.kinematics, chunk)
+            a = (phi / sigma[None, :, None]).reshape(-1, p)
+            b = (y / sigma[None, :]).reshape(-1, 1)
+            raug = np.linalg.qr(np.vstack([raug, np.hstack([a, b])]), mode="r")
+        if raug.shape[0] < p + 1:
+            raug = np.vstack([raug, np.zeros((p + 1 - raug.shape[0], p + 1))])
+        return raug, float(abs(raug[p, p]))
+
+    def _scales(self, problem: Problem, r: np.ndarray, qty: np.ndarray) -> np.ndarray:
+        model = problem.model
+        norms = np.linalg.norm(r, axis=0)
+        norms[norms == 0] = 1.0
+        z, *_ = np.linalg.lstsq(r / norms, qty, rcond=1e-10)
+        th0 = z / norms
+        ref = problem.recording.reference_stream
+        f_mean = np.linalg.norm(np.mean(
+            sum(problem.recording.sensor(n).force[problem.index] for n in model.sensors)
+            if model.kind != "single" else ref.force[problem.index], axis=0))
+        g = float(np.linalg.norm(problem.recording.gravity)) or GRAVITY_NORM
+        mass = max(abs(th0[0]), f_mean / g, 0.05)
+        length = 0.1
+        if model.kind != "single":
+            length = max(length, float(np.max(np.linalg.norm(model.grasp.positions, axis=1))))
+        if abs(th0[0]) > 1e-3:
+            length = max(length, min(float(np.linalg.norm(th0[1:4] / th0[0])), 5.0))
+        return physical_scales(model.parameter_names, mass, length, g)
+
+    @staticmethod
+    def _solve(r: np.ndarray, qty: np.ndarray, ident: Identifiability) -> np.ndarray:
+        rs = r * ident.scales[None, :]
+        u, sv, vt = np.linalg.svd(rs)
+        k = ident.rank
+        z = vt[:k].T @ ((u[:, :k].T @ qty) / sv[:k])
+        return ident.scales * z
+
+    # -- the fit -------------------------------------------------------------------------
+    def fit(self, problem: Problem) -> Estimate:
+        """Estimate the parameters of ``problem``.
+
+        Raises
+        ------
+        EstimationError
+            With fewer measurements than parameters.
+        """
+        model = problem.model
+        n, p, nout = problem.n_samples, model.n_parameters, model.n_outputs
+        if n * nout < p or n < 2:
+            raise EstimationError(
+                f"{problem.recording.source}: {n} sample(s) give {n * nout} equations for "
+                f"{p} parameters; expected at least {int(np.ceil(p / nout))} samples"
+            )
+        sigma = self._weights(problem)
+        raug, res_norm = self._accumulate(problem, sigma)
+        r, qty = raug[:p, :p], raug[:p, p]
+        scales = self._scales(problem, r, qty)
+        dof = max(n * nout - p, 1)
+        s_iid = res_norm / np.sqrt(dof)
+        ident = analyze(r, scales, model.parameter_names, noise=s_iid, threshold=self.threshold)
+        theta = self._solve(r, qty, ident)
+
+        # residual pass: per-channel RMS, correlation length, block scores
+        resid = np.empty((n, nout), dtype=np.float32)
+        micro = []
+        rs = r * scales[None, :]
+        u, sv, vt = np.linalg.svd(rs)
+        k = ident.rank
+        vk = vt[:k].T
+        pos = 0
+        for chunk in problem.chunks(self.chunk_size):
+            phi, y = problem.model.system(problem.recording, problem.kinematics, chunk)
+            e = y - phi @ theta
+            ew = e / sigma[None, :]
+            resid[pos : pos + chunk.size] = ew
+            a = phi / sigma[None, :, None] * scales[None, None, :]
+            g = np.einsum("trp,tr->tp", a, ew) @ vk  # scores in observable coordinates
+            nb = int(np.ceil(g.shape[0] / _MICRO))
+            pad = nb * _MICRO - g.shape[0]
+            if pad:
+                g = np.vstack([g, np.zeros((pad, k))])
+            micro.append(g.reshape(nb, _MICRO, k).sum(axis=1))
+            pos += chunk.size
+        resid64 = resid.astype(float)
+        residual_rms = np.sqrt(np.mean(resid64**2, axis=0)) * sigma
+        rank_dof = max(n * nout - k, 1)
+        s2 = float(np.sum(resid64**2)) / rank_dof
+        lag, rho = residual_correlation_length(resid64)
+        inv_s = 1.0 / sv[:k]
+        details: dict = {"weighting": self.weighting, "rank": k,
+                         "residual_correlation_lag": lag, "threshold": self.threshold}
+        scores = np.vstack(micro) if micro else np.zeros((0, k))
+        block = max(1, int(np.ceil(2 * lag / _MICRO)))  # in micro blocks
+        n_blocks = scores.shape[0] // block
+        if self.robust_covariance and n_blocks >= max(30, 5 * k) and lag > 1:
+            gb = scores[: n_blocks * block].reshape(n_blocks, block, k).sum(axis=1)
+            tail = scores[n_blocks * block :].sum(axis=0, keepdims=True)
+            gb = np.vstack([gb, tail]) if scores.shape[0] > n_blocks * block else gb
+            meat = gb.T @ gb * (gb.shape[0] / max(gb.shape[0] - 1, 1)) * (n * nout / rank_dof)
+            # (AᵀA)⁺ = V Σ⁻² Vᵀ; the scores are already in V coordinates
+            cz_k = (inv_s[:, None] ** 2) * meat * (inv_s[None, :] ** 2)
+            details.update(covariance="batch-means sandwich", blocks=int(gb.shape[0]),
+                           block_samples=int(block * _MICRO))
+        else:
+            factor = 1.0
+            if self.robust_covariance and lag > 1:
+                ll = np.arange(1, rho.size)
+                factor = max(1.0, 1.0 + 2.0 * float(np.sum(rho[1:] * (1 - ll / (ll[-1] + 1)))))
+            cz_k = s2 * factor * np.diag(inv_s**2)
+            details.update(covariance="classical", variance_inflation=factor)
+        cz_k = 0.5 * (cz_k + cz_k.T)
+        cov_z = vk @ cz_k @ vk.T
+        cov = scales[:, None] * cov_z * scales[None, :]
+        # Re-judge observability with the measured (possibly inflated) noise.
+        eff_noise = float(np.sqrt(np.max(np.diag(cz_k) * sv[:k] ** 2))) if k else s_iid
+        details["effective_noise"] = eff_noise
+        if eff_noise > s_iid * 1.0001:
+            ident2 = analyze(r, scales, model.parameter_names, noise=eff_noise,
+                             threshold=self.threshold)
+            if ident2.rank != ident.rank:
+                ident = ident2
+                theta = self._solve(r, qty, ident)
+                keep = slice(0, ident.rank)
+                vk2 = vt[keep].T
+                cov_z = vk2 @ (vk2.T @ cov_z @ vk2) @ vk2.T
+                cov = scales[:, None] * cov_z * scales[None, :]
+        obs = ident.observable
+        theta = np.where(obs, theta, np.nan)
+        cov = cov.copy()
+        cov[~obs, :] = np.nan
+        cov[:, ~obs] = np.nan
+        combos = []
+        full_cov = scales[:, None] * cov_z * scales[None, :]
+        th_full = self._solve(r, qty, ident)
+        names = list(model.parameter_names)
+        for c in ident.combinations:
+            w = np.zeros(p)
+            for name, val in c.weights.items():
+                w[names.index(name)] = val
+            combos.append(Combination(weights=c.weights, value=float(w @ th_full),
+                                      std=float(np.sqrt(max(w @ full_cov @ w, 0.0)))))
+        sv_all = ident.singular_values
+        details["condition_number"] = (float(sv_all[0] / sv_all[k - 1]) if k else float("inf"))
+        warnings = list(problem.warnings)
+        if problem.kinematics.derived:
+            details["accelerations"] = "derived from the twist (Savitzky-Golay)"
+        if model.kind == "stacked":
+            warnings.extend(_internal_wrench_check(problem, theta, details))
+        t = problem.t
+        return Estimate(
+            method="batch",
+            model=model,
+            theta=theta,
+            covariance=cov,
+            observable=obs,
+            combinations=tuple(combos),
+            n_samples=n,
+            t_span=(float(t[0]), float(t[-1])),
+            residual_rms=residual_rms,
+            noise_std=sigma if self.weighting == "noise" else channel_noise(
+                model.measurements(problem.recording, problem.index)),
+            singular_values=sv_all,
+            warnings=tuple(warnings),
+            details=details,
+        )
+
+
+def _internal_wrench_check(problem: Problem, theta: np.ndarray, details: dict) -> list[str]:
+    """Warn when the stacked model's assumption of no internal wrench fails (2.11)."""
+    hint = problem.model.internal_wrench(problem.recording, problem.index)
+    varying = hint - hint.mean(axis=0)
+    noise = channel_noise(hint)
+    rms = np.sqrt(np.mean(varying**2, axis=0))
+    excess = np.sqrt(np.maximum(rms**2 - noise**2, 0.0))
+    details["internal_wrench_rms"] = float(np.sqrt(np.mean(excess**2)))
+    details["internal_wrench_noise"] = float(np.sqrt(np.mean(noise**2)))
+    if np.any(excess > 2.0 * np.maximum(noise, 1e-12)) and np.max(excess) > 1e-9:
+        worst = float(np.max(excess))
+        return [
+            "internal (squeezing) wrench between the sensors varies by up to "
+            f"{worst:.3g} (N or N·m RMS) above the noise; the stacked model (2.11) assumes "
+            "none and is biased: use --model net"
+        ]
+    return []

@@ -1,0 +1,1 @@
+"""loadid_cli.simulate package."""

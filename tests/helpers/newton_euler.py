@@ -1,0 +1,176 @@
+"""An independent Newton–Euler generator of sensor logs for the tests.
+
+The load's wrench is computed at its centre of mass in world axes (Newton and Euler's
+equations, not the regressor under test), split over the sensors with arbitrary internal
+wrenches, then expressed in each sensor's frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from loadid_cli.types import Recording, SensorStream
+
+
+@dataclass(frozen=True)
+class Load:
+    mass: float
+    inertia_body: np.ndarray  # about the com, body axes
+    # sensor poses in the body (com) frame
+    sensor_positions: np.ndarray  # (N, 3)
+    sensor_rotations: Rotation  # N rotations sensor -> body
+
+
+def random_load(rng: np.random.Generator, n_sensors: int) -> Load:
+    a = rng.normal(size=(3, 3))
+    principal = rng.uniform(0.05, 0.4, size=3)
+    principal[2] = min(principal[2], principal[0] + principal[1] - 0.01)
+    q, _ = np.linalg.qr(a)
+    inertia = q @ np.diag(principal) @ q.T
+    pos = rng.normal(scale=0.3, size=(n_sensors, 3))
+    rots = Rotation.random(n_sensors, random_state=int(rng.integers(2**31)))
+    return Load(float(rng.uniform(1.0, 5.0)), inertia, pos, rots)
+
+
+def truth(load: Load, offsets: np.ndarray | None = None) -> dict:
+    """The true parameters in the reference (first) sensor frame."""
+    r1 = load.sensor_rotations[0].as_matrix()  # sensor1 -> body
+    c = r1.T @ (-load.sensor_positions[0])
+    ic = r1.T @ load.inertia_body @ r1
+    io = ic + load.mass * (c @ c * np.eye(3) - np.outer(c, c))
+    theta = np.r_[load.mass, load.mass * c, io[0, 0], io[0, 1], io[0, 2], io[1, 1], io[1, 2],
+                  io[2, 2]]
+    return {"mass": load.mass, "com": c, "inertia_com": ic, "inertia_origin": io,
+            "theta10": theta, "offsets": offsets}
+
+
+def _sensor_wrenches(load, rot0, w, dw, acc_c, gravity, internal_scale, rng,
+                     distribution="random"):
+    """World-frame force and moment (about each sensor origin) of every sensor, (T, N, 3).
+
+    ``distribution="random"`` splits the net wrench with arbitrary internal wrenches;
+    ``"pinv"`` gives the minimum-norm split (world axes, about the com), as the stacked
+    model (2.11) assumes.
+    """
+    n = load.sensor_positions.shape[0]
+    big_i = rot0.as_matrix() @ load.inertia_body @ rot0.as_matrix().transpose(0, 2, 1)
+    force = load.mass * (acc_c - gravity)  # Newton: sum of sensor forces + m g = m a
+    moment = np.einsum("tij,tj->ti", big_i, dw) + np.cross(w, np.einsum("tij,tj->ti", big_i, w))
+    r_world = np.stack([rot0.apply(load.sensor_positions[i]) for i in range(n)], axis=1)
+    if distribution == "pinv":
+        forces = np.zeros((w.shape[0], n, 3))
+        moments = np.zeros_like(forces)
+        for k in range(w.shape[0]):
+            g = np.zeros((6, 6 * n))
+            for i in range(n):
+                rx = np.cross(np.eye(3), r_world[k, i])  # row j is e_j x r, so rx @ f == r x f
+                g[:3, 6 * i : 6 * i + 3] = np.eye(3)
+                g[3:, 6 * i : 6 * i + 3] = rx
+                g[3:, 6 * i + 3 : 6 * i + 6] = np.eye(3)
+            h = np.linalg.pinv(g) @ np.r_[force[k], moment[k]]
+            forces[k] = h.reshape(n, 6)[:, :3]
+            moments[k] = h.reshape(n, 6)[:, 3:]
+        return forces, moments, r_world
+    forces = np.repeat(force[:, None, :] / n, n, axis=1)
+    if internal_scale and n > 1:
+        internal = rng.normal(scale=internal_scale, size=forces.shape)
+        internal -= internal.mean(axis=1, keepdims=True)
+        forces = forces + internal
+    moments = np.zeros_like(forces)
+    if n > 1:
+        moments[:, :-1] = rng.normal(scale=0.5, size=moments[:, :-1].shape)
+    # Euler about the com: sum_i (n_i + r_i x f_i) = I dw + w x I w
+    rem = moment - np.sum(moments[:, :-1] + np.cross(r_world[:, :-1], forces[:, :-1]), axis=1)
+    moments[:, -1] = rem - np.cross(r_world[:, -1], forces[:, -1])
+    return forces, moments, r_world
+
+
+def random_states(rng: np.random.Generator, t: np.ndarray):
+    """Independent random states per sample: rotation, ω, ω̇, com acceleration."""
+    n = t.size
+    rot0 = Rotation.random(n, random_state=int(rng.integers(2**31)))
+    return rot0, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+
+
+def make_recording(
+    load: Load,
+    t: np.ndarray,
+    rot0: Rotation,
+    w: np.ndarray,
+    dw: np.ndarray,
+    acc_c: np.ndarray,
+    *,
+    vel_c: np.ndarray | None = None,
+    pos_c: np.ndarray | None = None,
+    offsets: np.ndarray | None = None,
+    noise_std: float = 0.0,
+    internal_scale: float = 0.0,
+    gravity: np.ndarray = np.array([0.0, 0.0, -9.81]),
+    rng: np.random.Generator | None = None,
+    with_acceleration: bool = True,
+    names: tuple[str, ...] | None = None,
+    distribution: str = "random",
+) -> Recording:
+    rng = rng or np.random.default_rng(0)
+    n = load.sensor_positions.shape[0]
+    names = names or tuple(f"arm{i + 1}" for i in range(n))
+    forces, moments, r_world = _sensor_wrenches(load, rot0, w, dw, acc_c, gravity,
+                                                internal_scale, rng, distribution)
+    pos_c = np.zeros_like(w) if pos_c is None else pos_c
+    vel_c = np.zeros_like(w) if vel_c is None else vel_c
+    sensors = []
+    for i in range(n):
+        rot_i = rot0 * load.sensor_rotations[i]
+        r = r_world[:, i]
+        f = rot_i.inv().apply(forces[:, i])
+        m = rot_i.inv().apply(moments[:, i])
+        if offsets is not None:
+            f = f + offsets[i, :3]
+            m = m + offsets[i, 3:]
+        if noise_std:
+            f = f + rng.normal(scale=noise_std, size=f.shape)
+            m = m + rng.normal(scale=noise_std, size=m.shape)
+        acc_i = acc_c + np.cross(dw, r) + np.cross(w, np.cross(w, r))
+        sensors.append(SensorStream(
+            name=names[i], force=f, torque=m, position=pos_c + r, rotation=rot_i,
+            linear_velocity=vel_c + np.cross(w, r), angular_velocity=w.copy(),
+            linear_acceleration=acc_i if with_acceleration else None,
+            angular_acceleration=dw.copy() if with_acceleration else None,
+        ))
+    return Recording(t=t, sensors=tuple(sensors), reference=names[0], gravity=gravity,
+                     source="<newton-euler>")
+
+
+def smooth_motion(t: np.ndarray, amplitude=(1.0, 1.0, 1.0), periods=(5.0, 3.0, 2.0),
+                  linear=0.0):
+    """A consistent smooth trajectory: ω = a sin(2πt/P) in world axes, integrated finely.
+
+    Returns rot0, w, dw, acc_c, vel_c, pos_c sampled at ``t``.
+    """
+    amp = np.asarray(amplitude, float)
+    per = np.asarray(periods, float)
+    k = 2 * np.pi / per
+    w = amp * np.sin(np.outer(t, k))
+    dw = amp * k * np.cos(np.outer(t, k))
+    # integrate the orientation with a fine substep (exponential map of the mean ω)
+    sub = 20
+    rot = Rotation.identity()
+    rots = [rot]
+    for i in range(1, t.size):
+        ts = np.linspace(t[i - 1], t[i], sub + 1)
+        for a, b in zip(ts[:-1], ts[1:], strict=True):
+            tm = 0.5 * (a + b)
+            wm = amp * np.sin(k * tm)
+            rot = Rotation.from_rotvec(wm * (b - a)) * rot
+        rots.append(rot)
+    rot0 = Rotation.concatenate(rots)
+    lin_k = 2 * np.pi / 4.0
+    pos_c = linear * np.column_stack([np.sin(lin_k * t), np.cos(lin_k * t), np.sin(2 * lin_k * t)])
+    vel_c = linear * np.column_stack([lin_k * np.cos(lin_k * t), -lin_k * np.sin(lin_k * t),
+                                      2 * lin_k * np.cos(2 * lin_k * t)])
+    acc_c = linear * np.column_stack([-lin_k**2 * np.sin(lin_k * t), -lin_k**2 * np.cos(lin_k * t),
+                                      -4 * lin_k**2 * np.sin(2 * lin_k * t)])
+    return rot0, w, dw, acc_c, vel_c, pos_c
