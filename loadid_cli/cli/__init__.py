@@ -12,6 +12,9 @@ import click
 
 from .._version import __version__
 from .estimate import estimate
+from .inspect import inspect
+from .observability import observability
+from .study import study
 
 __all__ = ["main"]
 
@@ -29,3 +32,6 @@ def main() -> None:
 
 
 main.add_command(estimate)
+main.add_command(inspect)
+main.add_command(observability)
+main.add_command(study)

@@ -94,6 +94,12 @@ def make_problem(
         lin = build_model(recording, model, offsets=offsets)
     except ValueError as err:
         raise EstimationError(f"{recording.source}: {err}") from err
+    need = max(3, int(np.ceil(lin.n_parameters / lin.n_outputs)))
+    if recording.n_samples < need:
+        raise EstimationError(
+            f"{recording.source}: {recording.n_samples} sample(s) for {lin.n_parameters} "
+            f"parameters; expected at least {need} samples"
+        )
     kin = reference_kinematics(recording, derivative)
     start, end = segment if segment is not None else (-np.inf, np.inf)
     mask = (recording.t >= start) & (recording.t < end)

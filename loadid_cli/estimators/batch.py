@@ -7,8 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import EstimationError
-from ..identifiability import GRAVITY_NORM, Combination, Identifiability, analyze, \
-    physical_scales
+from ..identifiability import GRAVITY_NORM, Combination, Identifiability, analyze, physical_scales
 from .base import Estimate, Problem
 
 __all__ = ["BatchLeastSquares", "channel_noise", "residual_correlation_length"]

@@ -21,8 +21,17 @@ For λ = 1 the extra terms vanish and this is (2.14) exactly; for λ < 1 the ter
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import lapack, solve_triangular
+from scipy.signal import lfilter
+
+from ..errors import EstimationError
+from ..identifiability import GRAVITY_NORM, Combination, analyze, physical_scales
+from .base import Estimate, Problem
+from .batch import channel_noise
+from .detect import ChiSquareDetector
 
 _dgeqrf = lapack.dgeqrf
 _dtrtrs = lapack.dtrtrs
@@ -30,6 +39,14 @@ _dtrtrs = lapack.dtrtrs
 __all__ = [
     "OnlineRLS",
     "textbook_rls",
+    "RESET_KINDS",
+    "ResetPolicy",
+    "ResetEvent",
+    "Trajectory",
+    "replay_arrays",
+    "Replay",
+    "RecursiveLeastSquares",
+    "prior_scales",
 ]
 
 
@@ -46,10 +63,11 @@ def _prior_information(n: int, p0) -> np.ndarray:
         raise ValueError(f"p0 must be a positive number, {n} variances or an {n}×{n} matrix")
     sym = 0.5 * (p0 + p0.T)
     try:
-        low = np.linalg.cholesky(sym)  # P0 = L Lᵀ  →  P0⁻¹ = L⁻ᵀ L⁻¹ = RᵀR with R = L⁻¹
+        low = np.linalg.cholesky(sym)  # P0 = L Lᵀ  →  P0⁻¹ = L⁻ᵀ L⁻¹
     except np.linalg.LinAlgError as err:
         raise ValueError("p0 must be symmetric positive definite") from err
-    return solve_triangular(low, np.eye(n), lower=True)
+    # R upper with RᵀR = P0⁻¹: the R factor of L⁻¹ (L⁻¹ = Q R, so L⁻ᵀL⁻¹ = RᵀR)
+    return np.triu(np.linalg.qr(solve_triangular(low, np.eye(n), lower=True), mode="r"))
 
 
 class OnlineRLS:
@@ -326,3 +344,684 @@ def textbook_rls(
         theta = theta + gain @ (y[k] - ph @ theta)
         cov = (cov - gain @ fp.T) / lam
     return theta, cov
+
+
+# =========================================================================================
+# Replay of a whole log: the same recursion, block by block
+# =========================================================================================
+
+RESET_KINDS = ("none", "trace", "eig", "detect")
+
+
+@dataclass(frozen=True)
+class ResetPolicy:
+    """When to reset the covariance (2.1.3, "covariance resetting").
+
+    Attributes
+    ----------
+    kind : {'none', 'trace', 'eig', 'detect'}
+        ``trace``: when ``tr P̃ < value``; ``eig``: when the smallest eigenvalue of ``P̃`` is
+        below ``value`` (the most certain direction has become too certain, Goodwin and
+        Sin's minimum-eigenvalue rule); ``P̃ = S⁻¹ P S⁻¹`` is the covariance in units of the
+        physical parameter scales ``S``. ``detect``: when the χ² test of
+        :mod:`loadid_cli.estimators.detect` finds a change in the residuals.
+    value : float or None
+    """
+
+    kind: str = "none"
+    value: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in RESET_KINDS:
+            raise ValueError(f"reset must be one of {RESET_KINDS}, not {self.kind!r}")
+        if self.kind in ("trace", "eig"):
+            if self.value is None or not (np.isfinite(self.value) and self.value > 0):
+                raise ValueError(f"reset {self.kind} needs a positive bound, e.g. {self.kind}:1e-4")
+
+    @classmethod
+    def parse(cls, text: str | None) -> ResetPolicy:
+        """``None``/``none``, ``trace:V``, ``eig:V`` or ``detect``."""
+        if text is None:
+            return cls()
+        kind, _, value = str(text).partition(":")
+        kind = kind.strip().lower()
+        if kind in ("none", "detect"):
+            if value:
+                raise ValueError(f"reset {kind!r} takes no value")
+            return cls(kind)
+        try:
+            v = float(value)
+        except ValueError:
+            raise ValueError(
+                f"reset {text!r}: expected trace:VALUE, eig:VALUE or detect"
+            ) from None
+        return cls(kind, v)
+
+    def __str__(self) -> str:
+        return self.kind if self.value is None else f"{self.kind}:{self.value:g}"
+
+
+@dataclass(frozen=True)
+class ResetEvent:
+    """One covariance reset: when (end of the block that triggered it), why, and how much."""
+
+    t: float
+    reason: str
+    statistic: float
+
+    def to_dict(self) -> dict:
+        return {"t": self.t, "reason": self.reason, "statistic": self.statistic}
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """The estimate over time, decimated.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names.
+    t : ndarray, shape (K,)
+        Time of every row (end of its block, s).
+    theta, std : ndarray, shape (K, p)
+        Estimate and standard deviation ``√diag P`` (whitened rows: the covariance when the
+        noise deviations are right; for λ < 1 an upper bound).
+    resets : ndarray of int, shape (K,)
+        Number of resets so far.
+    """
+
+    names: tuple[str, ...]
+    t: np.ndarray
+    theta: np.ndarray
+    std: np.ndarray
+    resets: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    def column(self, name: str) -> np.ndarray:
+        return self.theta[:, self.names.index(name)]
+
+    def to_csv(self) -> str:
+        """CSV text: ``t``, every parameter, ``<name>_std`` for each, ``resets``."""
+        header = ["t", *self.names, *(f"{n}_std" for n in self.names), "resets"]
+        data = np.column_stack([self.t, self.theta, self.std, self.resets.astype(float)])
+        lines = [",".join(header)]
+        fmt = ["%.6f"] + ["%.10g"] * (2 * len(self.names)) + ["%d"]
+        for row in data:
+            lines.append(",".join(f % v for f, v in zip(fmt, row, strict=True)))
+        return "\n".join(lines) + "\n"
+
+
+def _jacobi_solve(a: np.ndarray, b: np.ndarray, want_cov: bool):
+    """θ = A⁻¹b (and A⁻¹) for a stack of SPD matrices, with diagonal (column) scaling.
+
+    Scaling by ``D = diag(A)^{-1/2}`` is the column scaling of the regressor; the solve sees
+    ``D A D`` with unit diagonal.
+    """
+    d = 1.0 / np.sqrt(np.einsum("...ii->...i", a))
+    ad = a * d[..., :, None] * d[..., None, :]
+    try:
+        z = np.linalg.solve(ad, (d * b)[..., None])[..., 0]
+        inv = np.linalg.inv(ad) if want_cov else None
+    except np.linalg.LinAlgError:  # pragma: no cover - A holds the prior's information
+        z = np.stack([np.linalg.lstsq(m, v, rcond=None)[0] for m, v in zip(
+            ad.reshape(-1, *ad.shape[-2:]), (d * b).reshape(-1, b.shape[-1]), strict=True)]
+        ).reshape(b.shape)
+        inv = np.linalg.pinv(ad) if want_cov else None
+    theta = d * z
+    cov = None
+    if want_cov:
+        cov = inv * d[..., :, None] * d[..., None, :]
+        cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    return theta, cov
+
+
+class _BlockReplay:
+    """The recursion of :class:`OnlineRLS` evaluated exactly at the end of blocks of samples.
+
+    For a block of ``n`` samples with per-sample forgetting ``λ_j`` (``L_j = Σ_{i≤j} ln λ_i``,
+    ``W = exp(L_n)``, ``w_j = exp(L_n − L_j)``), unrolling the recursion gives::
+
+        A_end = W A_start + (1 − W) P₀⁻¹ + Σ_j w_j Φ_jᵀΦ_j
+        b_end = W b_start + (1 − W) P₀⁻¹θ₀ + Σ_j w_j Φ_jᵀy_j
+
+    since the prior's coefficients telescope, ``Σ_j (1 − λ_j) Π_{i>j} λ_i = 1 − W``. The
+    block sums are one Gram matrix of the block's weighted rows; the block-to-block recursion
+    is a first-order linear filter (a cumulative sum when λ = 1); θ and ``P`` are solved only
+    where they are needed (trajectory rows, reset tests).
+    """
+
+    def __init__(self, *, p, a0, theta0, log_lambda, tau, block, every_blocks, policy,
+                 detector, scales, t0, dt0):
+        self.p = p
+        self.a0 = a0
+        self.prior = theta0.copy()
+        self.b0 = a0 @ theta0
+        self.a = a0.copy()
+        self.b = self.b0.copy()
+        self.theta = theta0.copy()
+        self.cov = np.linalg.inv(a0)
+        self.log_lambda = log_lambda
+        self.tau = tau
+        self.block = block
+        self.every = every_blocks
+        self.policy = policy
+        self.detector = detector
+        self.det_state = detector.start(t0) if detector is not None else None
+        self.inv_s2 = 1.0 / scales**2
+        self.t_prev = t0 - dt0
+        self.n_blocks = 0
+        self.resets: list[ResetEvent] = []
+        self.rows_t: list[np.ndarray] = []
+        self.rows_theta: list[np.ndarray] = []
+        self.rows_std: list[np.ndarray] = []
+        self.rows_resets: list[np.ndarray] = []
+        self.last_row_block = -1
+        self.carry: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    # -- feeding ------------------------------------------------------------------------------
+    def feed(self, t: np.ndarray, phi: np.ndarray, y: np.ndarray) -> None:
+        if self.carry is not None:
+            ct, cp, cy = self.carry
+            t, phi, y = np.concatenate([ct, t]), np.concatenate([cp, phi]), np.concatenate([cy, y])
+            self.carry = None
+        n = self.block
+        full = (t.size // n) * n
+        if full:
+            self._process(t[:full], phi[:full], y[:full], n)
+        if full < t.size:
+            self.carry = (t[full:], phi[full:], y[full:])
+
+    def finish(self) -> None:
+        if self.carry is not None:
+            ct, cp, cy = self.carry
+            self.carry = None
+            self._process(ct, cp, cy, ct.size)
+        if self.last_row_block != self.n_blocks - 1:
+            self._record(np.array([self.t_prev]), self.theta[None], self.cov[None],
+                         np.array([len(self.resets)]))
+            self.last_row_block = self.n_blocks - 1
+
+    def _record(self, t, theta, cov, resets) -> None:
+        self.rows_t.append(np.asarray(t, dtype=float))
+        self.rows_theta.append(theta)
+        self.rows_std.append(np.sqrt(np.maximum(np.einsum("kii->ki", cov), 0.0)))
+        self.rows_resets.append(np.asarray(resets, dtype=int))
+
+    # -- one run of whole blocks ----------------------------------------------------------------
+    def _process(self, t: np.ndarray, phi: np.ndarray, y: np.ndarray, n: int) -> None:
+        p = self.p
+        nb = t.size // n
+        r = phi.shape[1]
+        if self.tau is None:
+            ell = np.full(t.size, self.log_lambda)
+        else:
+            ell = -np.diff(t, prepend=self.t_prev) / self.tau
+        self.t_prev = float(t[-1])
+        cum = np.cumsum(ell.reshape(nb, n), axis=1)
+        wb = np.exp(cum[:, -1])
+        x = np.concatenate([phi, y[..., None]], axis=2).reshape(nb, n * r, p + 1)
+        if np.all(ell == 0.0):
+            xw = x
+        else:
+            sw = np.exp(0.5 * (cum[:, -1:] - cum))
+            xw = x * np.repeat(sw, r, axis=1)[:, :, None]
+        gram = np.matmul(np.swapaxes(xw, 1, 2), xw)
+        s_blk, b_blk = gram[:, :p, :p], gram[:, :p, p]
+        t_end = t[n - 1 :: n]
+        detect = self.policy.kind == "detect"
+        need_all = self.policy.kind != "none"
+        start = 0
+        while start < nb:
+            a_seq, b_seq = self._recur(wb[start:], s_blk[start:], b_blk[start:])
+            k = a_seq.shape[0]
+            g = self.n_blocks + start + np.arange(k)
+            rows = (g + 1) % self.every == 0
+            if need_all:
+                th, cov = _jacobi_solve(a_seq, b_seq, True)
+            else:
+                idx = np.flatnonzero(rows)
+                if idx.size == 0 or idx[-1] != k - 1:
+                    idx = np.append(idx, k - 1)
+                th_i, cov_i = _jacobi_solve(a_seq[idx], b_seq[idx], True)
+                th = np.full((k, p), np.nan)
+                cov = np.full((k, p, p), np.nan)
+                th[idx], cov[idx] = th_i, cov_i
+            hit, stat = None, float("nan")
+            if self.policy.kind == "trace":
+                crit = np.einsum("kii,i->k", cov, self.inv_s2)
+                below = np.flatnonzero(crit < self.policy.value)
+                hit = int(below[0]) if below.size else None
+                stat = float(crit[hit]) if hit is not None else stat
+            elif self.policy.kind == "eig":
+                scaled = cov * np.sqrt(self.inv_s2)[:, None] * np.sqrt(self.inv_s2)[None, :]
+                crit = np.linalg.eigvalsh(scaled)[:, 0]
+                below = np.flatnonzero(crit < self.policy.value)
+                hit = int(below[0]) if below.size else None
+                stat = float(crit[hit]) if hit is not None else stat
+            elif detect:
+                prev_th = np.vstack([self.theta[None], th[:-1]])
+                prev_cov = np.concatenate([self.cov[None], cov[:-1]])
+                xs = x[start:]
+                e = xs[:, :, p] - np.einsum("bip,bp->bi", xs[:, :, :p], prev_th)
+                q = np.einsum("bi,bi->b", e, e)
+                ps = np.matmul(prev_cov, s_blk[start:])
+                tr1 = np.einsum("bii->b", ps)
+                tr2 = np.einsum("bij,bji->b", ps, ps)
+                dof = np.full(k, float(n * r))
+                hit, stat = self.detector.scan(self.det_state, t_end[start:], q, dof, tr1, tr2)
+            last = k - 1 if hit is None else hit
+            keep = np.flatnonzero(rows[: last + 1])
+            n_res = len(self.resets)
+            if hit is not None:
+                self.resets.append(ResetEvent(float(t_end[start + hit]), self.policy.kind, stat))
+            if keep.size:
+                counts = np.full(keep.size, n_res)
+                if hit is not None and keep[-1] == last:
+                    counts[-1] += 1
+                self._record(t_end[start + keep], th[keep], cov[keep], counts)
+                self.last_row_block = int(g[keep[-1]])
+            self.a, self.b = a_seq[last].copy(), b_seq[last].copy()
+            self.theta, self.cov = th[last].copy(), cov[last].copy()
+            if hit is not None:
+                # covariance resetting: forget the data, keep θ as the new prior
+                self.prior = self.theta.copy()
+                self.b0 = self.a0 @ self.prior
+                self.a, self.b = self.a0.copy(), self.b0.copy()
+                self.cov = np.linalg.inv(self.a0)
+            start += last + 1
+        self.n_blocks += nb
+
+    def _recur(self, wb: np.ndarray, s: np.ndarray, bvec: np.ndarray):
+        """``A_k = W_k A_{k−1} + (1 − W_k) A₀ + S_k`` (and b) from the current state."""
+        a_x = s + (1.0 - wb)[:, None, None] * self.a0
+        b_x = bvec + (1.0 - wb)[:, None] * self.b0
+        if np.all(wb == 1.0):
+            return self.a + np.cumsum(a_x, axis=0), self.b + np.cumsum(b_x, axis=0)
+        if np.all(wb == wb[0]):
+            w = float(wb[0])
+            k = wb.size
+            af = a_x.reshape(k, -1)
+            a_out = lfilter([1.0], [1.0, -w], af, axis=0, zi=w * self.a.reshape(1, -1))[0]
+            b_out = lfilter([1.0], [1.0, -w], b_x, axis=0, zi=w * self.b[None])[0]
+            return a_out.reshape(s.shape), b_out
+        a_out = np.empty_like(a_x)
+        b_out = np.empty_like(b_x)
+        a, b = self.a, self.b
+        for i in range(wb.size):
+            a = wb[i] * a + a_x[i]
+            b = wb[i] * b + b_x[i]
+            a_out[i], b_out[i] = a, b
+        return a_out, b_out
+
+    def trajectory(self, names: tuple[str, ...]) -> Trajectory:
+        p = self.p
+        if not self.rows_t:
+            empty = np.zeros((0, p))
+            return Trajectory(names, np.zeros(0), empty, empty, np.zeros(0, dtype=int))
+        return Trajectory(
+            names=names,
+            t=np.concatenate(self.rows_t),
+            theta=np.vstack(self.rows_theta),
+            std=np.vstack(self.rows_std),
+            resets=np.concatenate(self.rows_resets),
+        )
+
+
+def replay_arrays(
+    chunks,
+    *,
+    n_parameters: int,
+    forgetting: float = 1.0,
+    memory: float | None = None,
+    theta0: np.ndarray | None = None,
+    p0: np.ndarray | float = 1e6,
+    block: int = 10,
+    every_blocks: int = 1,
+    reset: ResetPolicy | None = None,
+    detector: ChiSquareDetector | None = None,
+    scales: np.ndarray | None = None,
+):
+    """Replay ``(t, Φ, y)`` chunks through the block recursion (the kernel of the estimator).
+
+    Parameters
+    ----------
+    chunks : iterable of (t (T,), phi (T, r, p), y (T, r))
+        Consecutive pieces of the log, rows already whitened.
+    n_parameters : int
+    forgetting, memory : float
+        λ per sample, or the time constant τ (s) with ``λ_k = exp(−Δt_k/τ)``.
+    theta0, p0
+        Prior (``p0``: variances in θ's units, a number or ``p`` of them).
+    block : int
+        Samples per block: θ, ``P`` and the reset tests are evaluated at the end of blocks.
+    every_blocks : int
+        A trajectory row every this many blocks (and the last).
+    reset : ResetPolicy
+    detector : ChiSquareDetector
+        Needed for ``reset=detect``.
+    scales : ndarray
+        Physical scales for the ``trace``/``eig`` bounds (default ones).
+
+    Returns
+    -------
+    state : _BlockReplay
+        With ``theta``, ``cov`` (``P``), ``a`` (information), ``resets`` and
+        ``trajectory(names)``.
+    """
+    p = int(n_parameters)
+    theta0 = np.zeros(p) if theta0 is None else np.asarray(theta0, dtype=float)
+    p0 = np.broadcast_to(np.asarray(p0, dtype=float), (p,))
+    a0 = np.diag(1.0 / p0)
+    reset = reset or ResetPolicy()
+    if reset.kind == "detect" and detector is None:
+        detector = ChiSquareDetector()
+    scales = np.ones(p) if scales is None else np.asarray(scales, dtype=float)
+    state = None
+    for t, phi, y in chunks:
+        if state is None:
+            dt0 = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+            state = _BlockReplay(
+                p=p, a0=a0, theta0=theta0,
+                log_lambda=float(np.log(forgetting)), tau=memory, block=int(block),
+                every_blocks=int(every_blocks), policy=reset, detector=detector,
+                scales=scales, t0=float(t[0]), dt0=dt0,
+            )
+        state.feed(np.asarray(t, dtype=float), np.asarray(phi, dtype=float),
+                   np.asarray(y, dtype=float))
+    if state is None:
+        raise ValueError("replay_arrays needs at least one chunk")
+    state.finish()
+    return state
+
+
+# =========================================================================================
+# The estimator on a Problem
+# =========================================================================================
+
+
+@dataclass(frozen=True)
+class Replay:
+    """The outcome of a replay: the final estimate, its trajectory and the resets."""
+
+    estimate: Estimate
+    trajectory: Trajectory
+    resets: tuple[ResetEvent, ...]
+
+
+def _noise_weights(problem: Problem, weighting: str) -> np.ndarray:
+    y = problem.model.measurements(problem.recording, problem.index)
+    if weighting == "none":
+        return np.ones(y.shape[1])
+    sig = channel_noise(y)
+    scale = np.sqrt(np.mean(y**2, axis=0))
+    return np.maximum(sig, 1e-9 * np.maximum(scale, 1.0))
+
+
+def prior_scales(problem: Problem) -> np.ndarray:
+    """Physical parameter scales known before the replay (for ``p0`` and the reset bounds).
+
+    The mass scale is the mean net force over g (at least 0.05 kg); the length scale is the
+    grasp size (at least 0.1 m).
+    """
+    model = problem.model
+    rec = problem.recording
+    force = sum(rec.sensor(n).force[problem.index] for n in model.sensors)
+    g = float(np.linalg.norm(rec.gravity)) or GRAVITY_NORM
+    mass = max(float(np.linalg.norm(np.mean(force, axis=0))) / g, 0.05)
+    length = 0.1
+    if model.kind != "single":
+        length = max(length, float(np.max(np.linalg.norm(model.grasp.positions, axis=1))))
+    return physical_scales(model.parameter_names, mass, length, g)
+
+
+def _theta0_vector(theta0, names: tuple[str, ...]) -> np.ndarray:
+    p = len(names)
+    if theta0 is None:
+        return np.zeros(p)
+    if isinstance(theta0, dict):
+        unknown = sorted(set(theta0) - set(names))
+        if unknown:
+            raise EstimationError(
+                f"initial estimate names unknown parameter(s) {', '.join(unknown)}; "
+                f"expected some of {', '.join(names)}"
+            )
+        return np.array([float(theta0.get(n, 0.0)) for n in names])
+    arr = np.asarray(theta0, dtype=float)
+    if arr.shape != (p,):
+        raise EstimationError(f"initial estimate must have {p} values, not {arr.size}")
+    return arr
+
+
+def _final_estimate(
+    method: str,
+    problem: Problem,
+    theta: np.ndarray,
+    info: np.ndarray,
+    cov: np.ndarray,
+    sigma: np.ndarray,
+    threshold: float,
+    chunk_size: int,
+    details: dict,
+) -> Estimate:
+    """An :class:`Estimate` from the final θ and information of a recursive estimator.
+
+    The residuals of the final θ are computed in a second pass over the chunks; the
+    unobservable directions are judged by :func:`loadid_cli.identifiability.analyze` on the
+    Cholesky factor of the final (whitened) information, against the residual level.
+    """
+    model = problem.model
+    n, p, nout = problem.n_samples, model.n_parameters, model.n_outputs
+    ss = np.zeros(nout)
+    for chunk in problem.chunks(chunk_size):
+        phi, y = model.system(problem.recording, problem.kinematics, chunk)
+        e = y - phi @ theta
+        ss += np.sum(e**2, axis=0)
+    residual_rms = np.sqrt(ss / n)
+    s2 = float(np.sum(ss / sigma**2)) / max(n * nout - p, 1)
+    s_w = float(np.sqrt(s2))
+    d = np.sqrt(np.diag(info))
+    r_factor = np.linalg.cholesky(info / np.outer(d, d)).T * d[None, :]
+    final_scales = prior_scales(problem)
+    if abs(theta[0]) > 1e-3 and np.isfinite(theta[0]):
+        length = max(0.1, min(float(np.linalg.norm(theta[1:4] / theta[0])), 5.0))
+        if model.kind != "single":
+            length = max(length, float(np.max(np.linalg.norm(model.grasp.positions, axis=1))))
+        g = float(np.linalg.norm(problem.recording.gravity)) or GRAVITY_NORM
+        final_scales = physical_scales(model.parameter_names, max(abs(theta[0]),
+                                       final_scales[0]), length, g)
+    ident = analyze(r_factor, final_scales, model.parameter_names, noise=max(s_w, 1e-12),
+                    threshold=threshold)
+    obs = ident.observable
+    covariance = s2 * cov
+    names = list(model.parameter_names)
+    combos = []
+    for c in ident.combinations:
+        w = np.zeros(p)
+        for name, val in c.weights.items():
+            w[names.index(name)] = val
+        combos.append(Combination(weights=c.weights, value=float(w @ theta),
+                                  std=float(np.sqrt(max(w @ covariance @ w, 0.0)))))
+    theta_out = np.where(obs, theta, np.nan)
+    cov_out = covariance.copy()
+    cov_out[~obs, :] = np.nan
+    cov_out[:, ~obs] = np.nan
+    warnings = list(problem.warnings)
+    if problem.kinematics.derived:
+        details["accelerations"] = "derived from the twist (Savitzky-Golay)"
+    details["residual_level"] = s_w
+    details["rank"] = ident.rank
+    t = problem.t
+    return Estimate(
+        method=method,
+        model=model,
+        theta=theta_out,
+        covariance=cov_out,
+        observable=obs,
+        combinations=tuple(combos),
+        n_samples=n,
+        t_span=(float(t[0]), float(t[-1])),
+        residual_rms=residual_rms,
+        noise_std=sigma,
+        singular_values=ident.singular_values,
+        warnings=tuple(warnings),
+        details=details,
+    )
+
+
+def _check_problem(problem: Problem) -> None:
+    n, p, nout = problem.n_samples, problem.model.n_parameters, problem.model.n_outputs
+    if n * nout < p or n < 2:
+        raise EstimationError(
+            f"{problem.recording.source}: {n} sample(s) give {n * nout} equations for "
+            f"{p} parameters; expected at least {int(np.ceil(p / nout))} samples"
+        )
+
+
+def _sample_period(problem: Problem) -> float:
+    t = problem.t
+    return float(np.median(np.diff(t))) if t.size > 1 else 1.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class RecursiveLeastSquares:
+    """Recursive least squares (2.14) replayed over a log, with forgetting and resetting.
+
+    Parameters
+    ----------
+    forgetting : float
+        Forgetting factor per sample, ``0 < λ ≤ 1`` (2.15); 1 keeps every sample.
+    memory : float, optional
+        Forgetting as a time constant τ in seconds instead: ``λ_k = exp(−Δt_k/τ)``. A
+        per-sample λ means a different memory at each rate: at 1 kHz λ = 0.99 remembers
+        only 0.1 s, too short to identify 22 parameters in noise.
+    reset : str or ResetPolicy
+        ``none``, ``trace:V``, ``eig:V`` or ``detect`` (see :class:`ResetPolicy`).
+    p0 : float
+        Initial (and reset) covariance in units of the physical scales squared:
+        ``P₀ = p0 · diag(s²)`` (default 1e6: a diffuse start).
+    theta0 : dict or array, optional
+        Initial estimate (parameter name → value), zeros by default.
+    block : float
+        Seconds per block: θ, P and the reset tests are evaluated at the end of every block
+        (default 0.01 s). The estimate is exact there; it is not evaluated in between.
+    every : float
+        Seconds between trajectory rows (rounded to whole blocks; default 0.01 s).
+    weighting : {'noise', 'none'}
+        ``noise`` whitens every channel by its noise deviation (third differences over the
+        segment, as the batch estimator does), so that ``P`` is the parameter covariance.
+    detector : ChiSquareDetector, optional
+        The change test of ``reset='detect'``.
+    threshold : float
+        Observability threshold of the final estimate (as for the batch estimator).
+    chunk_size : int
+        Samples per chunk of the regressor; memory does not grow with the log.
+
+    Notes
+    -----
+    The recursion is that of :class:`OnlineRLS` (square-root information form per sample,
+    regularised forgetting against wind-up). Over a log, it is evaluated block by block in
+    information form (see :class:`_BlockReplay`): the result at every block end is that of
+    the per-sample recursion to rounding, at the cost of one Gram matrix per block.
+    """
+
+    forgetting: float = 1.0
+    memory: float | None = None
+    reset: str | ResetPolicy | None = None
+    p0: float = 1e6
+    theta0: dict | np.ndarray | None = None
+    block: float = 0.01
+    every: float = 0.01
+    weighting: str = "noise"
+    detector: ChiSquareDetector | None = None
+    threshold: float = 1.0
+    chunk_size: int = 20000
+
+    def __post_init__(self) -> None:
+        if not (0.0 < float(self.forgetting) <= 1.0):
+            raise ValueError(f"forgetting must satisfy 0 < λ ≤ 1, not {self.forgetting!r}")
+        if self.memory is not None:
+            if not (np.isfinite(self.memory) and self.memory > 0):
+                raise ValueError("memory must be a positive number of seconds")
+            if self.forgetting != 1.0:
+                raise ValueError("give either forgetting or memory, not both")
+        policy = self.reset if isinstance(self.reset, ResetPolicy) else ResetPolicy.parse(
+            self.reset)
+        object.__setattr__(self, "reset", policy)
+        if not (np.isfinite(self.p0) and self.p0 > 0):
+            raise ValueError("p0 must be a positive number")
+        for name in ("block", "every"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number of seconds")
+        if self.weighting not in ("noise", "none"):
+            raise ValueError("weighting must be 'noise' or 'none'")
+        if not (np.isfinite(self.threshold) and self.threshold > 0):
+            raise ValueError("threshold must be a positive number")
+        if self.chunk_size < 1:
+            raise ValueError("chunk_size must be at least 1")
+
+    method = "rls"
+
+    def fit(self, problem: Problem) -> Estimate:
+        """The final estimate of :meth:`replay`."""
+        return self.replay(problem).estimate
+
+    def replay(self, problem: Problem) -> Replay:
+        """Replay ``problem`` sample by sample.
+
+        Raises
+        ------
+        EstimationError
+            With fewer measurements than parameters, or a bad initial estimate.
+        """
+        _check_problem(problem)
+        model = problem.model
+        p = model.n_parameters
+        names = model.parameter_names
+        dt = _sample_period(problem)
+        n_block = max(1, int(round(self.block / dt)))
+        every_blocks = max(1, int(round(self.every / (n_block * dt))))
+        sigma = _noise_weights(problem, self.weighting)
+        scales = prior_scales(problem)
+        p0 = self.p0 * scales**2
+        theta0 = _theta0_vector(self.theta0, names)
+        policy = self.reset
+        if policy.kind in ("trace", "eig"):
+            at_reset = self.p0 * (p if policy.kind == "trace" else 1.0)
+            if policy.value >= at_reset:
+                raise EstimationError(
+                    f"reset bound {policy} is not below its value right after a reset "
+                    f"({at_reset:g} for p0={self.p0:g}); it would reset at every block"
+                )
+
+        def chunks():
+            for chunk in problem.chunks(self.chunk_size):
+                phi, y = model.system(problem.recording, problem.kinematics, chunk)
+                yield (problem.recording.t[chunk], phi / sigma[None, :, None],
+                       y / sigma[None, :])
+
+        state = replay_arrays(
+            chunks(), n_parameters=p, forgetting=self.forgetting, memory=self.memory,
+            theta0=theta0, p0=p0, block=n_block, every_blocks=every_blocks, reset=policy,
+            detector=self.detector, scales=scales,
+        )
+        resets = tuple(state.resets)
+        details = {
+            "forgetting": self.forgetting,
+            "memory": self.memory,
+            "effective_memory_s": (self.memory if self.memory is not None else
+                                   (dt / -np.log(self.forgetting) if self.forgetting < 1
+                                    else None)),
+            "p0": self.p0,
+            "reset": str(policy),
+            "resets": [r.to_dict() for r in resets],
+            "n_resets": len(resets),
+            "block_samples": n_block,
+            "weighting": self.weighting,
+            "covariance": "s² · A⁻¹ of the whitened, exponentially weighted rows",
+        }
+        est = _final_estimate("rls", problem, state.theta, state.a, state.cov, sigma,
+                              self.threshold, self.chunk_size, details)
+        return Replay(est, state.trajectory(names), resets)

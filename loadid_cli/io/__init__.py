@@ -1,7 +1,8 @@
 """Readers of robot logs into a :class:`~loadid_cli.types.Recording`.
 
 :func:`load` picks the reader from the file's content: MCAP by its magic bytes, a folder of
-per-topic CSV files, else CSV.
+per-topic CSV files (or a rosbag2 folder), a PlotJuggler CSV by its column names, else the
+canonical CSV.
 """
 
 from __future__ import annotations
@@ -56,4 +57,9 @@ def load(
         from .mcap import read_mcap
 
         return read_mcap(path, mapping, reference=reference, gravity=gravity)
+    from .ros_csv import is_plotjuggler, read_header, read_plotjuggler
+
+    if b"\x00" not in head and is_plotjuggler(read_header(path)):
+        return read_plotjuggler(path, mapping, reference=reference, gravity=gravity,
+                                drop_nan=drop_nan)
     return read_csv(path, mapping, reference=reference, gravity=gravity, drop_nan=drop_nan)

@@ -45,7 +45,9 @@ def check_time(t: np.ndarray, source: str, what: str, row_offset: int = 0) -> No
         raise DataFormatError(f"{source}: {what} has no samples")
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
-        raise DataFormatError(f"{source}: {what} is not finite at {describe_rows(bad + row_offset)}")
+        raise DataFormatError(
+            f"{source}: {what} is not finite at {describe_rows(bad + row_offset)}"
+        )
     d = np.diff(t)
     dup = np.flatnonzero(d == 0)
     if dup.size:

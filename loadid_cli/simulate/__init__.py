@@ -1,1 +1,42 @@
-"""loadid_cli.simulate package."""
+"""Simulator of N arms cooperatively holding one rigid load under adaptive impedance control.
+
+The public names are imported lazily, so that importing one module of this package never
+imports the others (``prescribed.py`` is independent of the closed-loop simulator).
+"""
+
+from __future__ import annotations
+
+from importlib import import_module
+from typing import Any
+
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "PRESETS",
+    "EXCITATIONS",
+    "load_scenario",
+    "SimulationResult",
+    "simulate",
+    "truth",
+]
+
+_WHERE = {
+    "Scenario": "scenario",
+    "ScenarioError": "scenario",
+    "PRESETS": "scenario",
+    "EXCITATIONS": "scenario",
+    "load_scenario": "scenario",
+    "SimulationResult": "engine",
+    "simulate": "engine",
+    "truth": "engine",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

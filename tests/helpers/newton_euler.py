@@ -108,13 +108,14 @@ def make_recording(
     offsets: np.ndarray | None = None,
     noise_std: float = 0.0,
     internal_scale: float = 0.0,
-    gravity: np.ndarray = np.array([0.0, 0.0, -9.81]),
+    gravity: np.ndarray | None = None,
     rng: np.random.Generator | None = None,
     with_acceleration: bool = True,
     names: tuple[str, ...] | None = None,
     distribution: str = "random",
 ) -> Recording:
     rng = rng or np.random.default_rng(0)
+    gravity = np.array([0.0, 0.0, -9.81]) if gravity is None else gravity
     n = load.sensor_positions.shape[0]
     names = names or tuple(f"arm{i + 1}" for i in range(n))
     forces, moments, r_world = _sensor_wrenches(load, rot0, w, dw, acc_c, gravity,

@@ -1,0 +1,149 @@
+"""``loadid observability``: did the motion excite every parameter?"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import click
+
+from ..errors import LoadidError
+from ..estimators.base import make_problem
+from ..frames import DerivativeSettings
+from ..io import load, load_mapping
+from ..observability import SCALINGS, analyze, check_excitation, excitation_series
+from ._common import (
+    dumps,
+    emit,
+    json_option,
+    load_options,
+    model_option,
+    offsets_option,
+    output_option,
+    run_guarded,
+    segment_option,
+    write_text_atomic,
+)
+
+__all__ = ["observability"]
+
+_POSITIVE = click.FloatRange(min=0, min_open=True)
+
+
+def _fmt(x: float) -> str:
+    return "inf" if not math.isfinite(x) else f"{x:.4g}"
+
+
+def format_observability(d: dict[str, Any], source: str, series: dict[str, Any] | None) -> str:
+    """The readable report of ``loadid observability`` from its JSON dictionary."""
+    t0, t1 = d["t_span"]
+    lines = [
+        f"observability of {source}: model {d['model']} "
+        f"({'with' if d['offsets'] else 'without'} offsets), {d['scaling']} scaling",
+        f"  samples M = {d['n_samples']} ({t0:.6g} to {t1:.6g} s), rows {d['n_rows']}, "
+        f"parameters L = {d['n_parameters']}, rank {d['rank']}",
+        f"  sigma_max = {_fmt(d['sigma_max'])}   sigma_min = {_fmt(d['sigma_min'])}   "
+        f"condition number = {_fmt(d['condition_number'])}",
+        f"  observability index O = {_fmt(d['O'])}",
+        "  singular values: " + " ".join(_fmt(s) for s in d["singular_values"]),
+    ]
+    if d["unobservable"]:
+        lines.append("  unobservable: " + ", ".join(d["unobservable"]))
+        for c in d["unobservable_combinations"]:
+            lines.append(f"    cannot be told apart: {c['expression']}")
+        for c in d["identifiable_combinations"]:
+            lines.append(f"    still determined: {c['expression']}")
+    else:
+        lines.append("  unobservable: none")
+    if series is not None:
+        n = len(series["O"])
+        full = sum(1 for r in series["rank"] if r == d["n_parameters"])
+        lines.append(
+            f"  windows of {series['window']:.4g} s every {series['step']:.4g} s: {n}, "
+            f"{full} of full rank")
+        if n:
+            lines.append(
+                f"    lambda_min from {_fmt(min(series['lambda_min']))} to "
+                f"{_fmt(max(series['lambda_min']))}, O from {_fmt(min(series['O']))} to "
+                f"{_fmt(max(series['O']))}")
+    return "\n".join(lines)
+
+
+@click.command("observability")
+@click.argument("log", type=click.Path(exists=True))
+@load_options
+@model_option
+@offsets_option
+@segment_option
+@click.option("--scaling", type=click.Choice(SCALINGS), default="raw", show_default=True,
+              help="raw: SI units, as in the report; normalized: columns equilibrated "
+                   "(unit-independent O and condition number).")
+@click.option("--window", type=_POSITIVE, default=None, metavar="T",
+              help="Also compute the persistent-excitation series over windows of T s.")
+@click.option("--step", type=_POSITIVE, default=None, metavar="S",
+              help="Shift between windows (s) [default: T/2].")
+@click.option("--series", type=click.Path(dir_okay=False), default=None, metavar="FILE.csv",
+              help="Write the window series (t_start, t_end, lambda_min, O, ...) to FILE.csv.")
+@click.option("--require-O", "require_o", type=float, default=None, metavar="X",
+              help="Exit with code 3 when O is below X.")
+@click.option("--require-sigma-min", type=float, default=None, metavar="X",
+              help="Exit with code 3 when the smallest singular value is below X.")
+@click.option("--sg-window", type=_POSITIVE, default=None,
+              help="Savitzky–Golay window (s) for accelerations derived from the twist "
+                   "[default: mapping file, else 0.05].")
+@click.option("--sg-order", type=click.IntRange(1, 6), default=None,
+              help="Savitzky–Golay polynomial order [default: mapping file, else 3].")
+@click.option("--threshold", type=_POSITIVE, default=1.0, show_default=True,
+              help="As for loadid estimate: a direction is unobservable when its standard "
+                   "error exceeds this fraction of the parameter's physical scale.")
+@json_option
+@output_option
+@run_guarded
+def observability(log, mapping, reference, gravity, drop_nan, model, offsets, segment,
+                  scaling, window, step, series, require_o, require_sigma_min, sg_window,
+                  sg_order, threshold, as_json, output):
+    """Singular values, observability index O and unobservable parameters of LOG.
+
+    O = (σ₁⋯σ_L)^(1/L)/√M of the stacked regressor (report, 2.23); it is 0 when some
+    direction is not excited. The unobservable parameters are judged against the noise,
+    as loadid estimate does. With --window, the persistent-excitation condition (2.17) is
+    evaluated over sliding windows.
+
+    \b
+    Examples:
+      loadid observability run.csv
+      loadid observability run.csv --model stacked --scaling normalized --json
+      loadid observability run.csv --window 5 --series pe.csv
+      loadid observability run.csv --require-O 0.5   # exit code 3 if not exciting
+    """
+    if (step is not None or series is not None) and window is None:
+        raise click.UsageError("--step and --series need --window")
+    m = load_mapping(mapping)
+    rec = load(log, m, reference=reference, gravity=gravity, drop_nan=drop_nan)
+    settings = DerivativeSettings(
+        window=sg_window if sg_window is not None else m.derivative.window,
+        order=sg_order if sg_order is not None else m.derivative.order,
+    )
+    problem = make_problem(rec, model=model, offsets=offsets, segment=segment,
+                           derivative=settings)
+    obs = analyze(problem, scaling=scaling, threshold=threshold)
+    result = obs.to_dict()
+    ser = None
+    if window is not None:
+        es = excitation_series(problem, window, step, scaling=scaling,
+                               column_scale_=obs.column_scale)
+        ser = es.to_dict()
+        if series is not None:
+            try:
+                write_text_atomic(series, es.to_csv())
+            except OSError as err:
+                raise LoadidError(f"{series}: cannot write the series: {err}") from err
+        result["excitation_series"] = ser
+    text = dumps(result) if as_json else format_observability(result, str(log), ser)
+    emit(text, output)
+    if not as_json or output:
+        for w in result["warnings"]:
+            click.echo(f"warning: {w}", err=True)
+    check_excitation(obs, require_O=require_o, require_sigma_min=require_sigma_min,
+                     source=str(log))
+

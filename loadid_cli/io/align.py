@@ -1,0 +1,249 @@
+"""Putting streams recorded at different rates onto one time base.
+
+Vectors are interpolated linearly and orientations by spherical linear interpolation (scipy's
+:class:`~scipy.spatial.transform.Slerp`). Nothing is ever extrapolated: a base sample outside
+the time span of any stream is dropped. A *gap* is an interval between two consecutive samples
+of a stream that is longer than ``max_gap`` (default: 5 median sample periods of that stream);
+base samples that fall strictly inside a gap of another stream are dropped too, since
+interpolating across a gap would invent data. Every drop is reported in the warnings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+__all__ = [
+    "DEFAULT_GAP_PERIODS",
+    "Series",
+    "Aligned",
+    "find_gaps",
+    "support_mask",
+    "interpolate",
+    "slerp",
+    "align_series",
+]
+
+#: Without ``max_gap``, an interval longer than this many median periods is a gap.
+DEFAULT_GAP_PERIODS = 5.0
+
+
+@dataclass(frozen=True)
+class Series:
+    """One stream: strictly increasing times and the values sampled at them.
+
+    Attributes
+    ----------
+    name : str
+        For messages (``arm1.pose``).
+    t : ndarray, shape (N,)
+        Seconds, strictly increasing.
+    vectors : dict of str to ndarray
+        Arrays of shape (N,) or (N, k), interpolated linearly.
+    rotations : dict of str to Rotation
+        ``N`` rotations each, interpolated by slerp.
+    """
+
+    name: str
+    t: np.ndarray
+    vectors: dict[str, np.ndarray] = field(default_factory=dict)
+    rotations: dict[str, Rotation] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Aligned:
+    """Streams resampled on a common time base.
+
+    Attributes
+    ----------
+    t : ndarray, shape (T,)
+        The base times that every stream covers.
+    keep : ndarray of bool
+        Which of the given base times were kept.
+    values, rotations : dict
+        ``series name -> field -> array or Rotation`` on ``t``.
+    gaps : tuple of dict
+        ``{"stream", "start", "end"}`` (seconds) for every gap found.
+    warnings : tuple of str
+    """
+
+    t: np.ndarray
+    keep: np.ndarray
+    values: dict[str, dict[str, np.ndarray]]
+    rotations: dict[str, dict[str, Rotation]]
+    gaps: tuple[dict, ...]
+    warnings: tuple[str, ...]
+
+
+def find_gaps(t: np.ndarray, max_gap: float | None = None) -> np.ndarray:
+    """Intervals between consecutive samples longer than ``max_gap``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Increasing times (s).
+    max_gap : float, optional
+        Seconds; default :data:`DEFAULT_GAP_PERIODS` median periods.
+
+    Returns
+    -------
+    ndarray, shape (G, 2)
+        ``[start, end]`` of each gap (the two samples around it).
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        return np.zeros((0, 2))
+    d = np.diff(t)
+    limit = DEFAULT_GAP_PERIODS * float(np.median(d)) if max_gap is None else float(max_gap)
+    i = np.flatnonzero(d > limit)
+    return np.column_stack([t[i], t[i + 1]])
+
+
+def support_mask(t_src: np.ndarray, t_query: np.ndarray, max_gap: float | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Which query times a stream supports: inside its span and not inside one of its gaps.
+
+    Returns
+    -------
+    mask : ndarray of bool, shape (Q,)
+    gaps : ndarray, shape (G, 2)
+        The gaps of ``t_src`` (see :func:`find_gaps`).
+    """
+    t_src = np.asarray(t_src, dtype=float)
+    t_query = np.asarray(t_query, dtype=float)
+    mask = (t_query >= t_src[0]) & (t_query <= t_src[-1])
+    gaps = find_gaps(t_src, max_gap)
+    if gaps.size:
+        # the gap k is (t[i], t[i+1]); a query strictly inside one is unsupported
+        j = np.searchsorted(t_src, t_query, side="right") - 1
+        j = np.clip(j, 0, t_src.size - 2)
+        inside = (t_query > t_src[j]) & (t_query < t_src[j + 1])
+        wide = np.zeros(t_src.size - 1, dtype=bool)
+        starts = np.searchsorted(t_src, gaps[:, 0])
+        wide[starts] = True
+        mask &= ~(inside & wide[j])
+    return mask, gaps
+
+
+def interpolate(t_src: np.ndarray, x: np.ndarray, t_query: np.ndarray) -> np.ndarray:
+    """Linear interpolation of ``x`` (N,) or (N, k) at ``t_query``, which must lie in the span.
+
+    Raises
+    ------
+    ValueError
+        A query time is outside ``[t_src[0], t_src[-1]]`` (no extrapolation).
+    """
+    t_src = np.asarray(t_src, dtype=float)
+    t_query = np.asarray(t_query, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if t_query.size and (t_query[0] < t_src[0] or t_query[-1] > t_src[-1]
+                         or np.any(t_query < t_src[0]) or np.any(t_query > t_src[-1])):
+        raise ValueError("query times outside the stream's span; alignment never extrapolates")
+    if x.ndim == 1:
+        return np.interp(t_query, t_src, x)
+    return np.column_stack([np.interp(t_query, t_src, x[:, j]) for j in range(x.shape[1])])
+
+
+def slerp(t_src: np.ndarray, rotation: Rotation, t_query: np.ndarray) -> Rotation:
+    """Spherical linear interpolation of ``rotation`` at ``t_query`` (inside the span only)."""
+    t_src = np.asarray(t_src, dtype=float)
+    t_query = np.asarray(t_query, dtype=float)
+    if t_query.size and (np.any(t_query < t_src[0]) or np.any(t_query > t_src[-1])):
+        raise ValueError("query times outside the stream's span; alignment never extrapolates")
+    if t_src.size == 1:
+        return Rotation.concatenate([rotation] * int(t_query.size)) if t_query.size else \
+            rotation[:0]
+    return Slerp(t_src, rotation)(t_query)
+
+
+def align_series(
+    t_base: np.ndarray,
+    series: list[Series],
+    max_gap: float | None = None,
+    source: str = "<memory>",
+    drop_outside: bool = True,
+) -> Aligned:
+    """Resample every series on the base times that all of them cover.
+
+    Parameters
+    ----------
+    t_base : ndarray, shape (T,)
+        The time base (for a log: the reference arm's wrench stamps).
+    series : list of Series
+    max_gap : float, optional
+        Longest interval (s) between two samples of a stream that is still interpolated
+        across; default :data:`DEFAULT_GAP_PERIODS` median periods of each stream.
+    source : str
+        For messages.
+    drop_outside : bool
+        If False, base times that a series does not cover are kept and that series is NaN
+        there (used for extras, which must not shorten the recording).
+
+    Returns
+    -------
+    Aligned
+
+    Notes
+    -----
+    A series sampled exactly at the base times is copied, not interpolated, so that a log
+    written at one rate reads back bit for bit.
+    """
+    t_base = np.asarray(t_base, dtype=float)
+    keep = np.ones(t_base.size, dtype=bool)
+    warnings: list[str] = []
+    gaps: list[dict] = []
+    masks = {}
+    for s in series:
+        mask, g = support_mask(s.t, t_base, max_gap)
+        masks[s.name] = mask
+        for a, b in g:
+            gaps.append({"stream": s.name, "start": float(a), "end": float(b)})
+        if g.size:
+            shown = ", ".join(f"{a:.3f}–{b:.3f} s" for a, b in g[:3])
+            more = f" and {len(g) - 3} more" if len(g) > 3 else ""
+            warnings.append(f"{source}: {s.name} has {len(g)} gap(s) longer than "
+                            f"{_limit_text(s.t, max_gap)}: {shown}{more}")
+        if drop_outside:
+            outside = ~((t_base >= s.t[0]) & (t_base <= s.t[-1]))
+            n_out = int(np.count_nonzero(outside & keep))
+            n_gap = int(np.count_nonzero(~mask & ~outside & keep))
+            if n_out:
+                warnings.append(f"{source}: dropped {n_out} base sample(s) outside the time span "
+                                f"of {s.name} ({s.t[0]:.3f}–{s.t[-1]:.3f} s); no extrapolation")
+            if n_gap:
+                warnings.append(f"{source}: dropped {n_gap} base sample(s) inside gaps of "
+                                f"{s.name}")
+            keep &= mask
+    t = t_base[keep]
+    values: dict[str, dict[str, np.ndarray]] = {}
+    rotations: dict[str, dict[str, Rotation]] = {}
+    for s in series:
+        exact = s.t.shape == t.shape and np.array_equal(s.t, t)
+        if exact:
+            values[s.name] = {k: np.asarray(v, dtype=float) for k, v in s.vectors.items()}
+            rotations[s.name] = dict(s.rotations)
+            continue
+        if drop_outside:
+            values[s.name] = {k: interpolate(s.t, v, t) for k, v in s.vectors.items()}
+            rotations[s.name] = {k: slerp(s.t, r, t) for k, r in s.rotations.items()}
+        else:
+            m = masks[s.name][keep]
+            vals = {}
+            for k, v in s.vectors.items():
+                v = np.asarray(v, dtype=float)
+                out = np.full((t.size,) + v.shape[1:], np.nan)
+                out[m] = interpolate(s.t, v, t[m])
+                vals[k] = out
+            values[s.name] = vals
+            rotations[s.name] = {}
+    return Aligned(t=t, keep=keep, values=values, rotations=rotations, gaps=tuple(gaps),
+                   warnings=tuple(warnings))
+
+
+def _limit_text(t: np.ndarray, max_gap: float | None) -> str:
+    if max_gap is not None:
+        return f"{max_gap:g} s"
+    med = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    return f"{DEFAULT_GAP_PERIODS:g} periods ({DEFAULT_GAP_PERIODS * med:.3g} s)"

@@ -1,0 +1,287 @@
+"""The figures of a report, as in chapter 2.3 of the report (figures 2.4–2.6, 2.8–2.12).
+
+Every function takes plain arrays and returns a :class:`matplotlib.figure.Figure` drawn in the
+style of :mod:`loadid_cli.report._style`: axis labels with units, a legend, true values dashed,
+the ±2σ band shaded, and the boundaries of the sequences marked.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ._style import AXIS_COLORS, BAND_ALPHA, SECOND_COLORS, TRUE_STYLE, new_figure, style
+
+__all__ = [
+    "Line",
+    "Panel",
+    "Boundary",
+    "time_series_figure",
+    "excitation_figure",
+    "pe_figure",
+    "tracking_figure",
+    "singular_values_figure",
+]
+
+
+@dataclass(frozen=True)
+class Line:
+    """One estimated quantity over time.
+
+    Attributes
+    ----------
+    label : str
+        Legend label (mathtext allowed).
+    t, value : ndarray, shape (T,)
+    std : ndarray, shape (T,), optional
+        Standard deviation; the band ``value ± 2 std`` is shaded.
+    truth : float, optional
+        The true value, drawn dashed in the same colour.
+    color : str
+    """
+
+    label: str
+    t: np.ndarray
+    value: np.ndarray
+    std: np.ndarray | None = None
+    truth: float | None = None
+    color: str = AXIS_COLORS[0]
+    linestyle: str = "-"
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One axes: its y label (with units) and its lines."""
+
+    ylabel: str
+    lines: tuple[Line, ...]
+    title: str | None = None
+    log: bool = False
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """A sequence: its name and its span (s)."""
+
+    name: str
+    start: float
+    end: float
+    extra: dict = field(default_factory=dict)
+
+
+def _robust_limits(panel: Panel, boundaries: Sequence[Boundary]) -> tuple[float, float] | None:
+    """y limits that show the converged estimates, not the first samples' transient.
+
+    The first 10 % of each sequence (and of the whole series without sequences) is left out
+    of the range, as are the ±2σ bands; the true values are always inside.
+    """
+    vals: list[np.ndarray] = []
+    for ln in panel.lines:
+        t, v = np.asarray(ln.t, float), np.asarray(ln.value, float)
+        keep = np.zeros(t.shape, bool)
+        spans = [(b.start, b.end) for b in boundaries] or [(t[0], t[-1])] if t.size else []
+        for a, b in spans:
+            a = max(a, t[0]) if t.size else a
+            b = min(b, t[-1]) if t.size else b
+            if b > a:
+                keep |= (t >= a + 0.1 * (b - a)) & (t <= b)
+        sel = v[keep & np.isfinite(v)]
+        if sel.size:
+            vals.append(np.percentile(sel, [0.5, 99.5]))
+        if ln.truth is not None and np.isfinite(ln.truth):
+            vals.append(np.array([ln.truth, ln.truth]))
+    if not vals:
+        return None
+    lo = min(float(v[0]) for v in vals)
+    hi = max(float(v[1]) for v in vals)
+    span = hi - lo
+    pad = 0.12 * span if span > 0 else max(0.05 * abs(hi), 1e-3)
+    return lo - pad, hi + pad
+
+
+def _mark_boundaries(axes, boundaries: Sequence[Boundary], resets: Sequence[float]) -> None:
+    for k, b in enumerate(boundaries):
+        for ax in axes:
+            if k > 0 or len(boundaries) > 1:
+                ax.axvline(b.start, color="0.35", linestyle=":", linewidth=1.0, zorder=1)
+        top = axes[0]
+        top.annotate(b.name, xy=(b.start, 1.0), xycoords=("data", "axes fraction"),
+                     xytext=(3, -2), textcoords="offset points", va="top", ha="left",
+                     fontsize=7.5, color="0.25", style="italic")
+    for r in resets:
+        for ax in axes:
+            ax.axvline(r, color="#ff7f0e", linestyle="-.", linewidth=0.9, zorder=1)
+
+
+def time_series_figure(
+    panels: Sequence[Panel],
+    *,
+    boundaries: Sequence[Boundary] = (),
+    resets: Sequence[float] = (),
+    xlabel: str = "time $t$ (s)",
+    height_per_panel: float = 2.1,
+) -> Figure:
+    """Estimates against time, one panel per group of quantities (figures 2.4, 2.5, 2.8–2.12).
+
+    Parameters
+    ----------
+    panels : sequence of Panel
+    boundaries : sequence of Boundary
+        Sequences identified separately; each start is marked by a dotted line and its name.
+    resets : sequence of float
+        Times of covariance resets (dash-dotted orange lines).
+    """
+    with style():
+        fig, axes = new_figure(len(panels), 1, height=0.4 + height_per_panel * len(panels))
+        axes = axes[:, 0]
+        has_truth = has_band = False
+        for ax, panel in zip(axes, panels, strict=True):
+            for ln in panel.lines:
+                t = np.asarray(ln.t, float)
+                v = np.asarray(ln.value, float)
+                ax.plot(t, v, color=ln.color, linestyle=ln.linestyle, label=ln.label,
+                        zorder=3)
+                if ln.std is not None:
+                    s = np.asarray(ln.std, float)
+                    ok = np.isfinite(s) & np.isfinite(v)
+                    if np.any(ok):
+                        ax.fill_between(t, v - 2 * s, v + 2 * s, where=ok, color=ln.color,
+                                        alpha=BAND_ALPHA, linewidth=0, zorder=2)
+                        has_band = True
+                if ln.truth is not None and np.isfinite(ln.truth):
+                    ax.axhline(ln.truth, color=ln.color, zorder=2.5, **TRUE_STYLE)
+                    has_truth = True
+            if panel.log:
+                ax.set_yscale("log")
+            else:
+                lim = _robust_limits(panel, boundaries)
+                if lim is not None:
+                    ax.set_ylim(*lim)
+            ax.set_ylabel(panel.ylabel)
+            if panel.title:
+                ax.set_title(panel.title, loc="left")
+            handles, labels = ax.get_legend_handles_labels()
+            if handles:
+                ax.legend(handles, labels, loc="upper right", ncol=min(len(handles), 3))
+        _mark_boundaries(axes, boundaries, resets)
+        axes[-1].set_xlabel(xlabel)
+        notes = []
+        if has_truth:
+            notes.append("dashed: true value")
+        if has_band:
+            notes.append("shaded: ±2σ")
+        if boundaries and len(boundaries) > 1:
+            notes.append("dotted: start of a sequence")
+        if resets:
+            notes.append("dash-dot: covariance reset")
+        if notes:
+            fig.supxlabel(" · ".join(notes), fontsize=7.5, color="0.3")
+    return fig
+
+
+def excitation_figure(t: np.ndarray, angular_velocity: np.ndarray, force: np.ndarray,
+                      reference: str, boundaries: Sequence[Boundary] = ()) -> Figure:
+    """The reference sensor's angular velocity (world axes) and force (its axes) over time."""
+    with style():
+        fig, axes = new_figure(2, 1, height=3.6)
+        ax0, ax1 = axes[:, 0]
+        for k, axis in enumerate("xyz"):
+            ax0.plot(t, angular_velocity[:, k], color=AXIS_COLORS[k], label=rf"$\omega_{axis}$")
+            ax1.plot(t, force[:, k], color=AXIS_COLORS[k], label=rf"$f_{axis}$")
+        ax0.set_ylabel(r"$\omega$ (rad/s)")
+        ax0.set_title(f"angular velocity of {reference} (world axes)", loc="left")
+        ax1.set_ylabel("force (N)")
+        ax1.set_title(f"force of {reference} on the load ({reference} axes)", loc="left")
+        ax1.set_xlabel("time $t$ (s)")
+        for ax in (ax0, ax1):
+            ax.legend(loc="upper right", ncol=3)
+        _mark_boundaries([ax0, ax1], boundaries, ())
+    return fig
+
+
+def pe_figure(t: np.ndarray, min_eig: np.ndarray, index_o: np.ndarray | None,
+              unexciting: Sequence[tuple[float, float]], *, threshold: float | None = None,
+              window: float | None = None, boundaries: Sequence[Boundary] = ()) -> Figure:
+    """Persistent excitation over time (2.17): λ_min of the windowed information, and O.
+
+    Parameters
+    ----------
+    t : ndarray
+        Start (or centre) time of every window.
+    min_eig : ndarray
+        Smallest eigenvalue of ``Σ φᵀφ`` over the window.
+    index_o : ndarray, optional
+        The observability index O of every window (2.23).
+    unexciting : sequence of (start, end)
+        Stretches judged not exciting, shaded.
+    """
+    n = 2 if index_o is not None else 1
+    with style():
+        fig, axes = new_figure(n, 1, height=0.5 + 1.9 * n)
+        axes = axes[:, 0]
+        wtxt = f" ({window:g} s windows)" if window else ""
+        series = [(min_eig, r"$\lambda_{\min}(\sum \phi^T\phi)$", "C0")]
+        if index_o is not None:
+            series.append((index_o, "$O$", "C4"))
+        for ax, (y, lab, col) in zip(axes, series, strict=True):
+            y = np.asarray(y, float)
+            pos = np.where(y > 0, y, np.nan)
+            ax.plot(t, pos, color=col, label=lab + wtxt, marker=".", markersize=2.5)
+            ax.set_yscale("log")
+            ax.set_ylabel(lab + " (raw units)")
+            for a, b in unexciting:
+                ax.axvspan(a, b, color="0.5", alpha=0.22, linewidth=0)
+            ax.legend(loc="lower right")
+        if threshold is not None and threshold > 0:
+            axes[0].axhline(threshold, color="0.2", linestyle="--", linewidth=1.0,
+                            label="excitation threshold")
+            axes[0].legend(loc="lower right")
+        if unexciting:
+            fig.supxlabel("grey: not persistently exciting", fontsize=7.5, color="0.3")
+        axes[-1].set_xlabel("time $t$ (s)")
+        _mark_boundaries(list(axes), boundaries, ())
+    return fig
+
+
+def tracking_figure(runs: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray]]) -> Figure:
+    """Desired against actual angular velocity of the object (figure 2.6).
+
+    Parameters
+    ----------
+    runs : sequence of (title, t, omega_desired (T, 3), omega (T, 3))
+        One column per run (with the estimator, with the nominal parameters, …).
+    """
+    with style():
+        fig, axes = new_figure(3, len(runs), height=5.0, sharex="col", sharey="row")
+        for col, (title, t, wd, w) in enumerate(runs):
+            for k, axis in enumerate("xyz"):
+                ax = axes[k, col]
+                ax.plot(t, wd[:, k], color="0.15", label="desired", **TRUE_STYLE)
+                ax.plot(t, w[:, k], color=AXIS_COLORS[k], label="actual")
+                if col == 0:
+                    ax.set_ylabel(rf"$\omega_{axis}$ (rad/s)")
+                ax.legend(loc="upper right", ncol=2)
+            axes[0, col].set_title(title, loc="left")
+            axes[-1, col].set_xlabel("time $t$ (s)")
+    return fig
+
+
+def singular_values_figure(sv: np.ndarray, names: Sequence[str] | None = None,
+                           label: str = "raw units") -> Figure:
+    """The singular values of the stacked regressor, largest first, on a log scale."""
+    sv = np.asarray(sv, float)
+    with style():
+        fig, axes = new_figure(1, 1, height=2.4)
+        ax = axes[0, 0]
+        k = np.arange(1, sv.size + 1)
+        pos = np.where(sv > 0, sv, np.nan)
+        ax.semilogy(k, pos, marker="o", color=SECOND_COLORS[1], label=f"$\\sigma_k$ ({label})")
+        ax.set_xlabel("index $k$ (largest first)")
+        ax.set_ylabel(r"singular value $\sigma_k$")
+        ax.set_xticks(k)
+        ax.legend(loc="upper right")
+        del names
+    return fig

@@ -1,0 +1,399 @@
+"""The report as one self-contained HTML page (figures embedded), readable offline and printable.
+
+Every number on the page is read from the results dictionary that is also written as
+``results.json``; nothing is computed here but the formatting.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from collections.abc import Sequence
+from typing import Any
+
+__all__ = ["render_html", "format_value"]
+
+_CSS = """
+:root { --fg: #1b1b1b; --mute: #5a5a5a; --line: #d0d0d0; --bg-alt: #f5f6f8; }
+body { font: 15px/1.45 -apple-system, "Segoe UI", Roboto, "Helvetica Neue", Arial, sans-serif;
+       color: var(--fg); max-width: 60rem; margin: 2rem auto; padding: 0 1.2rem; }
+h1 { font-size: 1.6rem; margin-bottom: .2rem; }
+h2 { font-size: 1.25rem; border-bottom: 1px solid var(--line); padding-bottom: .2rem;
+     margin-top: 2.2rem; }
+h3 { font-size: 1.05rem; margin-top: 1.4rem; }
+p.meta, .mute { color: var(--mute); }
+table { border-collapse: collapse; margin: .6rem 0 1rem; font-size: .88rem; }
+th, td { border-bottom: 1px solid var(--line); padding: .22rem .6rem; text-align: left;
+         vertical-align: top; }
+th { background: var(--bg-alt); font-weight: 600; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
+tr.bad td { color: #a40000; }
+figure { margin: 1.2rem 0; break-inside: avoid; page-break-inside: avoid; }
+figure img { width: 100%; max-width: 780px; height: auto; display: block; }
+figcaption { font-size: .85rem; color: var(--mute); margin-top: .3rem; max-width: 780px; }
+pre { background: var(--bg-alt); padding: .6rem .8rem; overflow-x: auto; font-size: .8rem; }
+code { font-size: .9em; }
+ul.warn li { color: #8a4b00; }
+nav ol { columns: 2; font-size: .9rem; }
+@media print {
+  body { max-width: none; margin: 0; font-size: 10.5pt; }
+  nav { display: none; }
+  h2 { break-after: avoid; page-break-after: avoid; }
+  table, pre { break-inside: avoid; page-break-inside: avoid; }
+  a { color: inherit; text-decoration: none; }
+}
+"""
+
+
+def _e(x: Any) -> str:
+    return html.escape(str(x), quote=True)
+
+
+def format_value(value: float | None, std: float | None = None) -> str:
+    """``1.2345 ± 0.0012`` with the digits that the standard error supports."""
+    if value is None or not math.isfinite(value):
+        return "unobservable"
+    if std is None or not math.isfinite(std) or std <= 0:
+        return f"{value:.6g}"
+    digits = max(0, min(10, 1 - int(math.floor(math.log10(std)))))
+    return f"{value:.{digits}f} ± {std:.2g}"
+
+
+def _g(x: Any, fmt: str = ".4g") -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "∞" if x > 0 else "—"
+    if isinstance(x, int | float):
+        return format(x, fmt)
+    return _e(x)
+
+
+def _table(head: Sequence[str], rows: Sequence[Sequence[Any]], num_from: int = 1,
+           classes: Sequence[str] | None = None) -> str:
+    out = ["<table><thead><tr>" + "".join(f"<th>{_e(h)}</th>" for h in head)
+           + "</tr></thead><tbody>"]
+    for k, row in enumerate(rows):
+        cls = f' class="{classes[k]}"' if classes and classes[k] else ""
+        cells = "".join(
+            f'<td class="num">{c}</td>' if j >= num_from else f"<td>{c}</td>"
+            for j, c in enumerate(row))
+        out.append(f"<tr{cls}>{cells}</tr>")
+    out.append("</tbody></table>")
+    return "".join(out)
+
+
+def _vec(v: Any, fmt: str = ".4g") -> str:
+    if v is None:
+        return "—"
+    return "(" + ", ".join(_g(x, fmt) for x in v) + ")"
+
+
+class _Figures:
+    """Numbers the figures in order and renders them with their PNG embedded."""
+
+    def __init__(self, figures) -> None:
+        self.by_section: dict[str, list] = {}
+        for f in figures:
+            self.by_section.setdefault(f.section, []).append(f)
+        self.n = 0
+
+    def render(self, section: str) -> str:
+        out = []
+        for f in self.by_section.get(section, []):
+            self.n += 1
+            png = f.files[f"{f.stem}.png"]
+            data = base64.b64encode(png).decode("ascii")
+            links = " · ".join(f'<a href="figures/{_e(name)}">{_e(name.rsplit(".", 1)[1].upper())}'
+                               "</a>" for name in f.files)
+            out.append(
+                f'<figure id="fig-{_e(f.stem)}" data-file="figures/{_e(f.stem)}.png">'
+                f'<img src="data:image/png;base64,{data}" alt="{_e(f.title)}">'
+                f"<figcaption><b>Figure {self.n}: {_e(f.title)}.</b> {_e(f.caption)} "
+                f'<span class="mute">({links})</span></figcaption></figure>')
+        return "".join(out)
+
+
+def _data(rep: dict, figs: _Figures) -> str:
+    d = rep["data"]
+    rows = [
+        ("file", _e(d["file"])),
+        ("size", f"{d['file_bytes'] / 1e6:.2f} MB" if d.get("file_bytes") else "—"),
+        ("samples", f"{d['n_samples']} ({d['used_samples']} used, "
+                    f"{_g(d['used_span'][0])} to {_g(d['used_span'][1])} s)"),
+        ("time span", f"{_g(d['t_start'])} to {_g(d['t_end'])} s "
+                      f"({_g(d['duration'])} s)"),
+        ("sample rate", f"{_g(d['rate_hz'])} Hz (median), largest gap {_g(d['max_gap_s'])} s"),
+        ("sensors (arms)", ", ".join(_e(s) for s in d["sensors"])
+         + f"; reference {{1}} = {_e(d['reference'])}"),
+        ("accelerations", _e(d["accelerations"])),
+        ("gravity (world)", _vec(d["gravity"]) + " m/s²"),
+    ]
+    if d.get("extras"):
+        ex = d["extras"]
+        shown = ", ".join(_e(x) for x in ex[:12]) + (" …" if len(ex) > 12 else "")
+        rows.append(("other columns", f"{len(ex)}: {shown}"))
+    out = ["<h2 id=\"data\">1. Data</h2>", _table(["", ""], rows, num_from=99)]
+    if d.get("streams"):
+        keys = []
+        for s in d["streams"]:
+            keys += [k for k in s if k not in keys]
+        out.append("<h3>Streams</h3>")
+        out.append(_table(keys, [[_g(s.get(k)) if not isinstance(s.get(k), list | dict)
+                                  else _e(s.get(k)) for k in keys] for s in d["streams"]],
+                          num_from=99))
+    if d.get("grasp"):
+        out.append("<h3>Grasp geometry</h3><p>Relative poses of the sensors in the reference "
+                   "frame {1}, the mean over the log, and how far they moved (a rigid grasp "
+                   "does not move).</p>")
+        out.append(_table(
+            ["sensor", "position r₁ᵢ (m)", "rotation R₁ᵢ, rotation vector (deg)",
+             "largest move (mm)", "largest turn (deg)"],
+            [[_e(g["sensor"]), _vec(g["position"]), _vec(g["rotation_rotvec_deg"], ".3f"),
+              _g(g["max_position_deviation"] * 1e3, ".3g"),
+              _g(g["max_angle_deviation_deg"], ".3g")] for g in d["grasp"]]))
+    if d.get("warnings"):
+        out.append("<h3>Warnings</h3><ul class=\"warn\">"
+                   + "".join(f"<li>{_e(w)}</li>" for w in d["warnings"]) + "</ul>")
+    out.append(figs.render("data"))
+    return "".join(out)
+
+
+def _observability(rep: dict, figs: _Figures) -> str:
+    o = rep["observability"]
+    out = ["<h2 id=\"observability\">2. Observability</h2>",
+           "<p>Singular values of the stacked regressor over the samples used (2.20–2.22) and "
+           "the observability index O = (σ₁⋯σ_L)^(1/L)/√M (2.23). <i>Raw</i>: SI units, as "
+           "the report computes them; <i>normalized</i>: columns equilibrated, unit-free. "
+           "O is 0 when the rank is deficient.</p>"]
+    rows = [[_e("samples used"), _g(o["sigma_min"]), _g(o["sigma_max"]),
+             _g(o["condition_number"]), _g(o["O"]), f"{o['rank']}/{o['n_parameters']}",
+             _g(o["normalized"]["condition_number"]), _g(o["normalized"]["O"])]]
+    for name, so in (o.get("sequences") or {}).items():
+        rows.append([_e(name), _g(so["sigma_min"]), _g(so["sigma_max"]),
+                     _g(so["condition_number"]), _g(so["O"]),
+                     f"{so['rank']}/{so['n_parameters']}", "", ""])
+    out.append(_table(["", "σ_min", "σ_max", "condition number", "O", "rank",
+                       "condition (normalized)", "O (normalized)"], rows))
+    unobs = [("samples used", o)] + list((o.get("sequences") or {}).items())
+    items = []
+    for name, so in unobs:
+        if so["unobservable"]:
+            combos = "; ".join(c["expression"] for c in so.get("unobservable_combinations", []))
+            items.append(f"<li><b>{_e(name)}</b>: " + ", ".join(
+                f"<code>{_e(u)}</code>" for u in so["unobservable"])
+                + (f" (unobservable directions: {_e(combos)})" if combos else "") + "</li>")
+    if items:
+        out.append("<p>Unobservable parameters, judged against the measured noise (a "
+                   "direction whose standard error exceeds the parameter's physical scale):"
+                   "</p><ul>" + "".join(items) + "</ul>")
+    else:
+        out.append("<p>Every parameter is observable on every run.</p>")
+    s = o.get("series")
+    if s:
+        un = s["unexciting"]
+        txt = ", ".join(f"{a:.4g}–{b:.4g} s" for a, b in un) if un else "none"
+        out.append(f"<p>Persistent excitation (2.17) over {s['window']:g} s windows, every "
+                   f"{s['step']:g} s: stretches not exciting ({_e(s['criterion'])}): {txt}.</p>")
+    out.append(figs.render("observability"))
+    return "".join(out)
+
+
+def _estimates(results: dict, rep: dict) -> str:
+    est = rep["estimates"]
+    seqs = est["sequences"]
+    truth = (rep.get("truth") or {}).get("values")
+    head = ["quantity", "unit", "batch, samples used"] + [f"batch, {n}" for n in seqs]
+    if truth:
+        head += ["true", "error (samples used)"]
+    rows = []
+    seq_rows = {n: {r["key"]: r for r in rr} for n, rr in seqs.items()}
+    for r in est["rows"]:
+        row = [_e(r["label"]), _e(r["unit"]), format_value(r["value"], r["std"])]
+        for n in seqs:
+            sr = seq_rows[n].get(r["key"])
+            row.append(format_value(sr["value"], sr["std"]) if sr else "—")
+        if truth:
+            tv = truth.get(r["key"])
+            row.append(_g(tv, ".6g"))
+            row.append(_g(r["value"] - tv, ".3g") if tv is not None and r["value"] is not None
+                       and math.isfinite(r["value"]) else "—")
+        rows.append(row)
+    out = ["<h2 id=\"estimates\">3. Estimates</h2>",
+           f"<p>Batch weighted least squares, model <code>{_e(results['model'])}</code>, "
+           f"reference <code>{_e(results['reference'])}</code>, {results['n_samples']} "
+           "samples: the numbers of <code>loadid estimate --json</code> on the same input. "
+           "Value ± standard error; the centre of mass is in the reference frame, the inertia "
+           "about the centre of mass in the reference axes.</p>",
+           _table(head, rows, num_from=2)]
+    errs = rep.get("errors")
+    if errs:
+        erow = []
+        for name, e in errs.items():
+            label = "samples used" if name == "estimate" else name
+            erow.append([
+                _e(label),
+                _g(100 * e["mass_relative"], ".3g") + " %" if "mass_relative" in e else "—",
+                _g(1e3 * e["com_norm"], ".3g") + " mm" if e.get("com_norm") is not None
+                else "—",
+                _g(100 * e["inertia_com_relative_to_largest_moment"], ".3g") + " %"
+                if e.get("inertia_com_relative_to_largest_moment") is not None else "—",
+            ])
+        out.append("<h3>Errors against the truth</h3>")
+        out.append(_table(["run", "mass (relative)", "centre of mass (distance)",
+                           "inertia about c (largest element / largest true moment)"], erow))
+    cons = results["physical_consistency"]
+    state = {True: "yes", False: "<b>no</b>", None: "unknown (unobservable parameters)"}
+    checks = ", ".join(f"{_e(k.replace('_', ' '))}: {state[v]}"
+                       for k, v in cons["checks"].items())
+    out.append(f"<h3>Physical consistency</h3><p>Physically consistent: {state[cons['ok']]} "
+               f"({checks}).")
+    if results.get("principal_moments") is not None:
+        out.append(" Principal moments about the centre of mass: "
+                   + _vec(results["principal_moments"]) + " kg·m².")
+    out.append("</p>")
+    for n, d in results.get("sequences", {}).items():
+        c = d["physical_consistency"]
+        out.append(f"<p class=\"mute\">Sequence {_e(n)}: physically consistent: "
+                   f"{state[c['ok']]}.</p>")
+    if results["unobservable_combinations"]:
+        out.append("<p>Determinable combinations of the unobservable parameters:</p><ul>"
+                   + "".join(f"<li><code>{_e(c['expression'])}</code> = "
+                             f"{format_value(c['value'], c['std'])}</li>"
+                             for c in results["unobservable_combinations"]) + "</ul>")
+    rms = results["residual_rms"]
+    out.append("<p>Residual RMS per measured channel: "
+               + ", ".join(f"{_e(k)} {_g(v, '.3g')}" for k, v in rms.items())
+               + " (N, N·m).</p>")
+    if results["warnings"]:
+        out.append("<ul class=\"warn\">" + "".join(f"<li>{_e(w)}</li>"
+                                                  for w in results["warnings"]) + "</ul>")
+    return "".join(out)
+
+
+def _rls(rep: dict) -> str:
+    r = rep["rls"]
+    out = ["<h3>Batch against recursive least squares</h3>",
+           f"<p>{_e(r['description'])}</p>"]
+    for name, run in r["runs"].items():
+        rows = []
+        for row in run["rows"]:
+            rows.append([_e(row["label"]), _e(row["unit"]),
+                         format_value(row["batch"], row["batch_std"]),
+                         format_value(row["rls"], row["rls_std"]),
+                         _g(row.get("convergence_time"), ".3g")])
+        out.append(f"<p><b>{_e(name)}</b> ({_g(run['t_span'][0])} to "
+                   f"{_g(run['t_span'][1])} s)" + (
+                       f", covariance resets at {', '.join(_g(x) for x in run['resets'])} s"
+                       if run.get("resets") else "") + "</p>")
+        out.append(_table(["quantity", "unit", "batch", "RLS (end)", "convergence time (s)"],
+                          rows, num_from=2))
+    return "".join(out)
+
+
+def _tracking(rep: dict, figs: _Figures) -> str:
+    tr = rep["tracking"]
+    rows = [[_e(n), _e(r["source"])] + [_g(r["rms_error"][a], ".3g") for a in "xyz"]
+            + [_g(r["rms_error_norm"], ".3g")] for n, r in tr["runs"].items()]
+    return ("<h2 id=\"tracking\">5. Tracking</h2><p>Desired against actual angular velocity of "
+            "the object, and the RMS of their difference over the samples used (rad/s).</p>"
+            + _table(["run", "log", "ω_x", "ω_y", "ω_z", "norm"], rows, num_from=2)
+            + figs.render("tracking"))
+
+
+def _study(rep: dict) -> str:
+    st = rep["study"]
+    cells = st["cells"]
+    cases = []
+    for c in cells:
+        if c["case"] not in [x[0] for x in cases]:
+            cases.append((c["case"], c["excited"]))
+    groups = []
+    for c in cells:
+        key = (c["axes"], c["scaling"], c["motion"])
+        if key not in groups:
+            groups.append(key)
+    out = ["<h2 id=\"study\">6. Excitation study</h2>",
+           f"<p>{_e(st['description'])}. O of the model with and without offsets for "
+           "the four excitation cases of the report's table (§2.3.1), from "
+           "<code>loadid study excitation</code>.</p>"]
+    for axes, scaling, motion in groups:
+        head = ["direction"] + [c for c, _ in cases]
+        rows = [[f"ω_{a}"] + ["sinus" if exc[k] else "null" for _, exc in cases]
+                for k, a in enumerate("xyz")]
+        for off, label in ((True, "O, model with offsets"), (False, "O, model without offsets")):
+            vals = []
+            for case, _ in cases:
+                c = next(x for x in cells if (x["axes"], x["scaling"], x["motion"], x["case"],
+                                              x["offsets"]) == (axes, scaling, motion, case, off))
+                flag = "" if c["rank"] == c["n_parameters"] else \
+                    f" (rank {c['rank']}/{c['n_parameters']})"
+                vals.append(_g(c["O"]) + flag)
+            rows.append([label] + vals)
+            if scaling == "raw" and motion == "angular":
+                key = "with_offsets" if off else "without_offsets"
+                rows.append([label.replace("O,", "report:")]
+                            + [_g(v) for v in st["report"][key]])
+        out.append(f"<h3>ω prescribed in {_e(axes)} axes, {_e(scaling)} scaling</h3>")
+        out.append(_table(head, rows, num_from=99))
+    return "".join(out)
+
+
+def render_html(results: dict[str, Any], figures) -> str:
+    """The report page.
+
+    Parameters
+    ----------
+    results : dict
+        The JSON-ready results of :func:`loadid_cli.report.build.build_report`.
+    figures : sequence of FigureRecord
+        Embedded as PNG; each links to its PNG and SVG files in ``figures/``.
+    """
+    rep = results["report"]
+    figs = _Figures(figures)
+    parts = [f"<h1>{_e(rep['title'])}</h1>",
+             f"<p class=\"meta\">Made by loadid {_e(rep['loadid_version'])} from "
+             f"<code>{_e(rep['data']['file'])}</code>. Figures as PNG and SVG in "
+             "<code>figures/</code>, every number in <code>results.json</code>, the payload "
+             "in <code>payload.urdf.xml</code>.</p>"]
+    toc = [("data", "Data")]
+    body = [_data(rep, figs)]
+    if "observability" in rep:
+        toc.append(("observability", "Observability"))
+        body.append(_observability(rep, figs))
+    toc.append(("estimates", "Estimates"))
+    est = _estimates(results, rep)
+    if "rls" in rep:
+        est += _rls(rep)
+    body.append(est)
+    urdf = rep.get("urdf") or {}
+    if urdf.get("file"):
+        body.append(f"<p>The payload as a URDF <code>&lt;inertial&gt;</code> element (origin at "
+                    f"the centre of mass, inertia about it, axes of "
+                    f"<code>{_e(urdf['frame'])}</code>): "
+                    '<a href="payload.urdf.xml">payload.urdf.xml</a>.</p>')
+    else:
+        body.append(f"<p>No URDF: {_e(urdf.get('reason', ''))}</p>")
+    if figs.by_section.get("convergence"):
+        toc.append(("convergence", "Convergence"))
+        body.append("<h2 id=\"convergence\">4. Convergence</h2><p>The RLS estimates as the "
+                    "log is replayed sample by sample, as they would evolve online inside the "
+                    "controller (cf. figures 2.4–2.5 and 2.8–2.12 of the report).</p>"
+                    + figs.render("convergence"))
+    if "tracking" in rep:
+        toc.append(("tracking", "Tracking"))
+        body.append(_tracking(rep, figs))
+    if "study" in rep:
+        toc.append(("study", "Excitation study"))
+        body.append(_study(rep))
+    if rep.get("omitted"):
+        toc.append(("omitted", "Not in this report"))
+        body.append("<h2 id=\"omitted\">Not in this report</h2><ul>" + "".join(
+            f"<li><b>{_e(k)}</b>: {_e(v)}</li>" for k, v in rep["omitted"].items()) + "</ul>")
+    nav = "<nav><ol>" + "".join(f'<li><a href="#{a}">{_e(t)}</a></li>' for a, t in toc) \
+        + "</ol></nav>"
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            '<meta name="viewport" content="width=device-width, initial-scale=1">'
+            f"<title>{_e(rep['title'])}</title><style>{_CSS}</style></head><body>"
+            + "".join(parts) + nav + "".join(body) + "</body></html>\n")

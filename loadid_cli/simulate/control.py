@@ -1,0 +1,326 @@
+"""The decentralised adaptive controller of the report (2.35–2.39, figure 2.3).
+
+Per control step:
+
+1. **Kinematic coordination (2.38):** the desired object twist is turned into the desired twist
+   (and pose and acceleration) of every end-effector.
+2. **Inverse object dynamics:** the net wrench that the arms must apply to the load, at the
+   reference end-effector {1}, from the desired accelerations and the current estimate θ̂.
+3. **Load distribution (2.35–2.37):** ``h^d = G⁺ h₀`` over the arms, external wrenches only,
+   with the full wrench transforms of non-aligned frames in ``G``.
+4. **Impedance control (2.39)** of every end-effector about its desired motion, with the
+   distributed wrench as feed-forward.
+5. **Adaptive law:** the library's :class:`~loadid_cli.estimators.recursive.OnlineRLS` is
+   updated with the measured wrenches and feeds θ̂ to step 2 at the next step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..estimators.recursive import OnlineRLS
+from ..frames import wrench_transform
+from ..models import regressor
+from ..types import OFFSET_AXES, PARAMETER_NAMES, offset_names
+from .dynamics import quaternion_rate
+from .scenario import MotionSpec
+
+__all__ = [
+    "DesiredMotion",
+    "desired_motion",
+    "Gains",
+    "AdaptiveController",
+    "estimator_parameter_names",
+]
+
+
+@dataclass(frozen=True)
+class DesiredMotion:
+    """The desired motion of the object frame {O} at the control times.
+
+    {O} has its origin at the control point and the axes of {1} at the grasp. All vectors are
+    in world axes.
+
+    Attributes
+    ----------
+    t : ndarray, shape (T,)
+    rotation : ndarray, shape (T, 3, 3)
+        Desired rotation of {O} (and of {1}) to the world.
+    position, velocity, acceleration : ndarray, shape (T, 3)
+        Desired control point.
+    angular_velocity, angular_acceleration : ndarray, shape (T, 3)
+        ``ω^d`` and ``ω̇^d``.
+    """
+
+    t: np.ndarray
+    rotation: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    angular_velocity: np.ndarray
+    angular_acceleration: np.ndarray
+
+
+def _sample(sines, t: np.ndarray, start: float) -> tuple[np.ndarray, np.ndarray]:
+    vals = [s.evaluate(t, start) for s in sines]
+    return (np.stack([v[0] for v in vals], axis=1), np.stack([v[1] for v in vals], axis=1))
+
+
+def desired_motion(
+    motion: MotionSpec, t: np.ndarray, position0: np.ndarray, rotation0: np.ndarray
+) -> DesiredMotion:
+    """Sample the desired twist and integrate the desired pose of {O}.
+
+    Parameters
+    ----------
+    motion : MotionSpec
+    t : ndarray, shape (T,)
+        Equally spaced control times.
+    position0 : ndarray, shape (3,)
+        Control point at ``t[0]`` (world).
+    rotation0 : ndarray, shape (3, 3)
+        Rotation of {O} at ``t[0]``.
+
+    Notes
+    -----
+    The pose is integrated with the same fourth-order Runge–Kutta rule as the plant, using the
+    analytic twist at the step's start, middle and end: Simpson's rule for the position, RK4 on
+    the quaternion ``q̇ = ½ (ω, 0) ⊗ q`` for the rotation.
+    """
+    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    v, a = _sample(motion.linear, t, motion.start)
+    w, dw = _sample(motion.angular, t, motion.start)
+    vm, _ = _sample(motion.linear, t + 0.5 * dt, motion.start)
+    wm, _ = _sample(motion.angular, t + 0.5 * dt, motion.start)
+    steps = dt / 6.0 * (v[:-1] + 4.0 * vm[:-1] + v[1:])
+    pos = position0 + np.vstack([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
+    q = np.empty((t.size, 4))
+    q[0] = Rotation.from_matrix(rotation0).as_quat()
+    qk = q[:1].copy()
+    moving = np.any(w != 0.0, axis=1) | np.any(wm != 0.0, axis=1)
+    for k in range(t.size - 1):
+        if moving[k] or moving[k + 1]:
+            k1 = quaternion_rate(qk, w[k:k + 1])
+            k2 = quaternion_rate(qk + 0.5 * dt * k1, wm[k:k + 1])
+            k3 = quaternion_rate(qk + 0.5 * dt * k2, wm[k:k + 1])
+            k4 = quaternion_rate(qk + dt * k3, w[k + 1:k + 2])
+            qk = qk + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            qk /= np.linalg.norm(qk)
+        q[k + 1] = qk[0]
+    return DesiredMotion(
+        t=t,
+        rotation=Rotation.from_quat(q).as_matrix(),
+        position=pos,
+        velocity=v,
+        acceleration=a,
+        angular_velocity=w,
+        angular_acceleration=dw,
+    )
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Diagonal impedance ``M_i, D_i, K_i`` of every arm in its own axes, shape (N, 6)."""
+
+    inertia: np.ndarray
+    damping: np.ndarray
+    stiffness: np.ndarray
+
+
+def estimator_parameter_names(sensors: tuple[str, ...], model: str) -> tuple[str, ...]:
+    """Names of the estimator's parameters: θ, then the lumped or per-sensor offsets."""
+    if model == "net":
+        return PARAMETER_NAMES + tuple(f"lumped/{a}" for a in OFFSET_AXES)
+    return PARAMETER_NAMES + tuple(x for s in sensors for x in offset_names(s))
+
+
+def _world(rot: np.ndarray, diag: np.ndarray, vec: np.ndarray) -> np.ndarray:
+    """``R diag(d) Rᵀ v`` for every arm: a diagonal gain of the end-effector axes in world axes."""
+    return np.einsum("nij,nj,nkj,nk->ni", rot, diag, rot, vec)
+
+
+class AdaptiveController:
+    """Kinematic coordination, inverse dynamics, G⁺ load distribution, impedance, RLS.
+
+    Parameters
+    ----------
+    sensors : tuple of str
+        Arm names, the reference first.
+    grasp_positions : ndarray, shape (N, 3)
+        ``r_1i``: origin of arm i in {1} (m), the known grasp kinematics.
+    grasp_rotations : ndarray, shape (N, 3, 3)
+        ``R_1i``: from arm i's frame to {1}.
+    point : ndarray, shape (3,)
+        The control point of {O} in {1}.
+    gains : Gains
+    gravity : ndarray, shape (3,)
+    theta_nominal : ndarray, shape (10,)
+        The controller's nominal θ (about the origin of {1}, its axes).
+    estimator : bool
+        Adapt θ̂ with RLS (otherwise θ̂ stays nominal).
+    model : {'net', 'stacked'}
+        Measurement model of the RLS.
+    forgetting, p0 : float
+        RLS settings.
+
+    Notes
+    -----
+    **Inverse dynamics.** With the desired accelerations of {1} (from the desired object
+    motion by (2.26)) in its axes, the net wrench that the arms must apply to the load at the
+    origin of {1} is the regressor of the identification model, ``h₀ = φ(p̈₁^d, ω^d, ω̇^d, g) θ̂``
+    (2.4): the estimate is used in the very parametrisation in which it is identified.
+
+    **Load distribution.** ``G₁ = [X_11 … X_1N]`` maps the arm wrenches, each in its own sensor
+    frame, to the net wrench at {1} with the full transforms ``X = [[R, 0], [S(r)R, R]]``
+    (``frames.wrench_transform``). ``h^d = G₁⁺ h₀`` (2.37). Moving the reference point of ``G``
+    (the report's geometric centre in (2.36)) multiplies ``G`` on the left by an invertible
+    transform ``X``, and ``(X G)⁺ = G⁺ X⁻¹`` for a full-row-rank ``G``: the distribution does
+    not depend on that point, so the estimated centre of mass is not needed for it.
+
+    **Impedance (2.39).** Each end-effector has the closed-loop dynamics
+    ``M_i (ẍ_i − ẍ_i^d) + D_i (ẋ_i − ẋ_i^d) + K_i (x_i − x_i^d) = h_i^d − h_i^load``, the
+    force error between the distributed and the actual wrench on the load. It is realised by
+    the control wrench ``u_i = M_i ẍ_i^d + D_i (ẋ_i^d − ẋ_i) + K_i e_i + h_i^d + ω_i × (J_i ω_i)``
+    on a body of inertia ``M_i`` (the apparent inertia of an ideally impedance-controlled arm),
+    with the orientation error ``e_i`` the rotation vector of ``R_i^d R_iᵀ``.
+    """
+
+    def __init__(
+        self,
+        sensors: tuple[str, ...],
+        grasp_positions: np.ndarray,
+        grasp_rotations: np.ndarray,
+        point: np.ndarray,
+        gains: Gains,
+        gravity: np.ndarray,
+        theta_nominal: np.ndarray,
+        *,
+        estimator: bool,
+        model: str = "net",
+        forgetting: float = 1.0,
+        p0: float = 1e2,
+    ) -> None:
+        self.sensors = tuple(sensors)
+        self.n = len(sensors)
+        self.gains = gains
+        self.gravity = np.asarray(gravity, dtype=float)
+        self.lever = np.asarray(grasp_positions, dtype=float) - np.asarray(point, dtype=float)
+        self.grasp_rotations = np.asarray(grasp_rotations, dtype=float)
+        self.transforms = wrench_transform(self.grasp_rotations, grasp_positions)  # X_1i
+        self.grasp = np.concatenate(list(self.transforms), axis=1)  # G₁, (6, 6N)
+        self.grasp_pinv = np.linalg.pinv(self.grasp)
+        self.point = np.asarray(point, dtype=float)
+        self.theta_nominal = np.asarray(theta_nominal, dtype=float).copy()
+        self.model = model
+        self.parameter_names = estimator_parameter_names(self.sensors, model)
+        self.rls: OnlineRLS | None = None
+        if estimator:
+            theta0 = np.zeros(len(self.parameter_names))
+            theta0[:10] = self.theta_nominal
+            self.rls = OnlineRLS(len(theta0), forgetting=forgetting, theta0=theta0, p0=p0)
+        self.theta = self.theta_nominal.copy()
+
+    # -- kinematic coordination (2.38) --------------------------------------------------------
+    def arm_targets(self, d: DesiredMotion, k: int) -> tuple[np.ndarray, ...]:
+        """Desired pose, twist and acceleration of every end-effector at step ``k``.
+
+        Returns ``p (N,3), R (N,3,3), v (N,3), w (3,), a (N,3), dw (3,)``, world axes.
+        """
+        rd = d.rotation[k]
+        w, dw = d.angular_velocity[k], d.angular_acceleration[k]
+        r = self.lever @ rd.T  # R^d r_i^O: lever arms from the control point
+        p = d.position[k] + r
+        v = d.velocity[k] + np.cross(w, r)  # Gᵀ ẋ^d (2.38)
+        a = d.acceleration[k] + np.cross(dw, r) + np.cross(w, np.cross(w, r))  # (2.26)
+        rot = rd @ self.grasp_rotations
+        return p, rot, v, w, a, dw
+
+    # -- inverse dynamics and load distribution (2.35–2.37) -----------------------------------
+    def distributed_wrench(
+        self, rot1: np.ndarray, a1: np.ndarray, w: np.ndarray, dw: np.ndarray
+    ) -> np.ndarray:
+        """``h^d = G₁⁺ φ(p̈₁^d, ω^d, ω̇^d, g) θ̂``, shape (N, 6), each in its sensor frame."""
+        phi = regressor(
+            (a1 @ rot1)[None], (w @ rot1)[None], (dw @ rot1)[None], (self.gravity @ rot1)[None]
+        )[0]
+        h0 = phi @ self.theta
+        return (self.grasp_pinv @ h0).reshape(self.n, 6)
+
+    def command(
+        self, d: DesiredMotion, k: int, rotations: np.ndarray, position: np.ndarray,
+        velocity: np.ndarray, angular_velocity: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Control wrenches on the end-effectors at step ``k``.
+
+        Parameters
+        ----------
+        d : DesiredMotion
+        k : int
+        rotations : ndarray, shape (N, 3, 3)
+            Measured end-effector rotations.
+        position, velocity, angular_velocity : ndarray, shape (N, 3)
+            Measured end-effector origins and twists, world axes.
+
+        Returns
+        -------
+        control : ndarray, shape (N, 6)
+            ``u_i`` on each end-effector, world axes.
+        desired : ndarray, shape (N, 6)
+            The distributed wrench ``h_i^d`` in each sensor frame.
+        """
+        p_d, rot_d, v_d, w_d, a_d, dw_d = self.arm_targets(d, k)
+        hd = self.distributed_wrench(rotations[0], a_d[0], w_d, dw_d)
+        g = self.gains
+        e_rot = Rotation.from_matrix(np.einsum("nij,nkj->nik", rot_d, rotations)).as_rotvec()
+        e_w = w_d - angular_velocity
+        u = np.empty((self.n, 6))
+        u[:, :3] = (
+            _world(rotations, g.inertia[:, :3], a_d)
+            + _world(rotations, g.damping[:, :3], v_d - velocity)
+            + _world(rotations, g.stiffness[:, :3], p_d - position)
+            + np.einsum("nij,nj->ni", rotations, hd[:, :3])
+        )
+        jw = _world(rotations, g.inertia[:, 3:], angular_velocity)
+        u[:, 3:] = (
+            _world(rotations, g.inertia[:, 3:], np.broadcast_to(dw_d, (self.n, 3)))
+            + _world(rotations, g.damping[:, 3:], e_w)
+            + _world(rotations, g.stiffness[:, 3:], e_rot)
+            + np.einsum("nij,nj->ni", rotations, hd[:, 3:])
+            + np.cross(angular_velocity, jw)
+        )
+        return u, hd
+
+    # -- adaptive law -------------------------------------------------------------------------
+    def observe(
+        self, wrench: np.ndarray, rot1: np.ndarray, a1: np.ndarray, w1: np.ndarray,
+        dw1: np.ndarray,
+    ) -> None:
+        """Feed one measured sample to the RLS and update θ̂.
+
+        Parameters
+        ----------
+        wrench : ndarray, shape (N, 6)
+            Measured wrenches (with offset and noise), each in its sensor frame.
+        rot1 : ndarray, shape (3, 3)
+            Rotation of {1}.
+        a1, w1, dw1 : ndarray, shape (3,)
+            Acceleration, angular velocity and angular acceleration of {1}, world axes.
+        """
+        if self.rls is None:
+            return
+        phi0 = regressor(
+            (a1 @ rot1)[None], (w1 @ rot1)[None], (dw1 @ rot1)[None], (self.gravity @ rot1)[None]
+        )[0]
+        if self.model == "net":
+            y = np.einsum("nij,nj->i", self.transforms, wrench)
+            phi = np.hstack([phi0, np.eye(6)])
+        else:
+            y = wrench.reshape(-1)
+            phi = np.hstack([self.grasp_pinv @ phi0, np.eye(6 * self.n)])
+        theta = self.rls.update(phi, y)
+        # a non-physical transient estimate (m ≤ 0) is not fed to the inverse dynamics
+        if np.all(np.isfinite(theta[:10])) and theta[0] > 0:
+            self.theta = theta[:10].copy()

@@ -1,0 +1,179 @@
+"""Batch least squares: exact recovery, honest errors, unobservable directions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from loadid_cli.errors import EstimationError
+from loadid_cli.estimators.base import inertial_quantities, make_problem, physical_consistency
+from loadid_cli.estimators.batch import BatchLeastSquares, channel_noise
+from tests.helpers.newton_euler import (
+    make_recording,
+    random_load,
+    random_states,
+    smooth_motion,
+    truth,
+)
+
+
+def _rel_err(est, ref):
+    return np.max(np.abs(est - ref) / np.maximum(np.abs(ref), 1e-3))
+
+
+@pytest.mark.parametrize("n_sensors", [1, 2, 3])
+@pytest.mark.parametrize("offsets", [True, False])
+def test_exact_recovery_noise_free(rng, n_sensors, offsets):
+    load = random_load(rng, n_sensors)
+    t = np.arange(300) * 0.01
+    rot0, w, dw, acc = random_states(rng, t)
+    off = rng.normal(size=(n_sensors, 6)) if offsets else None
+    rec = make_recording(load, t, rot0, w, dw, acc, offsets=off, distribution="pinv")
+    tr = truth(load)
+    kinds = ["single"] if n_sensors == 1 else ["stacked", "net"]
+    for kind in kinds:
+        est = BatchLeastSquares().fit(make_problem(rec, model=kind, offsets=offsets))
+        assert est.unobservable == ()
+        assert _rel_err(est.theta[:10], tr["theta10"]) < 1e-8
+        if offsets and kind == "stacked":
+            assert _rel_err(est.theta[10:], off.ravel()) < 1e-8
+        if offsets and kind == "net":
+            xs = est.model.grasp.transforms
+            lumped = sum(x @ o for x, o in zip(xs, off, strict=True))
+            assert _rel_err(est.theta[10:], lumped) < 1e-8
+
+
+def test_net_model_with_internal_wrenches_is_exact_and_stacked_warns(rng):
+    load = random_load(rng, 2)
+    t = np.arange(2000) * 0.005
+    rot0, w, dw, acc, vel, pos = smooth_motion(t, amplitude=(0.6, 0.5, 0.4))
+    # a smooth squeeze between the arms
+    rec = make_recording(load, t, rot0, w, dw, acc, vel_c=vel, pos_c=pos, noise_std=0.05,
+                         distribution="pinv", rng=rng)
+    from dataclasses import replace
+
+    squeeze = 5.0 * np.sin(t)[:, None] * np.array([1.0, 0.0, 0.0])
+    s1, s2 = rec.sensors
+    r12 = (s1.rotation.inv() * s2.rotation)
+    rec = replace(rec, sensors=(
+        replace(s1, force=s1.force + squeeze),
+        replace(s2, force=s2.force - (r12.inv()).apply(squeeze),
+                torque=s2.torque - r12.inv().apply(np.cross(
+                    s1.rotation.inv().apply(s1.position - s2.position), squeeze))),
+    ))
+    net = BatchLeastSquares().fit(make_problem(rec, model="net"))
+    assert abs(net.value("m") - load.mass) / load.mass < 0.005
+    stacked = BatchLeastSquares().fit(make_problem(rec, model="stacked"))
+    assert any("internal" in w and "--model net" in w for w in stacked.warnings)
+    assert not any("internal" in w for w in net.warnings)
+
+
+def test_standard_errors_are_honest(rng):
+    """Over repeated noisy logs, errors / reported std have unit RMS (chi-square bounds)."""
+    load = random_load(rng, 2)
+    t = np.arange(1500) * 0.01
+    motion = smooth_motion(t, amplitude=(0.5, 0.5, 0.5), linear=0.05)
+    rot0, w, dw, acc, vel, pos = motion
+    tr = truth(load)
+    zs = []
+    for _ in range(40):
+        rec = make_recording(load, t, rot0, w, dw, acc, vel_c=vel, pos_c=pos,
+                             offsets=np.full((2, 6), 0.1), noise_std=np.sqrt(0.005), rng=rng,
+                             with_acceleration=False, distribution="pinv")
+        est = BatchLeastSquares().fit(make_problem(rec, model="net"))
+        zs.append((est.theta[:10] - tr["theta10"]) / est.std[:10])
+    z = np.array(zs)
+    rms = np.sqrt(np.mean(z**2))
+    # 400 z-scores: the RMS of honest ones lies in [0.85, 1.15] with overwhelming probability
+    assert 0.85 < rms < 1.15, rms
+
+
+def test_correlated_noise_inflates_standard_errors(rng):
+    """Low-passed sensor noise (correlated in time) must not give optimistic errors."""
+    from scipy.signal import butter, sosfiltfilt
+
+    load = random_load(rng, 1)
+    t = np.arange(6000) * 0.002
+    rot0, w, dw, acc, vel, pos = smooth_motion(t, amplitude=(0.8, 0.8, 0.8))
+    tr = truth(load)
+    sos = butter(2, 0.05, output="sos")
+    zs = []
+    for _ in range(20):
+        rec = make_recording(load, t, rot0, w, dw, acc, vel_c=vel, pos_c=pos, rng=rng)
+        from dataclasses import replace
+
+        s = rec.sensors[0]
+        noise = sosfiltfilt(sos, rng.normal(scale=1.0, size=(t.size, 6)), axis=0)
+        rec = replace(rec, sensors=(replace(s, force=s.force + noise[:, :3],
+                                            torque=s.torque + noise[:, 3:] * 0.1),))
+        est = BatchLeastSquares().fit(make_problem(rec, model="single"))
+        zs.append((est.theta[:10] - tr["theta10"]) / est.std[:10])
+    rms = np.sqrt(np.mean(np.array(zs) ** 2))
+    assert rms < 1.5, rms
+    naive = BatchLeastSquares(robust_covariance=False).fit(make_problem(rec, model="single"))
+    assert np.all(naive.std[:10] < est.std[:10])
+
+
+def test_static_log_reports_unobservable_parameters(rng):
+    load = random_load(rng, 1)
+    t = np.arange(2000) * 0.01
+    # sensor z axis along gravity: the load hangs still
+    rot = Rotation.identity(t.size) * load.sensor_rotations[0].inv()
+    z = np.zeros((t.size, 3))
+    rec = make_recording(load, t, rot, z, z, z, noise_std=0.07, rng=rng)
+    est = BatchLeastSquares().fit(make_problem(rec, model="single", offsets=False))
+    assert set(est.unobservable) == {"mc_z", "I_xx", "I_xy", "I_xz", "I_yy", "I_yz", "I_zz"}
+    assert np.isnan(est.value("mc_z")) and np.isfinite(est.value("mc_x"))
+    d = est.to_dict()
+    assert d["theta"]["mc_z"] is None or np.isnan(d["theta"]["mc_z"])
+    assert abs(d["mass"] - load.mass) < 5 * d["std"]["mass"]
+    # with offsets, the weight and the force offset along gravity are confounded
+    est2 = BatchLeastSquares().fit(make_problem(rec, model="single", offsets=True))
+    assert "m" in est2.unobservable and "arm1/f_z" in est2.unobservable
+    exprs = [c.expression for c in est2.combinations]
+    assert any("m" in e and "arm1/f_z" in e for e in exprs)
+
+
+def test_too_few_samples_is_an_estimation_error(rng):
+    load = random_load(rng, 1)
+    t = np.arange(2) * 0.01
+    rec = make_recording(load, t, *random_states(rng, t))
+    with pytest.raises(EstimationError, match="expected at least"):
+        BatchLeastSquares().fit(make_problem(rec, model="single"))
+
+
+def test_channel_noise_estimates_white_noise(rng):
+    t = np.linspace(0, 10, 10000)
+    y = np.column_stack([5 * np.sin(t), 0.3 * rng.normal(size=t.size) + np.cos(3 * t)])
+    y[:, 0] += 0.1 * rng.normal(size=t.size)
+    np.testing.assert_allclose(channel_noise(y), [0.1, 0.3], rtol=0.05)
+
+
+def test_inertial_quantities_parallel_axis():
+    m, c = 3.0, np.array([-0.5, 0.0, 0.0])
+    ic = 10 * np.eye(3)
+    io = ic + m * (c @ c * np.eye(3) - np.outer(c, c))
+    th = np.r_[m, m * c, io[0, 0], io[0, 1], io[0, 2], io[1, 1], io[1, 2], io[2, 2]]
+    q = inertial_quantities(th)
+    np.testing.assert_allclose(q["com"], c)
+    np.testing.assert_allclose(q["inertia_com"], ic, atol=1e-12)
+
+
+def test_physical_consistency_flags_impossible_inertia():
+    assert physical_consistency(1.0, np.diag([1.0, 1.0, 1.5]))["ok"] is True
+    bad = physical_consistency(1.0, np.diag([0.1, 0.1, 1.0]))
+    assert bad["ok"] is False and bad["checks"]["triangle_inequalities"] is False
+    assert physical_consistency(-1.0, np.eye(3))["checks"]["mass_positive"] is False
+
+
+def test_fit_does_not_mutate_estimator(rng):
+    load = random_load(rng, 1)
+    t = np.arange(100) * 0.01
+    rec = make_recording(load, t, *random_states(rng, t))
+    est = BatchLeastSquares(threshold=0.5)
+    before = repr(est)
+    est.fit(make_problem(rec))
+    assert repr(est) == before
+    with pytest.raises(ValueError):
+        BatchLeastSquares(threshold=-1)

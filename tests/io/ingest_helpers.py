@@ -1,0 +1,149 @@
+"""Helpers of the ingestion tests: recordings, and MCAP files written by independent writers.
+
+The MCAP files are written by the ``rosbags`` package (rosbag2 writer, MCAP storage) and the
+payloads by mcap-ros2-support's serializer, never by loadid's own writer, so that the reader
+is tested against the ecosystem's bytes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from loadid_cli.models import regressor
+from loadid_cli.types import Recording, SensorStream
+
+THETA = np.array([2.0, 0.02, -0.01, 0.15, 0.03, 0.001, -0.002, 0.04, 0.0015, 0.02])
+
+
+def two_axis_motion(t: np.ndarray, phase: float = 0.0):
+    """Orientation, ω and ω̇ (world axes) of R(t) = R_x(θ1) R_y(θ2), two sinusoids.
+
+    ω = u1 θ1' + R_x(θ1) u2 θ2' and ω̇ = u1 θ1'' + R_x(θ1) u2 θ2'' + (u1 θ1') × (R_x(θ1) u2 θ2').
+    """
+    th1 = 0.6 * np.sin(1.3 * t + phase)
+    d1 = 0.6 * 1.3 * np.cos(1.3 * t + phase)
+    dd1 = -0.6 * 1.3**2 * np.sin(1.3 * t + phase)
+    th2 = 0.4 * np.sin(2.1 * t + 0.5)
+    d2 = 0.4 * 2.1 * np.cos(2.1 * t + 0.5)
+    dd2 = -0.4 * 2.1**2 * np.sin(2.1 * t + 0.5)
+    rx = Rotation.from_rotvec(np.outer(th1, [1.0, 0.0, 0.0]))
+    rot = rx * Rotation.from_rotvec(np.outer(th2, [0.0, 1.0, 0.0]))
+    u1 = np.array([1.0, 0.0, 0.0])
+    u2w = rx.apply([0.0, 1.0, 0.0])
+    w = np.outer(d1, u1) + u2w * d2[:, None]
+    dw = np.outer(dd1, u1) + u2w * dd2[:, None] + np.cross(np.outer(d1, u1), u2w * d2[:, None])
+    return rot, w, dw
+
+
+def make_recording(rng: np.random.Generator, n_arms: int = 1, n: int = 3000, rate: float = 1000.0,
+                   accel: bool = True, noise: float = 0.05, t0: float = 0.0) -> Recording:
+    """A rotating load held by ``n_arms`` sensors at fixed offsets, with wrench noise."""
+    t = t0 + np.arange(n) / rate
+    rot, w, dw = two_axis_motion(t - t0)
+    sensors = []
+    g = np.array([0.0, 0.0, -9.81])
+    for k in range(n_arms):
+        offset_rot = Rotation.from_rotvec([0.0, 0.0, 0.7 * k])
+        r_k = rot * offset_rot
+        p_k = rot.apply([0.0, 0.2 * k, 0.0])
+        v_k = np.cross(w, p_k)
+        a_k = np.cross(dw, p_k) + np.cross(w, np.cross(w, p_k))
+        inv = r_k.inv()
+        phi = regressor(inv.apply(a_k), inv.apply(w), inv.apply(dw),
+                        inv.apply(np.tile(g, (n, 1))))
+        y = phi @ (THETA / n_arms) + noise * rng.standard_normal((n, 6))
+        sensors.append(SensorStream(
+            name=f"arm{k + 1}", force=y[:, :3], torque=y[:, 3:], position=p_k, rotation=r_k,
+            linear_velocity=v_k, angular_velocity=w,
+            linear_acceleration=a_k if accel else None,
+            angular_acceleration=dw if accel else None,
+        ))
+    return Recording(t=t, sensors=tuple(sensors), reference="arm1")
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_HUMBLE)
+
+
+def rosbag_write(folder: Path, messages: list[tuple[str, str, int, object]],
+                 compression: bool = False) -> Path:
+    """Write ``(topic, msgtype, log_time_ns, message)`` with rosbags; return the .mcap path."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    ts = _typestore()
+    w = Writer(folder, version=8, storage_plugin=StoragePlugin.MCAP)
+    if compression:
+        from rosbags.rosbag2 import Writer as _W
+
+        w.set_compression(_W.CompressionMode.MESSAGE, _W.CompressionFormat.ZSTD)
+    conns = {}
+    with w:
+        for topic, typ, log, msg in messages:
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, typ, typestore=ts)
+            w.write(conns[topic], log, ts.serialize_cdr(msg, typ))
+    (mcap,) = sorted(folder.glob("*.mcap"))
+    return mcap
+
+
+def ros_messages(recording: Recording, rates: dict[str, int] | None = None,
+                 stamp_offset_ns: int = 0, frame_id: str = "world",
+                 log_delay_ns: int = 0) -> list[tuple[str, str, int, object]]:
+    """rosbags message objects for ``/<arm>/wrench, pose, twist[, accel]`` in time order.
+
+    ``rates`` gives a decimation step per role (every k-th sample).
+    """
+    ts = _typestore()
+    T = ts.types
+    Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+    V3, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+    P = T["geometry_msgs/msg/Point"]
+    rates = rates or {}
+    out = []
+    ns = stamp_offset_ns + np.round(recording.t * 1e9).astype(np.int64)
+
+    def hdr(i: int, fid: str):
+        s = int(ns[i])
+        return Header(stamp=Time(sec=s // 10**9, nanosec=s % 10**9), frame_id=fid)
+
+    def v3(a):
+        return V3(x=float(a[0]), y=float(a[1]), z=float(a[2]))
+
+    for s in recording.sensors:
+        q = s.rotation.as_quat()
+        for i in range(recording.n_samples):
+            log = int(ns[i]) + log_delay_ns
+            if i % rates.get("wrench", 1) == 0:
+                msg = T["geometry_msgs/msg/WrenchStamped"](
+                    header=hdr(i, f"{s.name}_ft"),
+                    wrench=T["geometry_msgs/msg/Wrench"](force=v3(s.force[i]),
+                                                        torque=v3(s.torque[i])))
+                out.append((f"/{s.name}/wrench", "geometry_msgs/msg/WrenchStamped", log, msg))
+            if i % rates.get("pose", 1) == 0:
+                msg = T["geometry_msgs/msg/PoseStamped"](
+                    header=hdr(i, frame_id),
+                    pose=T["geometry_msgs/msg/Pose"](
+                        position=P(x=float(s.position[i, 0]), y=float(s.position[i, 1]),
+                                   z=float(s.position[i, 2])),
+                        orientation=Q(x=float(q[i, 0]), y=float(q[i, 1]), z=float(q[i, 2]),
+                                      w=float(q[i, 3]))))
+                out.append((f"/{s.name}/pose", "geometry_msgs/msg/PoseStamped", log, msg))
+            if i % rates.get("twist", 1) == 0:
+                msg = T["geometry_msgs/msg/TwistStamped"](
+                    header=hdr(i, frame_id),
+                    twist=T["geometry_msgs/msg/Twist"](linear=v3(s.linear_velocity[i]),
+                                                      angular=v3(s.angular_velocity[i])))
+                out.append((f"/{s.name}/twist", "geometry_msgs/msg/TwistStamped", log, msg))
+            if s.linear_acceleration is not None and i % rates.get("accel", 1) == 0:
+                msg = T["geometry_msgs/msg/AccelStamped"](
+                    header=hdr(i, frame_id),
+                    accel=T["geometry_msgs/msg/Accel"](linear=v3(s.linear_acceleration[i]),
+                                                      angular=v3(s.angular_acceleration[i])))
+                out.append((f"/{s.name}/accel", "geometry_msgs/msg/AccelStamped", log, msg))
+    out.sort(key=lambda m: m[2])
+    return out

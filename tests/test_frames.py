@@ -1,0 +1,109 @@
+"""Kinematics: skew matrices, wrench transforms, grasp geometry, derivatives."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.transform import Rotation
+
+from loadid_cli.frames import (
+    DerivativeSettings,
+    derivative,
+    grasp_geometry,
+    skew,
+    wrench_transform,
+)
+from tests.helpers.newton_euler import make_recording, random_load, random_states
+
+vec3 = arrays(np.float64, 3, elements=st.floats(-1e3, 1e3))
+
+
+@given(vec3, vec3)
+def test_skew_is_cross_product(a, b):
+    np.testing.assert_allclose(skew(a) @ b, np.cross(a, b), atol=1e-9 * (1 + abs(a).max()
+                                                                          * abs(b).max()))
+    np.testing.assert_allclose(skew(a), -skew(a).T)
+
+
+@settings(max_examples=50)
+@given(st.integers(0, 2**31 - 1), vec3, vec3, vec3)
+def test_wrench_transform_preserves_power(seed, r, f, n):
+    """The wrench transform is the dual of the twist transform: power is frame-invariant."""
+    rot = Rotation.random(random_state=seed).as_matrix()
+    rng = np.random.default_rng(seed)
+    v1, w1 = rng.normal(size=3), rng.normal(size=3)  # twist of frame {1} origin, {1} axes
+    # the same rigid motion seen at the origin of {i}, in {i} axes
+    vi = rot.T @ (v1 + np.cross(w1, r))
+    wi = rot.T @ w1
+    h1 = wrench_transform(rot, r) @ np.r_[f, n]
+    scale = 1 + np.abs(np.r_[f, n]).max() * (1 + np.abs(r).max())
+    assert np.isclose(h1 @ np.r_[v1, w1], np.r_[f, n] @ np.r_[vi, wi], atol=1e-9 * scale * 10)
+
+
+@settings(max_examples=30)
+@given(st.integers(0, 2**31 - 1))
+def test_wrench_transform_composes(seed):
+    rng = np.random.default_rng(seed)
+    ra, rb = Rotation.random(2, random_state=seed).as_matrix()
+    pa, pb = rng.normal(size=(2, 3))
+    xab = wrench_transform(ra, pa)  # {b} -> {a}
+    xbc = wrench_transform(rb, pb)  # {c} -> {b}
+    xac = wrench_transform(ra @ rb, pa + ra @ pb)
+    np.testing.assert_allclose(xab @ xbc, xac, atol=1e-12)
+
+
+def test_grasp_geometry_measures_relative_pose(rng):
+    load = random_load(rng, 3)
+    t = np.arange(50) * 0.01
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc)
+    g = grasp_geometry(rec)
+    r1 = load.sensor_rotations[0].as_matrix()
+    for i in range(3):
+        ri = load.sensor_rotations[i].as_matrix()
+        np.testing.assert_allclose(g.rotations[i], r1.T @ ri, atol=1e-9)
+        np.testing.assert_allclose(
+            g.positions[i], r1.T @ (load.sensor_positions[i] - load.sensor_positions[0]),
+            atol=1e-9)
+    assert g.slips() == []
+
+
+def test_grasp_slip_is_reported(rng):
+    load = random_load(rng, 2)
+    t = np.arange(100) * 0.01
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc)
+    s2 = rec.sensors[1]
+    moved = s2.position + np.linspace(0, 0.05, t.size)[:, None] * np.array([1.0, 0, 0])
+    from dataclasses import replace
+
+    rec = replace(rec, sensors=(rec.sensors[0], replace(s2, position=moved)))
+    msgs = grasp_geometry(rec).slips()
+    assert len(msgs) == 1 and "arm2" in msgs[0] and "arm1" in msgs[0]
+
+
+def test_savitzky_golay_derivative_matches_analytic():
+    t = np.arange(0, 10, 0.001)
+    x = np.column_stack([np.sin(2 * np.pi * t / 3), np.cos(np.pi * t)])
+    dx = np.column_stack([2 * np.pi / 3 * np.cos(2 * np.pi * t / 3), -np.pi * np.sin(np.pi * t)])
+    d = derivative(t, x, DerivativeSettings())
+    np.testing.assert_allclose(d[100:-100], dx[100:-100], atol=1e-6)
+
+
+def test_derivative_handles_jittered_stamps(rng):
+    t = np.arange(0, 10, 0.01) + rng.uniform(-2e-3, 2e-3, size=1000)
+    t.sort()
+    x = np.sin(t)[:, None]
+    d = derivative(t, x, DerivativeSettings(window=0.1))
+    np.testing.assert_allclose(d[20:-20, 0], np.cos(t[20:-20]), atol=2e-3)
+
+
+def test_derivative_noise_falls_with_window(rng):
+    t = np.arange(0, 20, 0.001)
+    x = rng.normal(scale=0.01, size=(t.size, 1))
+    short = derivative(t, x, DerivativeSettings(window=0.02)).std()
+    long = derivative(t, x, DerivativeSettings(window=0.08)).std()
+    # noise of an SG derivative falls as window^(-3/2): a 4x window gives 8x less noise
+    assert 5 < short / long < 11
