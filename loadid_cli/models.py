@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .frames import GraspGeometry, ReferenceKinematics, grasp_geometry, skew
+from .frames import GraspGeometry, ReferenceKinematics, grasp_geometry
 from .types import OFFSET_AXES, PARAMETER_NAMES, Recording, offset_names
 
 __all__ = [
@@ -28,16 +28,6 @@ __all__ = [
 
 MODEL_KINDS = ("single", "stacked", "net")
 _WRENCH_AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
-
-
-def _dot_matrix(w: np.ndarray) -> np.ndarray:
-    """``[.ω]`` of the report: ``[.ω] @ (I_xx, I_xy, I_xz, I_yy, I_yz, I_zz) == I @ ω``."""
-    out = np.zeros(w.shape[:-1] + (3, 6))
-    wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]
-    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = wx, wy, wz
-    out[..., 1, 1], out[..., 1, 3], out[..., 1, 4] = wx, wy, wz
-    out[..., 2, 2], out[..., 2, 4], out[..., 2, 5] = wx, wy, wz
-    return out
 
 
 def regressor(
@@ -78,13 +68,39 @@ def regressor(
     a = np.asarray(acceleration, dtype=float) - np.asarray(gravity, dtype=float)
     w = np.asarray(angular_velocity, dtype=float)
     dw = np.asarray(angular_acceleration, dtype=float)
-    sw = skew(w)
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]
+    bx, by, bz = dw[..., 0], dw[..., 1], dw[..., 2]
     phi = np.zeros(a.shape[:-1] + (6, 10))
-    phi[..., :3, 0] = a
-    phi[..., :3, 1:4] = skew(dw) + sw @ sw
-    phi[..., 3:, 1:4] = -skew(a)
-    phi[..., 3:, 4:] = _dot_matrix(dw) + sw @ _dot_matrix(w)
+    phi[..., 0, 0], phi[..., 1, 0], phi[..., 2, 0] = ax, ay, az
+    # S(ω̇) + S(ω)² with S(ω)² = ω ωᵀ − |ω|² I₃
+    wxx, wyy, wzz = wx * wx, wy * wy, wz * wz
+    phi[..., 0, 1] = -(wyy + wzz)
+    phi[..., 0, 2] = wx * wy - bz
+    phi[..., 0, 3] = wx * wz + by
+    phi[..., 1, 1] = wx * wy + bz
+    phi[..., 1, 2] = -(wxx + wzz)
+    phi[..., 1, 3] = wy * wz - bx
+    phi[..., 2, 1] = wx * wz - by
+    phi[..., 2, 2] = wy * wz + bx
+    phi[..., 2, 3] = -(wxx + wyy)
+    # −S(a)
+    phi[..., 3, 2], phi[..., 3, 3] = az, -ay
+    phi[..., 4, 1], phi[..., 4, 3] = -az, ax
+    phi[..., 5, 1], phi[..., 5, 2] = ay, -ax
+    # [.ω̇] + S(ω)[.ω], columns (I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)
+    phi[..., 3, 4:] = np.stack([bx, by - wx * wz, bz + wx * wy, -wy * wz,
+                                wyy - wzz, wy * wz], axis=-1)
+    phi[..., 4, 4:] = np.stack([wx * wz, bx + wy * wz, wzz - wxx, by, bz - wx * wy,
+                                -wx * wz], axis=-1)
+    phi[..., 5, 4:] = np.stack([-wx * wy, wxx - wyy, bx - wy * wz, wx * wy, by + wx * wz,
+                                bz], axis=-1)
     return phi
+
+
+def _wrench(recording: Recording, name: str, index: slice | np.ndarray) -> np.ndarray:
+    s = recording.sensor(name)
+    return np.hstack([s.force[index], s.torque[index]])
 
 
 def default_model_kind(n_sensors: int) -> str:
@@ -140,7 +156,7 @@ class LinearModel:
 
     def measurements(self, recording: Recording, index: slice | np.ndarray = slice(None)):
         """The measurement vectors ``y``, shape (T, n_outputs)."""
-        wrenches = [recording.sensor(n).wrench[index] for n in self.sensors]
+        wrenches = [_wrench(recording, n, index) for n in self.sensors]
         if self.kind == "single":
             return wrenches[0]
         if self.kind == "stacked":
@@ -172,7 +188,7 @@ class LinearModel:
         if self.kind == "stacked":
             # (2.11): the measured wrenches are the minimum-norm distribution G₁⁺ of the net
             # wrench; with non-aligned frames G₁ holds the full wrench transforms.
-            phi0 = np.einsum("ij,tjk->tik", np.linalg.pinv(self.grasp.grasp_matrix), phi0)
+            phi0 = np.matmul(np.linalg.pinv(self.grasp.grasp_matrix), phi0)
         if not self.offsets:
             return phi0, y
         m = self.n_outputs
@@ -192,7 +208,7 @@ class LinearModel:
         stacked model (2.11) is unbiased only if it is constant (then the offsets absorb it).
         """
         g = self.grasp.grasp_matrix
-        h = np.hstack([recording.sensor(n).wrench[index] for n in self.sensors])
+        h = np.hstack([_wrench(recording, n, index) for n in self.sensors])
         proj = np.eye(g.shape[1]) - np.linalg.pinv(g) @ g
         return h @ proj.T
 

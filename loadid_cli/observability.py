@@ -99,7 +99,9 @@ def numerical_rank(r: np.ndarray, n_rows: int) -> tuple[int, float]:
     rank loss by itself), and the smaller rank is kept: the scaled test does not depend on
     the units of the parameters, the unscaled one catches a column that holds round-off
     only (a body-axis motion with ω_x = 0 leaves ~1e-16 in the I_xx column, which unit
-    scaling would blow up). This is a *structural* rank; directions that are excited but
+    scaling would blow up; the unscaled test assumes that the parameters' units do not
+    spread over more than about ten decades, which SI units of a payload never do). This
+    is a *structural* rank; directions that are excited but
     drowned in noise are found by :mod:`loadid_cli.identifiability`.
     """
     r = np.asarray(r, dtype=float)

@@ -14,6 +14,8 @@ from .._version import __version__
 from .estimate import estimate
 from .inspect import inspect
 from .observability import observability
+from .report import report
+from .simulate import simulate
 from .study import study
 
 __all__ = ["main"]
@@ -34,4 +36,6 @@ def main() -> None:
 main.add_command(estimate)
 main.add_command(inspect)
 main.add_command(observability)
+main.add_command(report)
+main.add_command(simulate)
 main.add_command(study)

@@ -12,9 +12,11 @@ variance::
     tr C = s² (n r + tr(P S)),   tr C² = s⁴ (n r + 2 tr(P S) + tr((P S)²)),   S = ΨᵀΨ
     g = tr C² / tr C,   h = (tr C)² / tr C²
 
-A change is declared when ``q > g · χ²_{1−α}(h)``, with ``α`` the false-alarm probability of
-one test (``false_alarm``). While the estimate is uncertain (large ``P``) the threshold rises
-on its own, so the test does not fire while the estimator converges.
+A change is declared when ``q > s² g · χ²_{1−α}(h)``, with ``α`` the false-alarm probability
+of one test (``false_alarm``). The approximation matches two moments; its tail is accurate
+when the noise dominates, so a block is tested only once the estimate has converged,
+``tr(P S) ≤ gate · n r`` (default 0.1: the estimate's uncertainty is at most a tenth of the
+block's noise). Right after the start or a reset, ``P`` is large and no test is made.
 
 The level ``s²`` absorbs a mis-estimated noise deviation or a small model error: it is the
 running mean of ``q / (tr C / s²)`` during the hold-off (the first ``holdoff`` seconds and
@@ -35,6 +37,8 @@ from scipy.stats import chi2
 
 __all__ = ["ChiSquareDetector", "DetectorState"]
 
+_BATCH = 256  # blocks whose thresholds are computed at once
+
 
 @dataclass(frozen=True, kw_only=True)
 class ChiSquareDetector:
@@ -48,11 +52,16 @@ class ChiSquareDetector:
         Seconds without tests after the start and after each reset (default 1).
     level_memory : float
         Time constant (s) of the residual level ``s²`` (default 5).
+    gate : float
+        A block is tested only when ``tr(P S) ≤ gate · n r`` (default 0.1): the estimate's
+        own uncertainty is then a small part of the residuals, and the approximation of the
+        threshold is accurate.
     """
 
     false_alarm: float = 1e-6
     holdoff: float = 1.0
     level_memory: float = 5.0
+    gate: float = 0.1
 
     def __post_init__(self) -> None:
         if not (0.0 < self.false_alarm < 0.5):
@@ -61,6 +70,8 @@ class ChiSquareDetector:
             raise ValueError("holdoff must be a non-negative number of seconds")
         if not (np.isfinite(self.level_memory) and self.level_memory > 0):
             raise ValueError("level_memory must be a positive number of seconds")
+        if not (np.isfinite(self.gate) and self.gate > 0):
+            raise ValueError("gate must be a positive number")
 
     def start(self, t0: float) -> DetectorState:
         """A fresh state whose hold-off starts at ``t0``."""
@@ -105,23 +116,30 @@ class ChiSquareDetector:
         ratio : float
             Its statistic over its threshold (NaN when none fired).
         """
-        tr_c, thr = self.thresholds(dof, trace_ps, trace_ps2)
-        norm = q / tr_c
-        for i in range(q.size):
-            t = float(t_end[i])
-            monitoring = t - state.quiet_since >= self.holdoff and state.n_level > 0
-            if monitoring and q[i] > state.level * thr[i]:
-                state.quiet_since = t
+        for lo in range(0, q.size, _BATCH):
+            hi = min(lo + _BATCH, q.size)
+            tr_c, thr = self.thresholds(dof[lo:hi], trace_ps[lo:hi], trace_ps2[lo:hi])
+            converged = trace_ps[lo:hi] <= self.gate * dof[lo:hi]
+            norm = q[lo:hi] / tr_c
+            for j in range(hi - lo):
+                i = lo + j
+                t = float(t_end[i])
+                monitoring = (t - state.quiet_since >= self.holdoff and state.n_level > 0
+                              and converged[j])
+                if monitoring and q[i] > state.level * thr[j]:
+                    state.quiet_since = t
+                    state.t_last = t
+                    return i, float(q[i] / (state.level * thr[j]))
+                value = float(norm[j])
+                if state.n_level:
+                    value = min(value, 10.0 * state.level)
+                if t - state.quiet_since < self.holdoff or state.n_level == 0:
+                    state.n_level += 1
+                    state.level += (value - state.level) / state.n_level
+                else:
+                    a = 1.0 - np.exp(-(t - state.t_last) / self.level_memory)
+                    state.level += a * (value - state.level)
                 state.t_last = t
-                return i, float(q[i] / (state.level * thr[i]))
-            value = min(float(norm[i]), 10.0 * state.level) if state.n_level else float(norm[i])
-            if not monitoring:
-                state.n_level += 1
-                state.level += (value - state.level) / state.n_level
-            else:
-                a = 1.0 - np.exp(-(t - state.t_last) / self.level_memory)
-                state.level += a * (value - state.level)
-            state.t_last = t
         return None, float("nan")
 
 

@@ -804,15 +804,18 @@ def _final_estimate(
     threshold: float,
     chunk_size: int,
     details: dict,
+    prior_info: np.ndarray | None = None,
 ) -> Estimate:
     """An :class:`Estimate` from the final θ and information of a recursive estimator.
 
     The residuals of the final θ are computed in a second pass over the chunks; the
     unobservable directions are judged by :func:`loadid_cli.identifiability.analyze` on the
-    Cholesky factor of the final (whitened) information, against the residual level.
+    final (whitened) information of the data (the prior's share removed), against the
+    residual level.
     """
     model = problem.model
     n, p, nout = problem.n_samples, model.n_parameters, model.n_outputs
+    prior_info = np.zeros((p, p)) if prior_info is None else prior_info
     ss = np.zeros(nout)
     for chunk in problem.chunks(chunk_size):
         phi, y = model.system(problem.recording, problem.kinematics, chunk)
@@ -821,8 +824,11 @@ def _final_estimate(
     residual_rms = np.sqrt(ss / n)
     s2 = float(np.sum(ss / sigma**2)) / max(n * nout - p, 1)
     s_w = float(np.sqrt(s2))
-    d = np.sqrt(np.diag(info))
-    r_factor = np.linalg.cholesky(info / np.outer(d, d)).T * d[None, :]
+    # observability is judged on the data alone: the prior's information P₀⁻¹ is removed
+    data_info = info - prior_info
+    d = np.sqrt(np.maximum(np.diag(info), 1e-300))
+    ev, vec = np.linalg.eigh(0.5 * (data_info + data_info.T) / np.outer(d, d))
+    r_factor = (vec * np.sqrt(np.maximum(ev, 0.0))).T * d[None, :]  # Gram = data_info
     final_scales = prior_scales(problem)
     if abs(theta[0]) > 1e-3 and np.isfinite(theta[0]):
         length = max(0.1, min(float(np.linalg.norm(theta[1:4] / theta[0])), 5.0))
@@ -1023,5 +1029,5 @@ class RecursiveLeastSquares:
             "covariance": "s² · A⁻¹ of the whitened, exponentially weighted rows",
         }
         est = _final_estimate("rls", problem, state.theta, state.a, state.cov, sigma,
-                              self.threshold, self.chunk_size, details)
+                              self.threshold, self.chunk_size, details, prior_info=state.a0)
         return Replay(est, state.trajectory(names), resets)

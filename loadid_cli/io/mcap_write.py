@@ -82,6 +82,8 @@ def encode_stamped(stamp_ns: np.ndarray, frame_id: str, values: np.ndarray) -> n
     out = np.zeros((n, 4 + start + 8 * k), dtype=np.uint8)
     out[:, 1] = 1  # CDR_LE
     sec = np.floor_divide(stamp_ns, 1_000_000_000)
+    if sec.size and (sec.min() < -2**31 or sec.max() >= 2**31):
+        raise ValueError("stamps outside the int32 seconds of builtin_interfaces/Time")
     nsec = stamp_ns - sec * 1_000_000_000
     out[:, 4:8] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
     out[:, 8:12] = nsec.astype("<u4").view(np.uint8).reshape(n, 4)

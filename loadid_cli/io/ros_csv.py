@@ -371,11 +371,14 @@ def inspect_csv(path: str | Path, mapping: Mapping | None = None):
         paths = sorted(p for p in path.iterdir() if p.suffix.lower() in (".csv", ".txt"))
         files = _echo_files(paths, mapping, str(path))
         streams, warnings, total = [], [], 0
-        for (arm, role), p in files.items():
-            d = _read_echo(p, role, True, warnings)
-            s = {"name": f"{arm}.{role}", "topic": p.name, "type": _TYPES[role], "arm": arm,
-                 "role": role}
-            s.update(timing_summary(np.sort(d.stamp - d.stamp.min()) * 1e-9))
+        read = {k: _read_echo(p, k[1], True, warnings) for k, p in files.items()}
+        origin = min((int(d.stamp.min()) for d in read.values() if d.stamp.size), default=0)
+        origin = origin if origin >= 10**15 else 0
+        for (arm, role), d in read.items():
+            s = {"name": f"{arm}.{role}", "topic": files[(arm, role)].name, "type": _TYPES[role],
+                 "arm": arm, "role": role}
+            s.update(timing_summary(np.sort(d.stamp - origin) * 1e-9))
+            s["time_origin_ns"] = origin
             streams.append(s)
             total += s["count"]
         arms = sorted({a for a, _ in files})
@@ -389,6 +392,9 @@ def inspect_csv(path: str | Path, mapping: Mapping | None = None):
     found = _pj_topics(list(df.columns))
     t = pd.to_numeric(df["__time"], errors="coerce").to_numpy(dtype=float) if "__time" in \
         df.columns else np.arange(df.shape[0], dtype=float)
+    finite = t[np.isfinite(t)]
+    if finite.size and finite.min() >= 1e6:  # wall-clock seconds: count from the first row
+        t = t - finite.min()
     streams = []
     for topic, role in sorted(found.items()):
         first = f"{topic}/{PLOTJUGGLER_FIELDS[role][0][1]}/x"

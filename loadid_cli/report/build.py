@@ -335,9 +335,38 @@ def _observability_section(obs_mod: Any, problem: Problem, runs, settings: Repor
     return out, series
 
 
-def _rls_section(rec_mod: Any, runs, settings: ReportSettings, truth: dict | None):
-    """RLS replay of every run; returns the JSON part and the trajectories."""
-    raise NotImplementedError  # replaced once the recursive module's replay lands
+def _rls_section(rec_mod: Any, runs, settings: ReportSettings, batch_est: dict):
+    """RLS replay of every run; returns the JSON part and the replays by run name."""
+    if rec_mod is None or not hasattr(rec_mod, "RecursiveLeastSquares"):
+        raise NotImplementedError
+    rls = rec_mod.RecursiveLeastSquares(forgetting=settings.forgetting, every=settings.every,
+                                        threshold=settings.threshold)
+    out: dict[str, Any] = {
+        "description": (
+            f"Recursive least squares (2.14) replayed sample by sample, forgetting factor "
+            f"λ = {settings.forgetting:g}, diffuse start (P₀ = {rls.p0:g}·diag(s²) in units of "
+            "the physical parameter scales s), against the batch estimate on the same "
+            "samples; each run starts afresh."),
+        "settings": {"forgetting": settings.forgetting, "p0": rls.p0, "every": settings.every,
+                     "reset": str(rls.reset)},
+        "runs": {},
+    }
+    replays = {}
+    for name, sub in runs:
+        rep = rls.replay(sub)
+        replays[name] = rep
+        d = _jsonable(rep.estimate.to_dict())
+        b_rows = {r["key"]: r for r in estimate_rows(batch_est[name])}
+        rows = []
+        for r in estimate_rows(d):
+            b = b_rows.get(r["key"], {})
+            rows.append({"key": r["key"], "label": r["label"], "unit": r["unit"],
+                         "batch": b.get("value"), "batch_std": b.get("std"),
+                         "rls": r["value"], "rls_std": r["std"]})
+        out["runs"][name] = {"t_span": d["t_span"], "n_samples": d["n_samples"],
+                             "resets": [e.t for e in rep.resets], "rows": rows,
+                             "unobservable": d["unobservable"], "estimate": d}
+    return out, replays
 
 
 def _tracking_pairs(rec: Recording) -> tuple[np.ndarray, np.ndarray] | None:
@@ -454,14 +483,14 @@ def build_report(
                            derivative=s.derivative)
     batch = BatchLeastSquares(threshold=s.threshold)
     est = batch.fit(problem)
-    main = est.to_dict()
+    main = _jsonable(est.to_dict())
     results: dict[str, Any] = dict(main)
     runs = _runs(s, problem)
     bounds = _boundaries(s, problem.t)
     seq_est = {}
     if s.sequences:
         seq_est = {name: batch.fit(sub) for name, sub in runs}
-        results["sequences"] = {name: e.to_dict() for name, e in seq_est.items()}
+        results["sequences"] = {name: _jsonable(e.to_dict()) for name, e in seq_est.items()}
     omitted: dict[str, str] = {}
     rep: dict[str, Any] = {
         "loadid_version": __version__,
@@ -498,8 +527,9 @@ def build_report(
     tick("rls")
     trajectories = None
     rec_mod = _optional("..estimators.recursive")
+    batch_by_run = results.get("sequences") or {runs[0][0]: main}
     try:
-        rep["rls"], trajectories = _rls_section(rec_mod, runs, s, truth)
+        rep["rls"], trajectories = _rls_section(rec_mod, runs, s, batch_by_run)
     except NotImplementedError:
         omitted["rls"] = ("the RLS replay (loadid_cli.estimators.recursive) is not in this "
                           "version: no batch-against-RLS table and no convergence figures")
@@ -568,8 +598,91 @@ def build_report(
     return Report(results=results, figures=tuple(figs), urdf=urdf, html=html)
 
 
-def _convergence_figures(traj, problem, truth, bounds) -> list[FigureRecord]:
-    raise NotImplementedError
+def _label(text: str, first: bool, unobservable: bool) -> str:
+    if not first:
+        return "_nolegend_"
+    return text + (" (unobservable)" if unobservable else "")
+
+
+def _convergence_figures(replays: dict, problem: Problem, truth: dict | None,
+                         bounds) -> list[FigureRecord]:
+    """Figures 2.4/2.8–2.9 (mass, com), 2.5/2.10 (inertia), 2.11–2.12 (offsets)."""
+    names = problem.model.parameter_names
+    tv = truth or {}
+    t_com = tv.get("com")
+    t_io = tv.get("inertia_origin")
+    t_off = tv.get("offsets") or {}
+    mass_lines, com_lines, diag_lines, off_lines = [], [], [], []
+    off_groups = problem.model.offset_groups
+    offsets: dict[str, tuple[list, list]] = {g: ([], []) for g in off_groups}
+    resets: list[float] = []
+    for k, (_, rp) in enumerate(replays.items()):
+        tr = rp.trajectory
+        first = k == 0
+        unobs = set(rp.estimate.unobservable)
+        sl = _decimate(len(tr))
+        t = tr.t[sl]
+        th, sd = tr.theta[sl], tr.std[sl]
+        col = {n: j for j, n in enumerate(names)}
+        m, sm = th[:, col["m"]], sd[:, col["m"]]
+        mass_lines.append(F.Line(_label("$m$", first, "m" in unobs), t, m, sm,
+                                 tv.get("mass"), AXIS_COLORS[0]))
+        for a, ax in enumerate("xyz"):
+            mc, smc = th[:, col[f"mc_{ax}"]], sd[:, col[f"mc_{ax}"]]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                c = mc / m
+                # first order in σ_m/m; the m–mc correlation is not in the trajectory
+                sc = np.sqrt((smc / m) ** 2 + (mc * sm / m**2) ** 2)
+            com_lines.append(F.Line(
+                _label(f"$c_{ax}$", first, bool({"m", f"mc_{ax}"} & unobs)), t, c, sc,
+                None if t_com is None else float(t_com[a]), AXIS_COLORS[a]))
+        for a, (i, j, lab) in enumerate(((0, 0, "xx"), (1, 1, "yy"), (2, 2, "zz"))):
+            diag_lines.append(F.Line(
+                _label(f"$I_{{{lab}}}$", first, f"I_{lab}" in unobs), t,
+                th[:, col[f"I_{lab}"]], sd[:, col[f"I_{lab}"]],
+                None if t_io is None else float(np.asarray(t_io)[i, j]), AXIS_COLORS[a]))
+        for a, (i, j, lab) in enumerate(((0, 1, "xy"), (0, 2, "xz"), (1, 2, "yz"))):
+            off_lines.append(F.Line(
+                _label(f"$I_{{{lab}}}$", first, f"I_{lab}" in unobs), t,
+                th[:, col[f"I_{lab}"]], sd[:, col[f"I_{lab}"]],
+                None if t_io is None else float(np.asarray(t_io)[i, j]), AXIS_COLORS[a]))
+        for g in off_groups:
+            fl, tl = offsets[g]
+            tg = t_off.get(g)
+            for a, axis in enumerate(OFFSET_AXES):
+                n = f"{g}/{axis}"
+                line = F.Line(_label(f"${axis[0]}_{axis[2]}$", first, n in unobs), t,
+                              th[:, col[n]], sd[:, col[n]],
+                              None if tg is None else float(tg[a]), AXIS_COLORS[a % 3])
+                (fl if axis[0] == "f" else tl).append(line)
+        resets.extend(e.t for e in rp.resets)
+    ref = problem.model.reference
+    out = [
+        _fig("convergence_mass_com", "convergence", "Mass and centre of mass",
+             f"RLS estimates of the mass and of the centre of mass c = mc/m in the frame of "
+             f"{ref} against time (cf. figures 2.4, 2.8 and 2.9); the band of c is first order "
+             "in σ_m/m.",
+             F.time_series_figure([F.Panel("mass $m$ (kg)", tuple(mass_lines)),
+                                   F.Panel("centre of mass $c$ (m)", tuple(com_lines))],
+                                  boundaries=bounds, resets=resets)),
+        _fig("convergence_inertia", "convergence", "Inertia parameters",
+             f"RLS estimates of the inertia parameters of θ, about the origin of {ref} in its "
+             "axes (cf. figures 2.5 and 2.10).",
+             F.time_series_figure([F.Panel("moments of inertia (kg·m²)", tuple(diag_lines)),
+                                   F.Panel("products of inertia (kg·m²)", tuple(off_lines))],
+                                  boundaries=bounds, resets=resets)),
+    ]
+    for g in off_groups:
+        fl, tl = offsets[g]
+        who = ("the lumped offset G₁h̄ (net model), in the frame of " + ref
+               if g == "lumped" else f"the offsets of {g}, in its own frame")
+        out.append(_fig(
+            f"convergence_offsets_{g}", "convergence", f"Offsets: {g}",
+            f"RLS estimates of {who} (cf. figures 2.11 and 2.12).",
+            F.time_series_figure([F.Panel("force offset (N)", tuple(fl)),
+                                  F.Panel("torque offset (N·m)", tuple(tl))],
+                                 boundaries=bounds, resets=resets)))
+    return out
 
 
 # -- writing ---------------------------------------------------------------------------------

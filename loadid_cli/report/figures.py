@@ -81,16 +81,28 @@ def _robust_limits(panel: Panel, boundaries: Sequence[Boundary]) -> tuple[float,
     vals: list[np.ndarray] = []
     for ln in panel.lines:
         t, v = np.asarray(ln.t, float), np.asarray(ln.value, float)
+        if not t.size:
+            continue
+        spans = [(b.start, b.end) for b in boundaries] or [(t[0], t[-1])]
         keep = np.zeros(t.shape, bool)
-        spans = [(b.start, b.end) for b in boundaries] or [(t[0], t[-1])] if t.size else []
+        tail = np.zeros(t.shape, bool)
         for a, b in spans:
-            a = max(a, t[0]) if t.size else a
-            b = min(b, t[-1]) if t.size else b
+            a, b = max(a, t[0]), min(b, t[-1])
             if b > a:
                 keep |= (t >= a + 0.1 * (b - a)) & (t <= b)
+                tail |= (t >= a + 0.5 * (b - a)) & (t <= b)
         sel = v[keep & np.isfinite(v)]
         if sel.size:
             vals.append(np.percentile(sel, [0.5, 99.5]))
+        if ln.std is not None:
+            # the converged ±2σ band stays visible: the line is read against it
+            s = np.asarray(ln.std, float)
+            ok = tail & np.isfinite(s) & np.isfinite(v)
+            if np.any(ok):
+                half = 2.0 * float(np.median(s[ok]))
+                mid = float(np.median(v[ok]))
+                if np.isfinite(half) and half < 10 * (np.ptp(sel) if sel.size else 1.0) + 1e-12:
+                    vals.append(np.array([mid - half, mid + half]))
         if ln.truth is not None and np.isfinite(ln.truth):
             vals.append(np.array([ln.truth, ln.truth]))
     if not vals:
@@ -165,7 +177,7 @@ def time_series_figure(
                 ax.set_title(panel.title, loc="left")
             handles, labels = ax.get_legend_handles_labels()
             if handles:
-                ax.legend(handles, labels, loc="upper right", ncol=min(len(handles), 3))
+                ax.legend(handles, labels, loc="best", ncol=min(len(handles), 3))
         _mark_boundaries(axes, boundaries, resets)
         axes[-1].set_xlabel(xlabel)
         notes = []

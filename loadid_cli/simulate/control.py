@@ -19,13 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..estimators.recursive import OnlineRLS
 from ..frames import wrench_transform
 from ..models import regressor
 from ..types import OFFSET_AXES, PARAMETER_NAMES, offset_names
-from .dynamics import quaternion_rate
+from .dynamics import cross, orthonormalize, skew_many
 from .scenario import MotionSpec
 
 __all__ = [
@@ -88,7 +87,7 @@ def desired_motion(
     -----
     The pose is integrated with the same fourth-order Runge–Kutta rule as the plant, using the
     analytic twist at the step's start, middle and end: Simpson's rule for the position, RK4 on
-    the quaternion ``q̇ = ½ (ω, 0) ⊗ q`` for the rotation.
+    ``Ṙ = S(ω^d) R`` for the rotation (projected onto SO(3)).
     """
     dt = float(t[1] - t[0]) if t.size > 1 else 1.0
     v, a = _sample(motion.linear, t, motion.start)
@@ -97,22 +96,26 @@ def desired_motion(
     wm, _ = _sample(motion.angular, t + 0.5 * dt, motion.start)
     steps = dt / 6.0 * (v[:-1] + 4.0 * vm[:-1] + v[1:])
     pos = position0 + np.vstack([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
-    q = np.empty((t.size, 4))
-    q[0] = Rotation.from_matrix(rotation0).as_quat()
-    qk = q[:1].copy()
-    moving = np.any(w != 0.0, axis=1) | np.any(wm != 0.0, axis=1)
+    # Ṙ = S(ω) R is linear in R: one RK4 step is R_{k+1} = Φ_k R_k with the 3×3 matrix
+    # Φ_k = I + h/6 (K1 + 2 K2 + 2 K3 + K4) built from S(ω) at the start, middle and end, so
+    # all the steps are formed at once and only their product is sequential
+    s0, sm, s1 = skew_many(w[:-1]), skew_many(wm[:-1]), skew_many(w[1:])
+    eye = np.eye(3)
+    k1 = s0
+    k2 = sm @ (eye + 0.5 * dt * k1)
+    k3 = sm @ (eye + 0.5 * dt * k2)
+    k4 = s1 @ (eye + dt * k3)
+    phi = eye + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    rot = np.empty((t.size, 3, 3))
+    rot[0] = rotation0
+    rk = np.asarray(rotation0, dtype=float)
     for k in range(t.size - 1):
-        if moving[k] or moving[k + 1]:
-            k1 = quaternion_rate(qk, w[k:k + 1])
-            k2 = quaternion_rate(qk + 0.5 * dt * k1, wm[k:k + 1])
-            k3 = quaternion_rate(qk + 0.5 * dt * k2, wm[k:k + 1])
-            k4 = quaternion_rate(qk + dt * k3, w[k + 1:k + 2])
-            qk = qk + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-            qk /= np.linalg.norm(qk)
-        q[k + 1] = qk[0]
+        rk = phi[k] @ rk
+        rot[k + 1] = rk
+    rot = orthonormalize(rot)
     return DesiredMotion(
         t=t,
-        rotation=Rotation.from_quat(q).as_matrix(),
+        rotation=rot,
         position=pos,
         velocity=v,
         acceleration=a,
@@ -137,9 +140,8 @@ def estimator_parameter_names(sensors: tuple[str, ...], model: str) -> tuple[str
     return PARAMETER_NAMES + tuple(x for s in sensors for x in offset_names(s))
 
 
-def _world(rot: np.ndarray, diag: np.ndarray, vec: np.ndarray) -> np.ndarray:
-    """``R diag(d) Rᵀ v`` for every arm: a diagonal gain of the end-effector axes in world axes."""
-    return np.einsum("nij,nj,nkj,nk->ni", rot, diag, rot, vec)
+#: indices of θ that fill the symmetric inertia matrix (I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)
+_VECH = np.array([[4, 5, 6], [5, 7, 8], [6, 8, 9]])
 
 
 class AdaptiveController:
@@ -185,7 +187,7 @@ class AdaptiveController:
     force error between the distributed and the actual wrench on the load. It is realised by
     the control wrench ``u_i = M_i ẍ_i^d + D_i (ẋ_i^d − ẋ_i) + K_i e_i + h_i^d + ω_i × (J_i ω_i)``
     on a body of inertia ``M_i`` (the apparent inertia of an ideally impedance-controlled arm),
-    with the orientation error ``e_i`` the rotation vector of ``R_i^d R_iᵀ``.
+    with the orientation error ``e_i`` the axial vector of the skew part of ``R_i^d R_iᵀ``.
     """
 
     def __init__(
@@ -233,8 +235,8 @@ class AdaptiveController:
         w, dw = d.angular_velocity[k], d.angular_acceleration[k]
         r = self.lever @ rd.T  # R^d r_i^O: lever arms from the control point
         p = d.position[k] + r
-        v = d.velocity[k] + np.cross(w, r)  # Gᵀ ẋ^d (2.38)
-        a = d.acceleration[k] + np.cross(dw, r) + np.cross(w, np.cross(w, r))  # (2.26)
+        v = d.velocity[k] + cross(w, r)  # Gᵀ ẋ^d (2.38)
+        a = d.acceleration[k] + cross(dw, r) + cross(w, cross(w, r))  # (2.26)
         rot = rd @ self.grasp_rotations
         return p, rot, v, w, a, dw
 
@@ -243,10 +245,16 @@ class AdaptiveController:
         self, rot1: np.ndarray, a1: np.ndarray, w: np.ndarray, dw: np.ndarray
     ) -> np.ndarray:
         """``h^d = G₁⁺ φ(p̈₁^d, ω^d, ω̇^d, g) θ̂``, shape (N, 6), each in its sensor frame."""
-        phi = regressor(
-            (a1 @ rot1)[None], (w @ rot1)[None], (dw @ rot1)[None], (self.gravity @ rot1)[None]
-        )[0]
-        h0 = phi @ self.theta
+        # φ θ̂ of (2.3)–(2.5) evaluated as Newton–Euler, without forming φ:
+        # f = m a + ω̇ × mc + ω × (ω × mc),  n = I ω̇ + ω × (I ω) + mc × a,  a = p̈ − g
+        th = self.theta
+        acc = (a1 - self.gravity) @ rot1
+        w1, dw1 = w @ rot1, dw @ rot1
+        mc = th[1:4]
+        inertia = th[_VECH]
+        h0 = np.empty(6)
+        h0[:3] = th[0] * acc + cross(dw1, mc) + cross(w1, cross(w1, mc))
+        h0[3:] = inertia @ dw1 + cross(w1, inertia @ w1) + cross(mc, acc)
         return (self.grasp_pinv @ h0).reshape(self.n, 6)
 
     def command(
@@ -274,23 +282,33 @@ class AdaptiveController:
         p_d, rot_d, v_d, w_d, a_d, dw_d = self.arm_targets(d, k)
         hd = self.distributed_wrench(rotations[0], a_d[0], w_d, dw_d)
         g = self.gains
-        e_rot = Rotation.from_matrix(np.einsum("nij,nkj->nik", rot_d, rotations)).as_rotvec()
-        e_w = w_d - angular_velocity
-        u = np.empty((self.n, 6))
-        u[:, :3] = (
-            _world(rotations, g.inertia[:, :3], a_d)
-            + _world(rotations, g.damping[:, :3], v_d - velocity)
-            + _world(rotations, g.stiffness[:, :3], p_d - position)
-            + np.einsum("nij,nj->ni", rotations, hd[:, :3])
-        )
-        jw = _world(rotations, g.inertia[:, 3:], angular_velocity)
-        u[:, 3:] = (
-            _world(rotations, g.inertia[:, 3:], np.broadcast_to(dw_d, (self.n, 3)))
-            + _world(rotations, g.damping[:, 3:], e_w)
-            + _world(rotations, g.stiffness[:, 3:], e_rot)
-            + np.einsum("nij,nj->ni", rotations, hd[:, 3:])
-            + np.cross(angular_velocity, jw)
-        )
+        # orientation error: the axial vector of the skew part of R_i^d R_iᵀ, i.e. sin(θ)·axis
+        # of the error rotation (the rotation vector to first order; a common choice in
+        # impedance control, cf. Caccavale et al. 1999)
+        er = rot_d @ rotations.transpose(0, 2, 1)
+        e_rot = 0.5 * np.stack([er[:, 2, 1] - er[:, 1, 2], er[:, 0, 2] - er[:, 2, 0],
+                                er[:, 1, 0] - er[:, 0, 1]], axis=1)
+        # the diagonal gains act in the end-effector axes: rotate the errors there, weight
+        # them, and rotate the sum back to world axes
+        n = self.n
+        vecs = np.empty((n, 3, 6))  # columns: lin acc, lin vel err, pos err, then angular
+        vecs[:, :, 0] = a_d
+        vecs[:, :, 1] = v_d - velocity
+        vecs[:, :, 2] = p_d - position
+        vecs[:, :, 3] = dw_d
+        vecs[:, :, 4] = w_d - angular_velocity
+        vecs[:, :, 5] = e_rot
+        local = rotations.transpose(0, 2, 1) @ vecs  # (n, 3, 6) in end-effector axes
+        lin = (local[:, :, 0] * g.inertia[:, :3] + local[:, :, 1] * g.damping[:, :3]
+               + local[:, :, 2] * g.stiffness[:, :3] + hd[:, :3])
+        ang = (local[:, :, 3] * g.inertia[:, 3:] + local[:, :, 4] * g.damping[:, 3:]
+               + local[:, :, 5] * g.stiffness[:, 3:] + hd[:, 3:])
+        u = (rotations @ np.stack([lin, ang], axis=2)).transpose(0, 2, 1).reshape(n, 6)
+        # cancel the end-effector's own gyroscopic moment ω × (J ω), so that the closed loop
+        # is exactly the linear impedance (2.39)
+        jw = (rotations @ (g.inertia[:, 3:] * (angular_velocity[:, None, :] @ rotations)[:, 0])
+              [:, :, None])[:, :, 0]
+        u[:, 3:] += cross(angular_velocity, jw)
         return u, hd
 
     # -- adaptive law -------------------------------------------------------------------------

@@ -29,18 +29,15 @@ _GEN[0, 1, 2], _GEN[0, 2, 1] = -1.0, 1.0
 _GEN[1, 0, 2], _GEN[1, 2, 0] = 1.0, -1.0
 _GEN[2, 0, 1], _GEN[2, 1, 0] = -1.0, 1.0
 _GEN = _GEN.reshape(3, 9)
+_EPS = np.zeros((3, 3, 3))
+_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
+_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` over the last axis, same result as ``numpy.cross`` at a fraction of its
-    overhead on the tiny arrays of one control step."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast(a, b).shape)
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
-    return out
+    """``a × b`` row by row for (n, 3) or (3,) arrays: ``numpy.cross`` with less overhead on
+    the tiny arrays of one control step (one ``einsum`` with the Levi-Civita symbol)."""
+    return np.einsum("ijk,...j,...k->...i", _EPS, a, b)
 
 
 def skew_many(v: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 from ..frames import wrench_transform
 from ..types import OFFSET_AXES, PARAMETER_NAMES, Recording, SensorStream, offset_names
 from .control import AdaptiveController, Gains, desired_motion
-from .dynamics import BodyState, ConstrainedDynamics, MultiBody
+from .dynamics import BodyState, ConstrainedDynamics, MultiBody, cross
 from .scenario import Scenario
 
 __all__ = ["SimulationResult", "simulate", "true_theta", "truth"]
@@ -121,8 +121,8 @@ def _initial_state(scenario: Scenario, dmot, body: MultiBody) -> BodyState:
         p[i + 1] = p0 + r1 @ body.grasp_positions[i]
         rot[i + 1] = r1 @ body.grasp_rotations[i]
     w = np.tile(dmot.angular_velocity[0], (n + 1, 1))
-    v = dmot.velocity[0] + np.cross(dmot.angular_velocity[0], p - dmot.position[0])
-    return BodyState(p=p, q=Rotation.from_matrix(rot).as_quat(), v=v, w=w)
+    v = dmot.velocity[0] + cross(dmot.angular_velocity[0], p - dmot.position[0])
+    return BodyState(p=p, R=rot, v=v, w=w)
 
 
 def simulate(scenario: Scenario) -> SimulationResult:
@@ -187,7 +187,7 @@ def simulate(scenario: Scenario) -> SimulationResult:
     state = _initial_state(scenario, dmot, body)
     # logs at the control rate
     pos = np.empty((steps + 1, n + 1, 3))
-    quat = np.empty((steps + 1, n + 1, 4))
+    rots = np.empty((steps + 1, n + 1, 3, 3))
     vel = np.empty((steps + 1, n + 1, 3))
     omg = np.empty((steps + 1, n + 1, 3))
     acc = np.empty((steps + 1, n + 1, 3))
@@ -197,28 +197,25 @@ def simulate(scenario: Scenario) -> SimulationResult:
     drift_p = np.empty(steps + 1)
     drift_r = np.empty(steps + 1)
     for k in range(steps + 1):
-        rot_e = Rotation.from_quat(state.q[1:]).as_matrix()
-        u, _ = controller.command(dmot, k, rot_e, state.p[1:], state.v[1:], state.w[1:])
+        rs = state.R[1:]
+        u, _ = controller.command(dmot, k, rs, state.p[1:], state.v[1:], state.w[1:])
         theta_used[k] = controller.theta
         ev = dyn.evaluate(state, u)
         # wrench on the load, from world axes at the arm origin to the sensor frame
-        rs = ev.rotations[1:]
-        hw = ev.load_wrench
-        hs = np.concatenate([np.einsum("nji,nj->ni", rs, hw[:, :3]),
-                             np.einsum("nji,nj->ni", rs, hw[:, 3:])], axis=1)
+        hs = (ev.load_wrench.reshape(n, 2, 3) @ rs).reshape(n, 6)
         true_w[k] = hs
-        pos[k], quat[k], vel[k], omg[k] = state.p, state.q, state.v, state.w
+        pos[k], rots[k], vel[k], omg[k] = state.p, state.R, state.v, state.w
         acc[k], dom[k] = ev.linear_acceleration, ev.angular_acceleration
         drift_p[k] = ev.position_error.max()
         drift_r[k] = ev.angle_error.max()
         controller.observe(hs + offsets + noise[k], rs[0], acc[k, 1], omg[k, 1], dom[k, 1])
         if k < steps:
             state = dyn.rk4_step(state, u, dt, first=ev)
-    return _assemble(scenario, controller, dmot, t, pos, quat, vel, omg, acc, dom, true_w,
+    return _assemble(scenario, controller, dmot, t, pos, rots, vel, omg, acc, dom, true_w,
                      offsets, noise, theta_used, drift_p, drift_r)
 
 
-def _assemble(scenario, controller, dmot, t, pos, quat, vel, omg, acc, dom, true_w, offsets,
+def _assemble(scenario, controller, dmot, t, pos, rots, vel, omg, acc, dom, true_w, offsets,
               noise, theta_used, drift_p, drift_r) -> SimulationResult:
     arms = scenario.arms
     n = len(arms)
@@ -233,15 +230,14 @@ def _assemble(scenario, controller, dmot, t, pos, quat, vel, omg, acc, dom, true
             force=meas[idx, i, :3].copy(),
             torque=meas[idx, i, 3:].copy(),
             position=pos[idx, b].copy(),
-            rotation=Rotation.from_quat(quat[idx, b]),
+            rotation=Rotation.from_matrix(rots[idx, b]),
             linear_velocity=vel[idx, b].copy(),
             angular_velocity=omg[idx, b].copy(),
             linear_acceleration=acc[idx, b].copy() if scenario.output.accelerations else None,
             angular_acceleration=dom[idx, b].copy() if scenario.output.accelerations else None,
         ))
     # the actual object twist: ω of the load and the velocity of the control point
-    r1 = Rotation.from_quat(quat[:, 1])
-    p_point = pos[:, 1] + r1.apply(scenario.motion.point)
+    p_point = pos[:, 1] + rots[:, 1] @ scenario.motion.point
     v_point = vel[:, 0] + np.cross(omg[:, 0], p_point - pos[:, 0])
     err = omg[:, 0] - dmot.angular_velocity
     tracking = np.sqrt(np.mean(err**2, axis=0))

@@ -213,9 +213,14 @@ class PrescribedResult:
 
 def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product of scalar-last quaternions (scipy's storage order)."""
-    pv, pw = p[:3], p[3]
-    qv, qw = q[:3], q[3]
-    return np.concatenate([pw * qv + qw * pv + np.cross(pv, qv), [pw * qw - pv @ qv]])
+    px, py, pz, pw = p
+    qx, qy, qz, qw = q
+    return np.array([
+        pw * qx + qw * px + py * qz - pz * qy,
+        pw * qy + qw * py + pz * qx - px * qz,
+        pw * qz + qw * pz + px * qy - py * qx,
+        pw * qw - px * qx - py * qy - pz * qz,
+    ])
 
 
 def _integrate(motion: PrescribedMotion, t: np.ndarray) -> tuple[Rotation, np.ndarray]:

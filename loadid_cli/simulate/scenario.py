@@ -197,11 +197,15 @@ class OutputSpec:
         Log the accelerations ``ax ay az dwx dwy dwz`` of each sensor origin.
     extras : bool
         Log the object twist, the controller's estimate and the internal wrench.
+    stream_rates : dict of str to float
+        MCAP only: publication rate per role (``wrench``, ``pose``, ``twist``, ``accel``) or
+        per ``<arm>.<role>``, each at most ``rate`` (``[output.rates]``).
     """
 
     rate: float
     accelerations: bool
     extras: bool
+    stream_rates: dict
 
 
 @dataclass(frozen=True)
@@ -406,7 +410,7 @@ class _Reader:
         return _Reader(self.table.get(key, {}), self._name(key), self.source)
 
 
-def _sines(r: _Reader, start: float, mask: tuple[bool, bool, bool]) -> tuple[Sine, Sine, Sine]:
+def _sines(r: _Reader, mask: tuple[bool, bool, bool]) -> tuple[Sine, Sine, Sine]:
     out = []
     for axis, keep in zip(_AXES, mask, strict=True):
         t = r.sub(axis)
@@ -418,7 +422,6 @@ def _sines(r: _Reader, start: float, mask: tuple[bool, bool, bool]) -> tuple[Sin
         else:
             amp = t.number("amplitude", 0.0)
         out.append(Sine(amp if keep else 0.0, period, t.number("phase", 0.0)))
-    del start
     return (out[0], out[1], out[2])
 
 
@@ -493,8 +496,8 @@ def scenario_from_dict(raw: dict, source: str = "<scenario>") -> Scenario:
     motion = MotionSpec(
         start=start,
         point=point,
-        linear=_sines(motion_t.sub("linear"), start, (True, True, True)),
-        angular=_sines(motion_t.sub("angular"), start, EXCITATIONS[excite]),
+        linear=_sines(motion_t.sub("linear"), (True, True, True)),
+        angular=_sines(motion_t.sub("angular"), EXCITATIONS[excite]),
     )
     ctl = top.sub("control")
     control = ControlSpec(
@@ -511,10 +514,18 @@ def scenario_from_dict(raw: dict, source: str = "<scenario>") -> Scenario:
     if not -1.0 < control.nominal_error < 1.0:
         raise ctl.fail("nominal_error", "a fraction between -1 and 1 (0.2 = 20 % low)")
     out_t = top.sub("output")
+    rates_t = out_t.sub("rates")
+    rate = out_t.number("rate", 100.0, positive=True)
+    stream_rates = {}
+    for key in rates_t.table:
+        stream_rates[key] = rates_t.number(key, positive=True)
+        if stream_rates[key] > rate * (1 + 1e-12):
+            raise rates_t.fail(key, f"a rate at most output.rate = {rate:g} Hz")
     output = OutputSpec(
-        rate=out_t.number("rate", 100.0, positive=True),
+        rate=rate,
         accelerations=out_t.boolean("accelerations", True),
         extras=out_t.boolean("extras", True),
+        stream_rates=stream_rates,
     )
     ratio = control.rate / output.rate
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:

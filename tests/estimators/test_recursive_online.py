@@ -8,9 +8,6 @@ import pytest
 from loadid_cli.estimators.recursive import OnlineRLS, textbook_rls
 
 
-@pytest.fixture
-def rng():
-    return np.random.default_rng(20261214)
 
 
 def _closed_form(phi, y, lam, theta0, p0):

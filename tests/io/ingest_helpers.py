@@ -70,17 +70,12 @@ def _typestore():
     return get_typestore(Stores.ROS2_HUMBLE)
 
 
-def rosbag_write(folder: Path, messages: list[tuple[str, str, int, object]],
-                 compression: bool = False) -> Path:
+def rosbag_write(folder: Path, messages: list[tuple[str, str, int, object]]) -> Path:
     """Write ``(topic, msgtype, log_time_ns, message)`` with rosbags; return the .mcap path."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     ts = _typestore()
     w = Writer(folder, version=8, storage_plugin=StoragePlugin.MCAP)
-    if compression:
-        from rosbags.rosbag2 import Writer as _W
-
-        w.set_compression(_W.CompressionMode.MESSAGE, _W.CompressionFormat.ZSTD)
     conns = {}
     with w:
         for topic, typ, log, msg in messages:
@@ -147,3 +142,50 @@ def ros_messages(recording: Recording, rates: dict[str, int] | None = None,
                 out.append((f"/{s.name}/accel", "geometry_msgs/msg/AccelStamped", log, msg))
     out.sort(key=lambda m: m[2])
     return out
+
+
+def to_dict(msg) -> object:
+    """A rosbags message as nested dicts (for mcap-ros2-support's serializer and JSON)."""
+    if hasattr(msg, "__dataclass_fields__"):
+        return {k: to_dict(getattr(msg, k)) for k in msg.__dataclass_fields__
+                if k != "__msgtype__"}
+    if isinstance(msg, list | tuple):
+        return [to_dict(v) for v in msg]
+    if isinstance(msg, np.ndarray):
+        return msg.tolist()
+    return msg
+
+
+def mcap_write(path: Path, messages: list[tuple[str, str, int, object]], *,
+               compression: str = "zstd", chunked: bool = True, encoding: str = "cdr",
+               chunk_size: int = 4096) -> Path:
+    """Write messages with the ``mcap`` writer and mcap-ros2-support's CDR serializer (or as
+    JSON), with a choice of chunking and compression; CRCs are written."""
+    import json
+
+    from mcap.writer import CompressionType, Writer
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    ts = _typestore()
+    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE}[compression]
+    with open(path, "wb") as fh:
+        w = Writer(fh, compression=comp, use_chunking=chunked, chunk_size=chunk_size,
+                   enable_crcs=True, enable_data_crcs=True)
+        w.start(profile="ros2", library="tests")
+        schemas, chans, encs = {}, {}, {}
+        for topic, typ, log, msg in messages:
+            if typ not in schemas:
+                text = ts.generate_msgdef(typ, ros_version=2)[0]
+                if encoding == "cdr":
+                    schemas[typ] = w.register_schema(typ, "ros2msg", text.encode())
+                    encs[typ] = serialize_dynamic(typ, text)[typ]
+                else:
+                    schemas[typ] = w.register_schema(typ, "jsonschema", b"{}")
+            if topic not in chans:
+                chans[topic] = w.register_channel(topic, encoding, schemas[typ])
+            d = to_dict(msg)
+            data = bytes(encs[typ](d)) if encoding == "cdr" else json.dumps(d).encode()
+            w.add_message(chans[topic], log_time=log, data=data, publish_time=log)
+        w.finish()
+    return path

@@ -1,0 +1,260 @@
+"""Static and dynamic sequences of a log, and the convergence time of a replayed estimate."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from ..errors import EstimationError
+from .base import Estimate, Problem
+from .recursive import Trajectory
+
+__all__ = [
+    "Sequence",
+    "parse_sequence",
+    "restrict_to_sequence",
+    "Tolerances",
+    "reference_from_truth",
+    "reference_from_estimate",
+    "convergence_times",
+]
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """A named time interval ``start <= t < end`` (s) of a log, e.g. ``static=0:50``."""
+
+    name: str
+    start: float
+    end: float
+
+    def to_dict(self) -> dict:
+        return {"start": self.start, "end": self.end}
+
+
+def parse_sequence(text: str) -> Sequence:
+    """``NAME=A:B`` (seconds; either end may be empty) into a :class:`Sequence`.
+
+    Raises
+    ------
+    ValueError
+        With a message saying what was expected.
+    """
+    name, eq, span = str(text).partition("=")
+    name = name.strip()
+    if not eq or not name:
+        raise ValueError(f"{text!r} is not NAME=START:END (e.g. static=0:50)")
+    a, colon, b = span.partition(":")
+    if not colon:
+        raise ValueError(f"{text!r} is not NAME=START:END (e.g. dynamic=50:)")
+    try:
+        start = float(a) if a.strip() else -math.inf
+        end = float(b) if b.strip() else math.inf
+    except ValueError:
+        raise ValueError(f"{text!r}: START and END must be numbers of seconds") from None
+    if not start < end:
+        raise ValueError(f"{text!r}: START must be before END")
+    return Sequence(name, start, end)
+
+
+def restrict_to_sequence(problem: Problem, seq: Sequence) -> Problem:
+    """The problem on the samples of ``seq`` (within the problem's own segment).
+
+    Raises
+    ------
+    EstimationError
+        When the sequence holds no sample.
+    """
+    sub = problem.restrict(seq.start, seq.end)
+    if sub.n_samples == 0:
+        t = problem.t
+        raise EstimationError(
+            f"{problem.recording.source}: sequence {seq.name}={seq.start:g}:{seq.end:g} s holds "
+            f"no sample; the samples used span {t[0]:g} to {t[-1]:g} s"
+        )
+    return sub
+
+
+@dataclass(frozen=True, kw_only=True)
+class Tolerances:
+    """Convergence tolerances.
+
+    Attributes
+    ----------
+    mass : float
+        Relative (default 0.01: 1 %).
+    com : float
+        Absolute, metres (default 0.005).
+    inertia : float
+        Relative to the largest diagonal element of the reference inertia (default 0.05).
+    offset : float
+        Absolute, N or N·m (default 0.05).
+    """
+
+    mass: float = 0.01
+    com: float = 0.005
+    inertia: float = 0.05
+    offset: float = 0.05
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"tolerance {f.name} must be a positive number")
+
+    @classmethod
+    def parse(cls, text: str | None) -> Tolerances:
+        """``mass=0.01,com=0.005,inertia=0.05,offset=0.05`` (any subset)."""
+        if not text:
+            return cls()
+        known = {f.name for f in fields(cls)}
+        values: dict[str, float] = {}
+        for part in str(text).split(","):
+            key, eq, val = part.partition("=")
+            key = key.strip()
+            if not eq or key not in known:
+                raise ValueError(
+                    f"tolerance {part!r}: expected KEY=VALUE with KEY one of {sorted(known)}"
+                )
+            try:
+                values[key] = float(val)
+            except ValueError:
+                raise ValueError(f"tolerance {part!r}: the value must be a number") from None
+        return cls(**values)
+
+
+def _quantity_names(parameter_names: tuple[str, ...]) -> list[str]:
+    return ["m", "c_x", "c_y", "c_z", *parameter_names[4:]]
+
+
+def _quantities(names: tuple[str, ...], theta: np.ndarray) -> np.ndarray:
+    """Rows of ``(m, c, I…, offsets…)`` from rows of θ (c = mc/m)."""
+    theta = np.atleast_2d(theta)
+    out = theta.copy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out[:, 1:4] = theta[:, 1:4] / theta[:, :1]
+    return out
+
+
+def reference_from_estimate(est: Estimate) -> dict[str, float]:
+    """Final values of the convergence quantities (NaN for unobservable ones)."""
+    q = _quantities(est.parameter_names, est.theta)[0]
+    return dict(zip(_quantity_names(est.parameter_names), q.tolist(), strict=True))
+
+
+def reference_from_truth(truth: dict[str, Any], parameter_names: tuple[str, ...],
+                         source: str = "truth") -> dict[str, float]:
+    """Reference values from a truth file with the keys of ``loadid estimate --json``.
+
+    ``theta`` (name → value) is used when present; otherwise ``mass``, ``com`` and
+    ``inertia_origin`` (or ``inertia_com``, moved to the origin) and ``offsets``
+    (owner → six values). Missing quantities are NaN (no convergence reported).
+
+    Raises
+    ------
+    EstimationError
+        When the file holds none of these keys.
+    """
+    names = list(parameter_names)
+    ref = {n: float("nan") for n in _quantity_names(parameter_names)}
+    theta = truth.get("theta")
+    if isinstance(theta, dict):
+        th = np.array([float(theta[n]) if theta.get(n) is not None else np.nan for n in names])
+        ref.update(zip(_quantity_names(parameter_names), _quantities(parameter_names, th)[0],
+                       strict=True))
+        return ref
+    if "mass" not in truth and "offsets" not in truth:
+        raise EstimationError(
+            f"{source}: expected the keys of `loadid estimate --json` (theta, or mass, com, "
+            "inertia_origin/inertia_com, offsets)"
+        )
+    try:
+        if truth.get("mass") is not None:
+            m = float(truth["mass"])
+            ref["m"] = m
+            if truth.get("com") is not None:
+                c = np.asarray(truth["com"], dtype=float).reshape(3)
+                ref.update(c_x=c[0], c_y=c[1], c_z=c[2])
+                io = truth.get("inertia_origin")
+                if io is None and truth.get("inertia_com") is not None:
+                    ic = np.asarray(truth["inertia_com"], dtype=float).reshape(3, 3)
+                    io = ic + m * (c @ c * np.eye(3) - np.outer(c, c))
+                if io is not None:
+                    io = np.asarray(io, dtype=float).reshape(3, 3)
+                    for name, (i, j) in zip(
+                        ("I_xx", "I_xy", "I_xz", "I_yy", "I_yz", "I_zz"),
+                        ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)), strict=True,
+                    ):
+                        ref[name] = float(io[i, j])
+        for owner, vals in (truth.get("offsets") or {}).items():
+            vals = np.asarray(vals, dtype=float).reshape(6)
+            for axis, v in zip(("f_x", "f_y", "f_z", "t_x", "t_y", "t_z"), vals, strict=True):
+                key = f"{owner}/{axis}"
+                if key in ref:
+                    ref[key] = float(v)
+    except (TypeError, ValueError) as err:
+        raise EstimationError(f"{source}: a value has the wrong shape or type ({err})") from err
+    return ref
+
+
+def convergence_times(
+    trajectory: Trajectory,
+    reference: dict[str, float],
+    tolerances: Tolerances | None = None,
+    t_start: float | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Per quantity, the first time after which the estimate stays within tolerance.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+    reference : dict
+        Value per quantity (``m``, ``c_x`` …, ``I_xx`` …, offsets): the final estimate, or the
+        truth.
+    tolerances : Tolerances
+    t_start : float, optional
+        Times are reported from here (default: the first trajectory row's block start, i.e.
+        the start of the replayed samples is best passed explicitly).
+
+    Returns
+    -------
+    dict
+        ``name → {"time": seconds or None, "tolerance": float, "relative": bool,
+        "reference": value}``. ``time`` is None when the estimate never settles, or the
+        reference is unknown (unobservable).
+    """
+    tol = tolerances or Tolerances()
+    names = trajectory.names
+    qnames = _quantity_names(names)
+    series = _quantities(names, trajectory.theta)
+    t0 = float(trajectory.t[0]) if t_start is None else float(t_start)
+    inertia_names = [n for n in qnames if n.startswith("I_")]
+    diag = [abs(reference.get(n, np.nan)) for n in ("I_xx", "I_yy", "I_zz")]
+    inertia_scale = float(np.nanmax(diag)) if np.any(np.isfinite(diag)) else np.nan
+    out: dict[str, dict[str, Any]] = {}
+    for j, name in enumerate(qnames):
+        ref = float(reference.get(name, np.nan))
+        if name == "m":
+            bound, rel = tol.mass * abs(ref), True
+            tvalue = tol.mass
+        elif name.startswith("c_"):
+            bound, rel, tvalue = tol.com, False, tol.com
+        elif name in inertia_names:
+            bound, rel, tvalue = tol.inertia * inertia_scale, True, tol.inertia
+        else:
+            bound, rel, tvalue = tol.offset, False, tol.offset
+        time = None
+        if np.isfinite(ref) and np.isfinite(bound):
+            err = np.abs(series[:, j] - ref)
+            outside = ~(err <= bound)
+            idx = np.flatnonzero(outside)
+            if idx.size == 0:
+                time = float(trajectory.t[0] - t0)
+            elif idx[-1] < series.shape[0] - 1:
+                time = float(trajectory.t[idx[-1] + 1] - t0)
+        out[name] = {"time": time, "tolerance": tvalue, "relative": rel,
+                     "reference": ref if np.isfinite(ref) else None}
+    return out
