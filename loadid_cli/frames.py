@@ -138,16 +138,23 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
     sensors = recording.ordered_sensors()
     ref = sensors[0]
     ref_inv = ref.rotation.inv()
+    ref_t = ref.rotation.as_matrix().transpose(0, 2, 1)
     rots, poss, dps, das = [], [], [], []
     for s in sensors:
-        rel_rot = ref_inv * s.rotation
+        # R₁ᵢ = R₁ᵀ Rᵢ with matrices: composing scipy Rotations element by element is far
+        # slower on long logs.
+        rel_rot = np.matmul(ref_t, s.rotation.as_matrix())
         rel_pos = ref_inv.apply(s.position - ref.position)
-        mean_rot = rel_rot.mean()
+        # chordal mean: the rotation nearest (Frobenius) to the mean matrix
+        u, _, vt = np.linalg.svd(rel_rot.mean(axis=0))
+        mean_rot = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
         mean_pos = rel_pos.mean(axis=0)
-        rots.append(mean_rot.as_matrix())
+        rots.append(mean_rot)
         poss.append(mean_pos)
         dps.append(float(np.max(np.linalg.norm(rel_pos - mean_pos, axis=1))))
-        das.append(float(np.max((mean_rot.inv() * rel_rot).magnitude())))
+        # angle of mean_rotᵀ R₁ᵢ from its trace: cos θ = (tr − 1)/2
+        tr = np.einsum("ij,tij->t", mean_rot, rel_rot)
+        das.append(float(np.max(np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0)))))
     return GraspGeometry(
         names=tuple(s.name for s in sensors),
         rotations=np.array(rots),

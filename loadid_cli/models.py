@@ -164,6 +164,28 @@ class LinearModel:
         xs = self.grasp.transforms
         return sum(w @ x.T for w, x in zip(wrenches, xs, strict=True))
 
+    def regressor_rows(
+        self, kinematics: ReferenceKinematics, index: slice | np.ndarray = slice(None)
+    ) -> np.ndarray:
+        """The model's regressor Φ over the samples ``index``, (T, n_outputs, n_parameters)."""
+        phi0 = regressor(
+            kinematics.acceleration[index],
+            kinematics.angular_velocity[index],
+            kinematics.angular_acceleration[index],
+            kinematics.gravity[index],
+        )
+        if self.kind == "stacked":
+            # (2.11): the measured wrenches are the minimum-norm distribution G₁⁺ of the net
+            # wrench; with non-aligned frames G₁ holds the full wrench transforms.
+            phi0 = np.matmul(np.linalg.pinv(self.grasp.grasp_matrix), phi0)
+        if not self.offsets:
+            return phi0
+        m = self.n_outputs
+        phi = np.zeros((phi0.shape[0], m, self.n_parameters))
+        phi[:, :, :10] = phi0
+        phi[:, :, 10:] = np.eye(m)
+        return phi
+
     def system(
         self,
         recording: Recording,
@@ -177,25 +199,7 @@ class LinearModel:
         phi : ndarray, shape (T, n_outputs, n_parameters)
         y : ndarray, shape (T, n_outputs)
         """
-        phi0 = regressor(
-            kinematics.acceleration[index],
-            kinematics.angular_velocity[index],
-            kinematics.angular_acceleration[index],
-            kinematics.gravity[index],
-        )
-        y = self.measurements(recording, index)
-        n = phi0.shape[0]
-        if self.kind == "stacked":
-            # (2.11): the measured wrenches are the minimum-norm distribution G₁⁺ of the net
-            # wrench; with non-aligned frames G₁ holds the full wrench transforms.
-            phi0 = np.matmul(np.linalg.pinv(self.grasp.grasp_matrix), phi0)
-        if not self.offsets:
-            return phi0, y
-        m = self.n_outputs
-        phi = np.zeros((n, m, self.n_parameters))
-        phi[:, :, :10] = phi0
-        phi[:, :, 10:] = np.eye(m)
-        return phi, y
+        return self.regressor_rows(kinematics, index), self.measurements(recording, index)
 
     def internal_wrench(
         self, recording: Recording, index: slice | np.ndarray = slice(None)

@@ -269,6 +269,8 @@ class Observability:
         Number of observable directions: the structural rank (:func:`numerical_rank`), less
         the directions that the noise hides when they were judged.
     rank_tolerance : float
+    structural_rank : int
+        The rank from round-off alone (:func:`numerical_rank`), before the noise is judged.
     unobservable : tuple of str
         Parameters the data cannot determine, judged against the noise (as
         ``loadid estimate`` does).
@@ -294,6 +296,7 @@ class Observability:
     n_rows: int
     rank: int
     rank_tolerance: float
+    structural_rank: int = -1
     unobservable: tuple[str, ...] = ()
     unobservable_directions: tuple[dict[str, float], ...] = ()
     identifiable_combinations: tuple[Combination, ...] = ()
@@ -314,8 +317,9 @@ class Observability:
 
     @property
     def condition_number(self) -> float:
-        """``σ_max / σ_min``; infinite when the rank is deficient."""
-        if self.rank < self.n_parameters or self.sigma_min <= 0:
+        """``σ_max / σ_min``; infinite when the structural rank is deficient."""
+        structural = self.rank if self.structural_rank < 0 else self.structural_rank
+        if structural < self.n_parameters or self.sigma_min <= 0:
             return float("inf")
         return self.sigma_max / self.sigma_min
 
@@ -348,6 +352,7 @@ class Observability:
             "O": self.O,
             "rank": self.rank,
             "rank_tolerance": self.rank_tolerance,
+            "structural_rank": self.structural_rank,
             "column_scale": dict(zip(self.parameter_names, self.column_scale, strict=True)),
             "unobservable": list(self.unobservable),
             "unobservable_combinations": [
@@ -426,6 +431,7 @@ def _from_r(problem: Problem, r: np.ndarray, rows: int, scaling: str, judge_nois
     model = problem.model
     n = problem.n_samples
     sv, vt, d, rank, tol = singular_analysis(r, n, scaling, rows)
+    structural = rank
     unobs: tuple[str, ...] = ()
     dirs: tuple[dict[str, float], ...] = ()
     combos: tuple[Combination, ...] = ()
@@ -443,7 +449,8 @@ def _from_r(problem: Problem, r: np.ndarray, rows: int, scaling: str, judge_nois
         model=model.kind, reference=model.reference, offsets=model.offsets, scaling=scaling,
         parameter_names=model.parameter_names, singular_values=sv, right_vectors=vt.T,
         column_scale=d, n_samples=n, n_rows=rows, rank=rank, rank_tolerance=tol,
-        unobservable=unobs, unobservable_directions=dirs, identifiable_combinations=combos,
+        structural_rank=structural, unobservable=unobs, unobservable_directions=dirs,
+        identifiable_combinations=combos,
         t_span=(float(t[0]), float(t[-1])), warnings=warnings,
     )
 

@@ -11,12 +11,14 @@ All values come from :func:`loadid_cli.study.excitation_study` and
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from loadid_cli.estimators.base import make_problem
 from loadid_cli.observability import analyze
+from loadid_cli.simulate.prescribed import GraspPoint
 from loadid_cli.study import CASES, PRESETS, REPORT_TABLE, excitation_study, simulate_case
 
 PRESET = PRESETS["thesis-sim"]
@@ -113,6 +115,17 @@ def main() -> str:
                 _obs((False, False, False), leak=leak).O,
                 _obs((False, False, False), offsets=False, leak=leak).O]
         out.append(f"| {leak:g} | " + " | ".join(_fmt(v) for v in vals) + " |")
+    out.append("")
+
+    out += ["## Grasp geometry (world axes, raw): arm2 moved along x, arm1 fixed", "",
+            "| arm2 x (m) | O xyz, offsets | O xyz, none | cond xyz, offsets |",
+            "|---|---|---|---|"]
+    for x2 in (0.0, -0.5, -1.5, -2.5):
+        pre = replace(PRESET, grasp=(PRESET.grasp[0], GraspPoint("arm2", [x2, 0.0, 0.0])))
+        rec = simulate_case(pre, (True, True, True)).recording
+        a = analyze(make_problem(rec, model="stacked", offsets=True), judge_noise=False)
+        b = analyze(make_problem(rec, model="stacked", offsets=False), judge_noise=False)
+        out.append(f"| {x2:g} | {_fmt(a.O)} | {_fmt(b.O)} | {_fmt(a.condition_number)} |")
     out.append("")
 
     p, q = 10, 12

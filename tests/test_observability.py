@@ -123,7 +123,7 @@ def test_normalized_condition_number_is_unit_free(log_scales):
 
 
 def test_kg_to_grams_changes_raw_but_not_normalized():
-    problem = make_problem(_sim(duration=2.0), model="stacked")
+    problem = make_problem(_sim(duration=1.0, rate=20.0), model="stacked")
     a = _stacked_phi(problem)
     grams = np.ones(a.shape[1])
     grams[:10] = 1e-3  # m, m·c and I per gram instead of per kilogram
@@ -304,3 +304,19 @@ def test_cli_bad_input(logs, tmp_path):
     (tmp_path / "broken.csv").write_text("t,arm1.fx\n0,1\n")
     res = runner.invoke(main, ["observability", str(tmp_path / "broken.csv")])
     assert res.exit_code == 2 and "Traceback" not in res.output
+
+
+@pytest.mark.parametrize("amplitude", [(0.8, 0.7, 0.9), (0.0, 0.7, 0.9), (0.01, 0.01, 0.9)])
+def test_offsets_bound_the_index(amplitude):
+    # det of the offset model's Gram matrix is det(ΦᵀΦ)·det(Eᵀ(I−P)E) ≤ det(ΦᵀΦ)·M^q, so
+    # O_with^(p+q) ≤ O_without^p for any data (raw scaling, identity offset columns)
+    rec = _sim(angular=Sinusoids(amplitude, FULL.frequency, FULL.phase), duration=3.0, seed=4)
+    with_off = analyze(make_problem(rec, model="stacked", offsets=True), judge_noise=False)
+    no_off = analyze(make_problem(rec, model="stacked", offsets=False), judge_noise=False)
+    p, q = no_off.n_parameters, with_off.n_parameters - no_off.n_parameters
+    sv_w, sv_n = with_off.singular_values, no_off.singular_values
+    m = rec.n_samples
+    assert with_off.rank == with_off.n_parameters
+    lhs = np.sum(np.log(sv_w)) - (p + q) / 2 * np.log(m)
+    rhs = np.sum(np.log(sv_n)) - p / 2 * np.log(m)
+    assert lhs <= rhs + 1e-9

@@ -69,7 +69,7 @@ def format_estimate(d: dict[str, Any], source: str) -> str:
             lines.append(f"    {name:<20}{format_value(val, s):>28}  {_unit(name)}")
     if d["unobservable"]:
         lines.append("  unobservable: " + ", ".join(d["unobservable"]))
-        for c in d["unobservable_combinations"]:
+        for c in d["identifiable_combinations"]:
             lines.append(f"    determinable: {c['expression']} = "
                          f"{format_value(c['value'], c['std'])}")
     rms = d["residual_rms"]

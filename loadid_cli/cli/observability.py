@@ -41,7 +41,9 @@ def format_observability(d: dict[str, Any], source: str, series: dict[str, Any] 
         f"observability of {source}: model {d['model']} "
         f"({'with' if d['offsets'] else 'without'} offsets), {d['scaling']} scaling",
         f"  samples M = {d['n_samples']} ({t0:.6g} to {t1:.6g} s), rows {d['n_rows']}, "
-        f"parameters L = {d['n_parameters']}, rank {d['rank']}",
+        f"parameters L = {d['n_parameters']}, rank {d['rank']}"
+        + (f" (structural {d['structural_rank']}; the noise hides the rest)"
+           if d["structural_rank"] != d["rank"] else ""),
         f"  sigma_max = {_fmt(d['sigma_max'])}   sigma_min = {_fmt(d['sigma_min'])}   "
         f"condition number = {_fmt(d['condition_number'])}",
         f"  observability index O = {_fmt(d['O'])}",

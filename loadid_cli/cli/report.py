@@ -10,11 +10,11 @@ from typing import Any
 import click
 
 from ..errors import DataFormatError
+from ..estimators.sequences import parse_sequence
 from ..frames import DerivativeSettings
 from ..io import load, load_mapping
 from ..report import ReportSettings, build_report, write_report
 from ._common import (
-    SegmentType,
     load_options,
     model_option,
     offsets_option,
@@ -33,12 +33,11 @@ class _SequenceType(click.ParamType):
     def convert(self, value: Any, param: Any, ctx: Any) -> tuple[str, float, float]:
         if isinstance(value, tuple):
             return value
-        text = str(value)
-        name, sep, span = text.partition("=")
-        if not sep or not name.strip():
-            self.fail(f"{text!r} is not NAME=START:END (e.g. static=0:50)", param, ctx)
-        a, b = SegmentType().convert(span, param, ctx)
-        return (name.strip(), a, b)
+        try:
+            seq = parse_sequence(str(value))
+        except ValueError as err:
+            self.fail(str(err), param, ctx)
+        return (seq.name, seq.start, seq.end)
 
 
 def _read_truth(path: str) -> dict:
@@ -96,6 +95,10 @@ class _Bar:
 @click.option("--window", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Window (s) of the persistent-excitation series [default: 2 s, at most a "
                    "quarter of the shortest sequence].")
+@click.option("--pe-ratio", type=click.FloatRange(min=0), default=1e-4, show_default=True,
+              help="A window is shaded as not exciting when its smallest eigenvalue per "
+                   "sample (columns equilibrated) is below this fraction of the whole "
+                   "segment's, or its rank is deficient.")
 @click.option("--baseline", type=click.Path(exists=True), default=None,
               help="A second log of the same task without the estimator (e.g. loadid simulate "
                    "--estimator off --nominal-error 0.2), for the tracking figure 2.6.")
@@ -113,7 +116,7 @@ class _Bar:
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar and no summary line.")
 @run_guarded
 def report(log, mapping, reference, gravity, drop_nan, model, offsets, segment, truth,
-           sequences, forgetting, every, window, baseline, study, sg_window, sg_order,
+           sequences, forgetting, every, window, pe_ratio, baseline, study, sg_window, sg_order,
            threshold, title, out_dir, quiet):
     """Write the experiment report of LOG into the folder OUTPUT.
 
@@ -140,7 +143,7 @@ def report(log, mapping, reference, gravity, drop_nan, model, offsets, segment, 
             window=sg_window if sg_window is not None else m.derivative.window,
             order=sg_order if sg_order is not None else m.derivative.order),
         threshold=threshold, sequences=tuple(sequences), forgetting=forgetting, every=every,
-        window=window, study=study, title=title,
+        window=window, study=study, title=title, pe_ratio=pe_ratio,
     )
     truth_d = _read_truth(truth) if truth else None
     try:

@@ -334,7 +334,7 @@ class Estimate:
             "theta": dict(zip(self.parameter_names, self.theta, strict=True)),
             "theta_std": dict(zip(self.parameter_names, std, strict=True)),
             "unobservable": list(self.unobservable),
-            "unobservable_combinations": [c.to_dict() for c in self.combinations],
+            "identifiable_combinations": [c.to_dict() for c in self.combinations],
             "physical_consistency": {"ok": cons["ok"], "checks": cons["checks"]},
             "residual_rms": dict(zip(self.model.output_names, self.residual_rms, strict=True)),
             "noise_std": dict(zip(self.model.output_names, self.noise_std, strict=True)),

@@ -36,22 +36,25 @@ def channel_noise(y: np.ndarray, order: int = 3) -> np.ndarray:
 def residual_correlation_length(e: np.ndarray, level: float = 0.05) -> tuple[int, np.ndarray]:
     """First lag at which the mean autocorrelation of the residual columns falls below ``level``.
 
-    Returns the lag and the mean autocorrelation function up to it (FFT based).
+    Returns the lag and the mean autocorrelation function up to it. The lags are summed
+    directly and the search stops at the first one below ``level`` (residuals are rarely
+    correlated over more than a few samples, so this is cheaper than an FFT of the log).
     """
     n = e.shape[0]
     max_lag = max(1, min(2000, n // 20))
     x = e - e.mean(axis=0)
-    nfft = 1 << int(np.ceil(np.log2(2 * n)))
-    f = np.fft.rfft(x, nfft, axis=0)
-    ac = np.fft.irfft(f * np.conj(f), nfft, axis=0)[: max_lag + 1]
-    denom = ac[0]
+    denom = np.einsum("ij,ij->j", x, x)
     good = denom > 0
     if not np.any(good):
         return 0, np.ones(1)
-    rho = (ac[:, good] / denom[good]).mean(axis=1)
-    below = np.flatnonzero(rho[1:] < level)
-    lag = int(below[0]) + 1 if below.size else max_lag
-    return lag, rho[: lag + 1]
+    x = x[:, good] / np.sqrt(denom[good])
+    rho = [1.0]
+    for lag in range(1, max_lag + 1):
+        r = float(np.mean(np.einsum("ij,ij->j", x[:-lag], x[lag:])))
+        rho.append(r)
+        if r < level:
+            return lag, np.array(rho)
+    return max_lag, np.array(rho)
 
 
 @dataclass(frozen=True)
@@ -133,8 +136,7 @@ class BatchLeastSquares:
             raise ValueError("solver must be 'auto', 'qr' or 'gram'")
 
     # -- helpers -------------------------------------------------------------------------
-    def _weights(self, problem: Problem) -> np.ndarray:
-        y = problem.model.measurements(problem.recording, problem.index)
+    def _weights(self, y: np.ndarray) -> np.ndarray:
         r = y.shape[1]
         if self.weighting == "none":
             return np.ones(r)
@@ -143,27 +145,33 @@ class BatchLeastSquares:
         floor = 1e-9 * np.maximum(scale, 1.0)
         return np.maximum(sig, floor)
 
-    def _rows(self, problem: Problem, chunk: np.ndarray, sigma: np.ndarray):
-        phi, y = problem.model.system(problem.recording, problem.kinematics, chunk)
-        p = phi.shape[2]
-        return (phi / sigma[None, :, None]).reshape(-1, p), (y / sigma[None, :]).reshape(-1)
+    def _chunks(self, problem: Problem, y: np.ndarray):
+        """``(Φ, y)`` chunk after chunk; ``y`` is computed once for the whole segment."""
+        pos = 0
+        for chunk in problem.chunks(self.chunk_size):
+            yield problem.model.regressor_rows(problem.kinematics, chunk), \
+                y[pos : pos + chunk.size]
+            pos += chunk.size
 
-    def _accumulate_qr(self, problem: Problem, sigma: np.ndarray) -> _Normal:
+    def _rows(self, problem: Problem, y: np.ndarray, sigma: np.ndarray):
+        p = problem.model.n_parameters
+        for phi, yc in self._chunks(problem, y):
+            yield (phi / sigma[None, :, None]).reshape(-1, p), (yc / sigma[None, :]).reshape(-1)
+
+    def _accumulate_qr(self, problem: Problem, y: np.ndarray, sigma: np.ndarray) -> _Normal:
         p = problem.model.n_parameters
         raug = np.zeros((0, p + 1))
-        for chunk in problem.chunks(self.chunk_size):
-            a, b = self._rows(problem, chunk, sigma)
+        for a, b in self._rows(problem, y, sigma):
             raug = np.linalg.qr(np.vstack([raug, np.column_stack([a, b])]), mode="r")
         if raug.shape[0] < p + 1:
             raug = np.vstack([raug, np.zeros((p + 1 - raug.shape[0], p + 1))])
         r, qty = raug[:p, :p], raug[:p, p]
         return _Normal(r.T @ r, r.T @ qty, r, qty, float(raug[p, p] ** 2))
 
-    def _accumulate_gram(self, problem: Problem, sigma: np.ndarray) -> _Normal:
+    def _accumulate_gram(self, problem: Problem, y: np.ndarray, sigma: np.ndarray) -> _Normal:
         p = problem.model.n_parameters
         gram, rhs, bb = np.zeros((p, p)), np.zeros(p), 0.0
-        for chunk in problem.chunks(self.chunk_size):
-            a, b = self._rows(problem, chunk, sigma)
+        for a, b in self._rows(problem, y, sigma):
             gram += a.T @ a
             rhs += a.T @ b
             bb += float(b @ b)
@@ -224,10 +232,11 @@ class BatchLeastSquares:
                 f"{problem.recording.source}: {n} sample(s) give {n * nout} equations for "
                 f"{p} parameters; expected at least {int(np.ceil(p / nout))} samples"
             )
-        sigma = self._weights(problem)
+        y_all = model.measurements(problem.recording, problem.index)
+        sigma = self._weights(y_all)
         dof = max(n * nout - p, 1)
         normal = (self._accumulate_qr if self.solver == "qr" else self._accumulate_gram)(
-            problem, sigma)
+            problem, y_all, sigma)
         scales = self._scales(problem, normal)
 
         def judge(nrm: _Normal, noise: float) -> Identifiability:
@@ -245,7 +254,7 @@ class BatchLeastSquares:
         k = ident.rank
         sv = ident.singular_values
         if (self.solver == "auto" and k and sv[0] / sv[k - 1] > 1e5):
-            normal = self._accumulate_qr(problem, sigma)
+            normal = self._accumulate_qr(problem, y_all, sigma)
             ident = judge(normal, s_iid)
             k = ident.rank
             sv = ident.singular_values
@@ -257,10 +266,9 @@ class BatchLeastSquares:
         vk = ident.right_vectors[:, :k]
         atr = np.zeros(p)
         pos = 0
-        for chunk in problem.chunks(self.chunk_size):
-            phi, y = model.system(problem.recording, problem.kinematics, chunk)
+        for phi, y in self._chunks(problem, y_all):
             ew = (y - phi @ theta) / sigma[None, :]
-            resid[pos : pos + chunk.size] = ew
+            resid[pos : pos + y.shape[0]] = ew
             a = phi / sigma[None, :, None]
             g = np.matmul(ew[:, None, :], a)[:, 0, :]  # per-sample scores Aₖᵀ eₖ
             atr += g.sum(axis=0)
@@ -270,7 +278,7 @@ class BatchLeastSquares:
             if pad:
                 g = np.vstack([g, np.zeros((pad, k))])
             micro.append(g.reshape(nb, _MICRO, k).sum(axis=1))
-            pos += chunk.size
+            pos += y.shape[0]
         details: dict = {"weighting": self.weighting, "rank": k, "threshold": self.threshold,
                          "solver": "qr" if normal.qty is not None else "gram"}
         if normal.qty is None:
@@ -351,8 +359,7 @@ class BatchLeastSquares:
             n_samples=n,
             t_span=(float(t[0]), float(t[-1])),
             residual_rms=residual_rms,
-            noise_std=sigma if self.weighting == "noise" else channel_noise(
-                model.measurements(problem.recording, problem.index)),
+            noise_std=sigma if self.weighting == "noise" else channel_noise(y_all),
             singular_values=sv_all,
             warnings=tuple(warnings),
             details=details,

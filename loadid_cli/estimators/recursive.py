@@ -30,7 +30,7 @@ from scipy.signal import lfilter
 from ..errors import EstimationError
 from ..identifiability import GRAVITY_NORM, Combination, analyze, physical_scales
 from .base import Estimate, Problem
-from .batch import channel_noise
+from .batch import _internal_wrench_check, channel_noise
 from .detect import ChiSquareDetector
 
 _dgeqrf = lapack.dgeqrf
@@ -304,7 +304,7 @@ def textbook_rls(
     *,
     forgetting: float = 1.0,
     theta0: np.ndarray | None = None,
-    p0: float = 1e2,
+    p0: float | np.ndarray = 1e2,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The textbook covariance-form RLS (2.14)–(2.15), one ``solve`` per sample.
 
@@ -315,7 +315,8 @@ def textbook_rls(
     phi : ndarray, shape (T, r, p)
     y : ndarray, shape (T, r)
     forgetting, theta0, p0
-        As for :class:`OnlineRLS` (``p0`` a number: ``P₀ = p0·I``).
+        As for :class:`OnlineRLS` (``p0``: a number, ``p`` variances or a ``p×p`` matrix, so
+        that a run can be continued from a returned covariance).
 
     Returns
     -------
@@ -334,7 +335,8 @@ def textbook_rls(
     y = np.asarray(y, dtype=float)
     p = phi.shape[2]
     theta = np.zeros(p) if theta0 is None else np.asarray(theta0, dtype=float).copy()
-    cov = float(p0) * np.eye(p)
+    p0 = np.asarray(p0, dtype=float)
+    cov = p0.copy() if p0.ndim == 2 else np.diag(np.broadcast_to(p0, (p,))).astype(float)
     eye = np.eye(phi.shape[1])
     lam = float(forgetting)
     for k in range(phi.shape[0]):
@@ -446,34 +448,48 @@ class Trajectory:
         """CSV text: ``t``, every parameter, ``<name>_std`` for each, ``resets``."""
         header = ["t", *self.names, *(f"{n}_std" for n in self.names), "resets"]
         data = np.column_stack([self.t, self.theta, self.std, self.resets.astype(float)])
-        lines = [",".join(header)]
-        fmt = ["%.6f"] + ["%.10g"] * (2 * len(self.names)) + ["%d"]
-        for row in data:
-            lines.append(",".join(f % v for f, v in zip(fmt, row, strict=True)))
+        fmt = ",".join(["%.6f"] + ["%.10g"] * (2 * len(self.names)) + ["%d"])
+        lines = [",".join(header)] + [fmt % tuple(row) for row in data]
         return "\n".join(lines) + "\n"
 
 
-def _jacobi_solve(a: np.ndarray, b: np.ndarray, want_cov: bool):
-    """θ = A⁻¹b (and A⁻¹) for a stack of SPD matrices, with diagonal (column) scaling.
+def _lower_inverse(low: np.ndarray) -> np.ndarray:
+    """Inverse of a stack of lower-triangular matrices by forward substitution.
 
-    Scaling by ``D = diag(A)^{-1/2}`` is the column scaling of the regressor; the solve sees
-    ``D A D`` with unit diagonal.
+    Vectorised over the stack (numpy's batched ``inv`` is an LU solve per matrix, several
+    times slower for 22×22 blocks); forward substitution is backward stable.
+    """
+    p = low.shape[-1]
+    out = np.zeros_like(low)
+    for i in range(p):
+        row = -np.matmul(low[:, i : i + 1, :i], out[:, :i, :])[:, 0]
+        row[:, i] += 1.0
+        out[:, i, :] = row / low[:, i, i : i + 1]
+    return out
+
+
+def _jacobi_solve(a: np.ndarray, b: np.ndarray, full: bool = True):
+    """θ = A⁻¹b and P = A⁻¹ for a stack of SPD matrices, with diagonal (column) scaling.
+
+    Scaling by ``D = diag(A)^{-1/2}`` is the column scaling of the regressor: the Cholesky
+    factor is taken of ``D A D = L Lᵀ``, which has a unit diagonal, and
+    ``P = D L⁻ᵀ L⁻¹ D`` is symmetric positive definite by construction. With ``full=False``
+    only ``diag P`` is returned (shape (k, p)).
     """
     d = 1.0 / np.sqrt(np.einsum("...ii->...i", a))
-    ad = a * d[..., :, None] * d[..., None, :]
+    dd = d[..., :, None] * d[..., None, :]
     try:
-        z = np.linalg.solve(ad, (d * b)[..., None])[..., 0]
-        inv = np.linalg.inv(ad) if want_cov else None
+        linv = _lower_inverse(np.linalg.cholesky(a * dd))
     except np.linalg.LinAlgError:  # pragma: no cover - A holds the prior's information
-        z = np.stack([np.linalg.lstsq(m, v, rcond=None)[0] for m, v in zip(
-            ad.reshape(-1, *ad.shape[-2:]), (d * b).reshape(-1, b.shape[-1]), strict=True)]
-        ).reshape(b.shape)
-        inv = np.linalg.pinv(ad) if want_cov else None
-    theta = d * z
-    cov = None
-    if want_cov:
-        cov = inv * d[..., :, None] * d[..., None, :]
+        cov = np.linalg.pinv(a * dd, hermitian=True) * dd
         cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+        theta = np.einsum("...ij,...j->...i", cov, b)
+        return theta, (cov if full else np.einsum("...ii->...i", cov))
+    z = np.einsum("...ij,...j->...i", linv, d * b)
+    theta = d * np.einsum("...ji,...j->...i", linv, z)
+    if not full:
+        return theta, np.einsum("...ij,...ij->...j", linv, linv) * d**2
+    cov = np.matmul(np.swapaxes(linv, -1, -2), linv) * dd
     return theta, cov
 
 
@@ -539,14 +555,14 @@ class _BlockReplay:
             self.carry = None
             self._process(ct, cp, cy, ct.size)
         if self.last_row_block != self.n_blocks - 1:
-            self._record(np.array([self.t_prev]), self.theta[None], self.cov[None],
+            self._record(np.array([self.t_prev]), self.theta[None], np.diag(self.cov)[None],
                          np.array([len(self.resets)]))
             self.last_row_block = self.n_blocks - 1
 
-    def _record(self, t, theta, cov, resets) -> None:
+    def _record(self, t, theta, var, resets) -> None:
         self.rows_t.append(np.asarray(t, dtype=float))
         self.rows_theta.append(theta)
-        self.rows_std.append(np.sqrt(np.maximum(np.einsum("kii->ki", cov), 0.0)))
+        self.rows_std.append(np.sqrt(np.maximum(var, 0.0)))
         self.rows_resets.append(np.asarray(resets, dtype=int))
 
     # -- one run of whole blocks ----------------------------------------------------------------
@@ -561,14 +577,8 @@ class _BlockReplay:
         self.t_prev = float(t[-1])
         cum = np.cumsum(ell.reshape(nb, n), axis=1)
         wb = np.exp(cum[:, -1])
-        x = np.concatenate([phi, y[..., None]], axis=2).reshape(nb, n * r, p + 1)
-        if np.all(ell == 0.0):
-            xw = x
-        else:
-            sw = np.exp(0.5 * (cum[:, -1:] - cum))
-            xw = x * np.repeat(sw, r, axis=1)[:, :, None]
-        gram = np.matmul(np.swapaxes(xw, 1, 2), xw)
-        s_blk, b_blk = gram[:, :p, :p], gram[:, :p, p]
+        s_blk, b_blk = self._block_sums(phi, y, nb, n, cum, np.all(ell == 0.0))
+        xy = y.reshape(nb, n * r, 1)
         t_end = t[n - 1 :: n]
         detect = self.policy.kind == "detect"
         need_all = self.policy.kind != "none"
@@ -578,16 +588,19 @@ class _BlockReplay:
             k = a_seq.shape[0]
             g = self.n_blocks + start + np.arange(k)
             rows = (g + 1) % self.every == 0
+            var = None
             if need_all:
-                th, cov = _jacobi_solve(a_seq, b_seq, True)
+                th, cov = _jacobi_solve(a_seq, b_seq)
             else:
-                idx = np.flatnonzero(rows)
-                if idx.size == 0 or idx[-1] != k - 1:
-                    idx = np.append(idx, k - 1)
-                th_i, cov_i = _jacobi_solve(a_seq[idx], b_seq[idx], True)
+                # θ and diag P at the trajectory rows; the full P only at the last block
+                idx = np.flatnonzero(rows[:-1])
                 th = np.full((k, p), np.nan)
-                cov = np.full((k, p, p), np.nan)
-                th[idx], cov[idx] = th_i, cov_i
+                var = np.full((k, p), np.nan)
+                if idx.size:
+                    th[idx], var[idx] = _jacobi_solve(a_seq[idx], b_seq[idx], full=False)
+                th_last, cov_last = _jacobi_solve(a_seq[-1:], b_seq[-1:])
+                th[-1], var[-1] = th_last[0], np.diag(cov_last[0])
+                cov = None
             hit, stat = None, float("nan")
             if self.policy.kind == "trace":
                 crit = np.einsum("kii,i->k", cov, self.inv_s2)
@@ -603,8 +616,7 @@ class _BlockReplay:
             elif detect:
                 prev_th = np.vstack([self.theta[None], th[:-1]])
                 prev_cov = np.concatenate([self.cov[None], cov[:-1]])
-                xs = x[start:]
-                e = xs[:, :, p] - np.einsum("bip,bp->bi", xs[:, :, :p], prev_th)
+                e = xy[start:, :, 0] - self._predict(phi, nb, n, start, prev_th)
                 q = np.einsum("bi,bi->b", e, e)
                 ps = np.matmul(prev_cov, s_blk[start:])
                 tr1 = np.einsum("bii->b", ps)
@@ -620,10 +632,12 @@ class _BlockReplay:
                 counts = np.full(keep.size, n_res)
                 if hit is not None and keep[-1] == last:
                     counts[-1] += 1
-                self._record(t_end[start + keep], th[keep], cov[keep], counts)
+                v = var[keep] if var is not None else np.einsum("kii->ki", cov[keep])
+                self._record(t_end[start + keep], th[keep], v, counts)
                 self.last_row_block = int(g[keep[-1]])
             self.a, self.b = a_seq[last].copy(), b_seq[last].copy()
-            self.theta, self.cov = th[last].copy(), cov[last].copy()
+            self.theta = th[last].copy()
+            self.cov = cov[last].copy() if cov is not None else cov_last[0].copy()
             if hit is not None:
                 # covariance resetting: forget the data, keep θ as the new prior
                 self.prior = self.theta.copy()
@@ -633,12 +647,31 @@ class _BlockReplay:
             start += last + 1
         self.n_blocks += nb
 
+    def _block_sums(self, phi, y, nb, n, cum, unweighted):
+        """``Σ_j w_j Φ_jᵀΦ_j`` and ``Σ_j w_j Φ_jᵀy_j`` of every block (one Gram each)."""
+        p, r = self.p, phi.shape[1]
+        xp = phi.reshape(nb, n * r, p)
+        xy = y.reshape(nb, n * r, 1)
+        xt = np.swapaxes(xp, 1, 2)
+        if unweighted:
+            return np.matmul(xt, xp), np.matmul(xt, xy)[..., 0]
+        # Φᵀ diag(w) Φ over the block's rows
+        wphi = xp * np.repeat(np.exp(cum[:, -1:] - cum), r, axis=1)[:, :, None]
+        return np.matmul(xt, wphi), np.matmul(np.swapaxes(wphi, 1, 2), xy)[..., 0]
+
+    def _predict(self, phi, nb, n, start, theta):
+        """``Φ_j θ_block`` for the samples of blocks ``start…``, shape (k, n r)."""
+        r = phi.shape[1]
+        return np.einsum("bip,bp->bi", phi.reshape(nb, n * r, self.p)[start:], theta)
+
     def _recur(self, wb: np.ndarray, s: np.ndarray, bvec: np.ndarray):
         """``A_k = W_k A_{k−1} + (1 − W_k) A₀ + S_k`` (and b) from the current state."""
+        if np.all(wb == 1.0):
+            a_out = np.cumsum(s, axis=0)
+            a_out += self.a
+            return a_out, self.b + np.cumsum(bvec, axis=0)
         a_x = s + (1.0 - wb)[:, None, None] * self.a0
         b_x = bvec + (1.0 - wb)[:, None] * self.b0
-        if np.all(wb == 1.0):
-            return self.a + np.cumsum(a_x, axis=0), self.b + np.cumsum(b_x, axis=0)
         if np.all(wb == wb[0]):
             w = float(wb[0])
             k = wb.size
@@ -703,7 +736,6 @@ def replay_arrays(
         Needed for ``reset=detect``.
     scales : ndarray
         Physical scales for the ``trace``/``eig`` bounds (default ones).
-
     Returns
     -------
     state : _BlockReplay
@@ -856,6 +888,8 @@ def _final_estimate(
     warnings = list(problem.warnings)
     if problem.kinematics.derived:
         details["accelerations"] = "derived from the twist (Savitzky-Golay)"
+    if model.kind == "stacked":
+        warnings.extend(_internal_wrench_check(problem, details))
     details["residual_level"] = s_w
     details["rank"] = ident.rank
     t = problem.t

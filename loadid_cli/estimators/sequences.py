@@ -20,6 +20,9 @@ __all__ = [
     "reference_from_truth",
     "reference_from_estimate",
     "convergence_times",
+    "Identification",
+    "identify",
+    "identify_sequences",
 ]
 
 
@@ -205,6 +208,7 @@ def convergence_times(
     reference: dict[str, float],
     tolerances: Tolerances | None = None,
     t_start: float | None = None,
+    unobservable: tuple[str, ...] | list[str] = (),
 ) -> dict[str, dict[str, Any]]:
     """Per quantity, the first time after which the estimate stays within tolerance.
 
@@ -216,15 +220,18 @@ def convergence_times(
         truth.
     tolerances : Tolerances
     t_start : float, optional
-        Times are reported from here (default: the first trajectory row's block start, i.e.
-        the start of the replayed samples is best passed explicitly).
+        Times are reported from here (default: the first trajectory row; the start of the
+        replayed samples is best passed explicitly).
+    unobservable : sequence of str
+        Parameters that the data cannot determine: the quantities that depend on them
+        (``c`` depends on ``m`` and ``mc``) get no convergence time.
 
     Returns
     -------
     dict
         ``name → {"time": seconds or None, "tolerance": float, "relative": bool,
-        "reference": value}``. ``time`` is None when the estimate never settles, or the
-        reference is unknown (unobservable).
+        "reference": value, "unobservable": bool}``. ``time`` is None when the estimate
+        never settles, the reference is unknown, or the quantity is unobservable.
     """
     tol = tolerances or Tolerances()
     names = trajectory.names
@@ -247,7 +254,12 @@ def convergence_times(
         else:
             bound, rel, tvalue = tol.offset, False, tol.offset
         time = None
-        if np.isfinite(ref) and np.isfinite(bound):
+        if name.startswith("c_"):
+            needs = {"m", f"mc_{name[2:]}"}
+        else:
+            needs = {name}
+        hidden = bool(needs & set(unobservable))
+        if np.isfinite(ref) and np.isfinite(bound) and not hidden:
             err = np.abs(series[:, j] - ref)
             outside = ~(err <= bound)
             idx = np.flatnonzero(outside)
@@ -256,5 +268,113 @@ def convergence_times(
             elif idx[-1] < series.shape[0] - 1:
                 time = float(trajectory.t[idx[-1] + 1] - t0)
         out[name] = {"time": time, "tolerance": tvalue, "relative": rel,
-                     "reference": ref if np.isfinite(ref) else None}
+                     "reference": ref if np.isfinite(ref) else None, "unobservable": hidden}
+    return out
+
+
+@dataclass(frozen=True)
+class Identification:
+    """One estimate of a log or of one of its sequences, with its replay when recursive.
+
+    Attributes
+    ----------
+    name : str
+        ``"all"`` for the whole (segment of the) log, else the sequence's name.
+    span : tuple of float
+        The requested interval (s).
+    estimate : Estimate
+    trajectory : Trajectory or None
+        For recursive estimators.
+    resets : tuple
+        Covariance resets (``ResetEvent``).
+    convergence : dict or None
+        :func:`convergence_times` of the trajectory.
+    reference : str
+        ``"final"`` or ``"truth"``: what the convergence is measured against.
+    tolerances : Tolerances
+    """
+
+    name: str
+    span: tuple[float, float]
+    estimate: Estimate
+    trajectory: Trajectory | None
+    resets: tuple
+    convergence: dict[str, dict[str, Any]] | None
+    reference: str
+    tolerances: Tolerances
+
+    def to_dict(self) -> dict[str, Any]:
+        """The estimate's JSON object, plus ``convergence`` for recursive estimators."""
+        d = self.estimate.to_dict()
+        d["span"] = list(self.span)
+        if self.convergence is not None:
+            d["convergence"] = {k: v["time"] for k, v in self.convergence.items()}
+            d["convergence_reference"] = self.reference
+            d["convergence_tolerances"] = {f.name: getattr(self.tolerances, f.name)
+                                           for f in fields(self.tolerances)}
+        return d
+
+
+def identify(
+    problem: Problem,
+    estimator: Any,
+    *,
+    name: str = "all",
+    truth: dict[str, Any] | None = None,
+    truth_source: str = "truth",
+    tolerances: Tolerances | None = None,
+) -> Identification:
+    """Run ``estimator`` on ``problem`` (its replay when it has one) and measure convergence.
+
+    Parameters
+    ----------
+    problem : Problem
+    estimator
+        Any estimator of the protocol; one with a ``replay`` method also gives the trajectory,
+        the resets and the convergence times.
+    name : str
+    truth : dict, optional
+        True values (keys of the ``--json`` output); convergence is then measured against
+        them instead of the final estimate.
+    truth_source : str
+        Name of the truth file, for messages.
+    tolerances : Tolerances, optional
+    """
+    tol = tolerances or Tolerances()
+    traj, resets, conv = None, (), None
+    if hasattr(estimator, "replay"):
+        rp = estimator.replay(problem)
+        est, traj, resets = rp.estimate, rp.trajectory, rp.resets
+        ref = (reference_from_truth(truth, est.parameter_names, truth_source)
+               if truth is not None else reference_from_estimate(est))
+        conv = convergence_times(traj, ref, tol, t_start=float(problem.t[0]),
+                                 unobservable=est.unobservable)
+    else:
+        est = estimator.fit(problem)
+    return Identification(name, tuple(float(x) for x in problem.segment), est, traj, resets,
+                          conv, "truth" if truth is not None else "final", tol)
+
+
+def identify_sequences(
+    problem: Problem,
+    estimator: Any,
+    sequences: list[Sequence] | tuple[Sequence, ...],
+    **kwargs: Any,
+) -> dict[str, Identification]:
+    """:func:`identify` on every sequence (each on its own), keyed by name.
+
+    Raises
+    ------
+    EstimationError
+        When two sequences share a name, or a sequence holds no sample.
+    """
+    out: dict[str, Identification] = {}
+    for seq in sequences:
+        if seq.name in out:
+            raise EstimationError(f"sequence name {seq.name!r} is given twice")
+        sub = restrict_to_sequence(problem, seq)
+        res = identify(sub, estimator, name=seq.name, **kwargs)
+        out[seq.name] = Identification(seq.name, (seq.start, seq.end), res.estimate,
+                                       res.trajectory, res.resets, res.convergence,
+                                       res.reference, res.tolerances)
     return out

@@ -56,7 +56,8 @@ def load(
     if head == MCAP_MAGIC:
         from .mcap import read_mcap
 
-        return read_mcap(path, mapping, reference=reference, gravity=gravity)
+        return read_mcap(path, mapping, reference=reference, gravity=gravity,
+                         drop_nan=drop_nan)
     from .ros_csv import is_plotjuggler, read_header, read_plotjuggler
 
     if b"\x00" not in head and is_plotjuggler(read_header(path)):

@@ -1,11 +1,12 @@
 """Putting streams recorded at different rates onto one time base.
 
-Vectors are interpolated linearly and orientations by spherical linear interpolation (scipy's
-:class:`~scipy.spatial.transform.Slerp`). Nothing is ever extrapolated: a base sample outside
-the time span of any stream is dropped. A *gap* is an interval between two consecutive samples
-of a stream that is longer than ``max_gap`` (default: 5 median sample periods of that stream);
-base samples that fall strictly inside a gap of another stream are dropped too, since
-interpolating across a gap would invent data. Every drop is reported in the warnings.
+Vectors are interpolated linearly and orientations by spherical linear interpolation (slerp,
+the same rotations as scipy's :class:`~scipy.spatial.transform.Slerp`, see :func:`slerp`).
+Nothing is ever extrapolated: a base sample outside the time span of any stream is dropped.
+A *gap* is an interval between two consecutive samples of a stream that is longer than
+``max_gap`` (default: 5 median sample periods of that stream); base samples that fall
+strictly inside a gap of another stream are dropped too, since interpolating across a gap
+would invent data. Every drop is reported in the warnings.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 __all__ = [
     "DEFAULT_GAP_PERIODS",
@@ -147,15 +148,54 @@ def interpolate(t_src: np.ndarray, x: np.ndarray, t_query: np.ndarray) -> np.nda
 
 
 def slerp(t_src: np.ndarray, rotation: Rotation, t_query: np.ndarray) -> Rotation:
-    """Spherical linear interpolation of ``rotation`` at ``t_query`` (inside the span only)."""
+    """Spherical linear interpolation of ``rotation`` at ``t_query`` (inside the span only).
+
+    Notes
+    -----
+    Between the samples ``q_k`` and ``q_{k+1}`` (unit quaternions, the second one's sign
+    chosen so that ``q_k · q_{k+1} >= 0``, the shorter arc), with ``cos Ω = q_k · q_{k+1}``
+    and ``s`` the fraction of the interval,
+
+    .. math:: q(s) = \\frac{\\sin((1-s)Ω)}{\\sin Ω} q_k + \\frac{\\sin(sΩ)}{\\sin Ω} q_{k+1},
+
+    which equals ``R_k exp(s log(R_kᵀ R_{k+1}))``, the rotation at constant angular velocity
+    between the two samples: the same as :class:`scipy.spatial.transform.Slerp` (the tests
+    check it to 1e-12), written on the quaternion arrays because composing scipy
+    ``Rotation`` objects costs microseconds per element, which is most of the reading time of
+    a long log. Query times equal to a sample time return that sample (to the rounding of scipy's
+    normalisation in ``from_quat``).
+
+    References
+    ----------
+    .. [1] K. Shoemake, "Animating rotation with quaternion curves", SIGGRAPH 1985.
+    """
     t_src = np.asarray(t_src, dtype=float)
     t_query = np.asarray(t_query, dtype=float)
     if t_query.size and (np.any(t_query < t_src[0]) or np.any(t_query > t_src[-1])):
         raise ValueError("query times outside the stream's span; alignment never extrapolates")
+    q = rotation.as_quat()
+    if q.ndim == 1:
+        q = q[None, :]
     if t_src.size == 1:
-        return Rotation.concatenate([rotation] * int(t_query.size)) if t_query.size else \
-            rotation[:0]
-    return Slerp(t_src, rotation)(t_query)
+        return Rotation.from_quat(np.repeat(q, t_query.size, axis=0))
+    k = np.clip(np.searchsorted(t_src, t_query, side="right") - 1, 0, t_src.size - 2)
+    s = (t_query - t_src[k]) / (t_src[k + 1] - t_src[k])
+    q0, q1 = q[k], q[k + 1]
+    dot = np.einsum("ij,ij->i", q0, q1)
+    q1 = np.where(dot[:, None] < 0, -q1, q1)
+    dot = np.abs(dot)
+    omega = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin = np.sin(omega)
+    small = sin < 1e-9  # (nearly) equal samples: the linear blend is exact to rounding
+    safe = np.where(small, 1.0, sin)
+    w0 = np.where(small, 1.0 - s, np.sin((1.0 - s) * omega) / safe)
+    w1 = np.where(small, s, np.sin(s * omega) / safe)
+    out = w0[:, None] * q0 + w1[:, None] * q1
+    at_node = s == 0.0
+    out[at_node] = q0[at_node]
+    at_end = s == 1.0
+    out[at_end] = q[k + 1][at_end]
+    return Rotation.from_quat(out)
 
 
 def align_series(

@@ -26,6 +26,11 @@ Stream dictionaries
     For streams read into a recording.
 ``encoding``
     MCAP message encoding (``cdr``, ``json``), in ``inspect``.
+``clock``
+    ``header`` or ``log``: which stamps the timing figures use, in ``inspect`` of MCAP
+    (header stamps when the type has them and they are not all zero).
+``child_frames``
+    For ``/tf``-like topics in ``inspect``: the child frame names seen.
 ``time_origin_ns``
     The shift subtracted from wall-clock stamps (0 when none).
 """

@@ -15,9 +15,10 @@ Each sensor (arm) has the roles ``wrench`` (``geometry_msgs/msg/WrenchStamped``)
 (``TwistStamped``), ``accel`` (``AccelStamped``, optional) and ``imu`` (``sensor_msgs/msg/Imu``,
 optional). Without a ``[topics]`` table, the arms are the prefixes of the topics
 ``/<arm>/wrench``, and their roles are at ``/<arm>/pose``, ``/<arm>/twist``, ``/<arm>/accel``
-and ``/<arm>/imu``. A ``[topics]`` table maps ``<arm>.<role>`` to any topic; then the arms are
-those it names. Extra numeric series are read from ``std_msgs/msg/Float64`` topics named
-``/extras/<name>``.
+and ``/<arm>/imu``. ``wrench`` and ``pose`` are required; a missing twist is differentiated
+from the pose (with a warning). A ``[topics]`` table maps ``<arm>.<role>`` to any topic; then
+the arms are those it names. Extra numeric series are read from ``std_msgs/msg/Float64``
+topics named ``/extras/<name>``.
 
 A pose from ``/tf`` needs the child frame of the sensor, given in the mapping::
 
@@ -67,6 +68,7 @@ __all__ = [
     "assemble_recording",
     "TimedRole",
     "default_arms",
+    "pose_angular_velocity",
 ]
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -91,7 +93,7 @@ _REC = struct.Struct("<BQ")
 _U16 = struct.Struct("<H")
 _CHUNK_HEAD = struct.Struct("<QQQI")
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
-_OP_DATA_END = 15
+_OP_MESSAGE_INDEX, _OP_DATA_END = 7, 15
 
 
 def normalise_type(name: str) -> str:
@@ -106,6 +108,11 @@ def normalise_type(name: str) -> str:
 # ------------------------------------------------------------------------------------------
 # Vectorised CDR decoding
 # ------------------------------------------------------------------------------------------
+
+def _gather(u8: np.ndarray, pos: np.ndarray, n: int) -> np.ndarray:
+    """``u8[pos[i] : pos[i] + n]`` for every i, as an (N, n) array (one index per row)."""
+    return np.lib.stride_tricks.sliding_window_view(u8, n)[pos]
+
 
 class _Short(Exception):
     """A payload ends before its layout does."""
@@ -124,9 +131,12 @@ class _Cursor:
     """
 
     def __init__(self, u8: np.ndarray, origin: np.ndarray, end: np.ndarray, pos: np.ndarray,
-                 big: bool) -> None:
+                 big: bool, rows: np.ndarray | None = None) -> None:
         self.u8, self.origin, self.end, self.pos = u8, origin, end, pos
         self.e = ">" if big else "<"
+        # rows: the payloads as an (N, L) matrix when they all have one length; while every
+        # cursor sits at the same offset, a field is a column slice of it
+        self.rows = rows
 
     def subset(self, idx: np.ndarray) -> _Cursor:
         return _Cursor(self.u8, self.origin[idx], self.end[idx], self.pos[idx], self.e == ">")
@@ -138,7 +148,14 @@ class _Cursor:
     def _take(self, nbytes: int) -> np.ndarray:
         if self.pos.size and np.any(self.pos + nbytes > self.end):
             raise _Short
-        out = self.u8[self.pos[:, None] + np.arange(nbytes)]
+        if self.rows is not None and self.pos.size:
+            rel = self.pos - self.origin
+            r = int(rel[0])
+            if np.all(rel == r):
+                out = np.ascontiguousarray(self.rows[:, 4 + r:4 + r + nbytes])
+                self.pos = self.pos + nbytes
+                return out
+        out = _gather(self.u8, self.pos, nbytes)
         self.pos = self.pos + nbytes
         return out
 
@@ -269,7 +286,11 @@ def decode_cdr(type_name: str, u8: np.ndarray, offset: np.ndarray,
         idx = np.flatnonzero(flag == (0 if big else 1))
         if idx.size == 0 and (big or offset.size):
             continue
-        cur = _Cursor(u8, offset[idx] + 4, offset[idx] + length[idx], offset[idx] + 4, big)
+        rows = None
+        if idx.size and kind != "tf2_msgs/TFMessage" and np.all(length[idx] == length[idx[0]]):
+            rows = _gather(u8, offset[idx], int(length[idx[0]]))
+        cur = _Cursor(u8, offset[idx] + 4, offset[idx] + length[idx], offset[idx] + 4, big,
+                      rows)
         try:
             if kind == "tf2_msgs/TFMessage":
                 res = _decode_tf(cur)
@@ -427,6 +448,8 @@ class _Scanner:
         self.crc_errors = 0
         self.truncated_at: int | None = None
         self.footer = False
+        self._pending: tuple[bytes, int] | None = None
+        self._pending_index: list[bytes] = []
         self.crc = 0
         self._crc_from = 0
         self.base = 0
@@ -458,12 +481,21 @@ class _Scanner:
     def _other(self, op: int, buf: bytes, body: int, length: int, rec: int,
                in_chunk: bool) -> bool:
         """Handle a non-message record; True stops the scan (footer)."""
+        if not in_chunk:
+            if op == _OP_MESSAGE_INDEX and self._pending is not None:
+                self._pending_index.append(bytes(buf[body:body + length]))
+                return False
+            if self._pending is not None:
+                self._flush_chunk()
         if op == _OP_SCHEMA:
             self._schema(buf, body)
         elif op == _OP_CHANNEL:
             self._channel(buf, body)
         elif op == _OP_CHUNK and not in_chunk:
-            self._chunk(buf, body, length, rec)
+            raw = self._chunk_data(buf, body, length, rec, partial=False)
+            if raw is not None:
+                # its message indexes follow; wait for them
+                self._pending, self._pending_index = (raw, self.base + rec), []
         elif op == _OP_DATA_END and not in_chunk:
             self.crc = zlib.crc32(memoryview(buf)[self._crc_from:rec], self.crc)
             self._crc_from = rec
@@ -480,8 +512,9 @@ class _Scanner:
         return False
 
     # -- chunks ---------------------------------------------------------------------------------
-    def _chunk(self, buf: bytes, body: int, length: int, rec: int, partial: bool = False) -> int:
-        """Decompress and scan one chunk; returns the messages it gave."""
+    def _chunk_data(self, buf: bytes, body: int, length: int, rec: int,
+                    partial: bool) -> bytes | None:
+        """The decompressed records of one chunk, or None (with a warning) if damaged."""
         try:
             _, _, usize, ucrc = _CHUNK_HEAD.unpack_from(buf, body)
             p = body + _CHUNK_HEAD.size
@@ -490,8 +523,8 @@ class _Scanner:
             p += 4 + n
             rlen = struct.unpack_from("<Q", buf, p)[0]
             p += 8
-        except struct.error:
-            return 0
+        except (struct.error, UnicodeDecodeError):
+            return None
         data = memoryview(buf)[p:min(p + rlen, len(buf))]
         where = self.base + rec
         try:
@@ -504,22 +537,88 @@ class _Scanner:
                 "messages were skipped"
             )
             self.crc_errors += 1
-            return 0
+            return None
         if not partial and ucrc and zlib.crc32(raw) != ucrc:
             self.crc_errors += 1
             self.warnings.append(
                 f"{self.src}: CRC error in the chunk at byte {where} (stored {ucrc:#010x}, "
                 f"computed {zlib.crc32(raw):#010x}); its messages were skipped"
             )
+            return None
+        return raw
+
+    def _chunk(self, buf: bytes, body: int, length: int, rec: int, partial: bool = False) -> int:
+        """Decompress and scan one chunk now; returns the messages it gave."""
+        raw = self._chunk_data(buf, body, length, rec, partial)
+        if raw is None:
             return 0
         before = self.messages
         end = self._scan(raw, 0, len(raw), in_chunk=True)
         if end < len(raw) and not partial:
-            self.warnings.append(
-                f"{self.src}: the chunk at byte {where} has a damaged record at its byte {end}; "
-                "the rest of the chunk was skipped"
-            )
+            self._damaged_chunk(self.base + rec, end)
         return self.messages - before
+
+    def _damaged_chunk(self, where: int, at: int) -> None:
+        self.warnings.append(
+            f"{self.src}: the chunk at byte {where} has a damaged record at its byte {at}; "
+            "the rest of the chunk was skipped"
+        )
+
+    def _flush_chunk(self) -> None:
+        """Decode the pending chunk, locating its messages with its message indexes.
+
+        Notes
+        -----
+        A Message Index lists the offset of every message of one channel in the chunk, so
+        the records are found with numpy instead of walking them one by one. The index is
+        trusted only where the bytes agree: each offset must hold a message record of that
+        channel, the records must not overlap, and the bytes between them are walked as
+        usual (which also finds any message that the index left out).
+        """
+        raw, where = self._pending
+        index, self._pending, self._pending_index = self._pending_index, None, []
+        offs, chans = [], []
+        for rec in index:
+            if len(rec) < 6:
+                continue
+            ch = _U16.unpack_from(rec, 0)[0]
+            n = struct.unpack_from("<I", rec, 2)[0]
+            pairs = np.frombuffer(rec, dtype="<u8", count=min(n, len(rec) - 6) // 8, offset=6)
+            o = pairs[1::2].astype(np.int64)
+            offs.append(o)
+            chans.append(np.full(o.size, ch, dtype=np.int64))
+        size = len(raw)
+        if offs:
+            off = np.concatenate(offs)
+            chan = np.concatenate(chans)
+            order = np.argsort(off, kind="stable")
+            off, chan = off[order], chan[order]
+            u8 = np.frombuffer(raw, dtype=np.uint8)
+            ok = off.size > 0 and off[0] >= 0 and off[-1] + 31 <= size
+            if ok:
+                length = _gather(u8, off + 1, 8).view("<u8").ravel()
+                ends = off + 9 + length.astype(np.int64)
+                cid = _gather(u8, off + 9, 2).view("<u2").ravel()
+                ok = bool(np.all(u8[off] == _OP_MESSAGE) and np.all(cid == chan)
+                          and np.all(length >= 22) and ends[-1] <= size
+                          and np.all(ends[:-1] <= off[1:]))
+            if ok:
+                # walk what lies between the indexed messages (schemas, channels, ...)
+                starts = np.concatenate([[0], ends])
+                stops = np.concatenate([off, [size]])
+                for a, b in zip(starts[starts < stops].tolist(), stops[starts < stops].tolist(),
+                                strict=True):
+                    if self._scan(raw, a, b, in_chunk=True) != b:
+                        self._damaged_chunk(where, a)
+                        return
+                positions = {}
+                for ch in np.unique(chan).tolist():
+                    positions[ch] = off[chan == ch]
+                self._decode(raw, positions)
+                return
+        end = self._scan(raw, 0, size, in_chunk=True)
+        if end < size:
+            self._damaged_chunk(where, end)
 
     # -- the hot loop -------------------------------------------------------------------------
     def _scan(self, buf: bytes, pos: int, end: int, in_chunk: bool) -> int:
@@ -552,7 +651,7 @@ class _Scanner:
             self._decode(buf, positions)
         return pos
 
-    def _decode(self, buf: bytes, positions: dict[int, list[int]]) -> None:
+    def _decode(self, buf: bytes, positions: dict[int, Any]) -> None:
         u8 = np.frombuffer(buf, dtype=np.uint8)
         for ch, lst in positions.items():
             rec = np.asarray(lst, dtype=np.int64)
@@ -560,10 +659,9 @@ class _Scanner:
             if info is None:
                 info = self.channels[ch] = ChannelData(id=ch, topic=f"<channel {ch}>",
                                                        schema="", encoding="")
-            length = u8[rec[:, None] + np.arange(1, 9)].view("<u8").ravel().astype(np.int64)
+            length = _gather(u8, rec + 1, 8).view("<u8").ravel().astype(np.int64)
             body = rec + 9
-            info._times.append(u8[body[:, None] + np.arange(6, 14)].view("<u8").ravel()
-                               .astype(np.int64))
+            info._times.append(_gather(u8, body + 6, 8).view("<u8").ravel().astype(np.int64))
             info.count += rec.size
             self.messages += rec.size
             if not self.decode_wanted(info.topic, info.schema):
@@ -609,6 +707,8 @@ class _Scanner:
                     need = max(need, 9 + _REC.unpack_from(self.buf, pos)[1] - rem)
                 more = fh.read(need)
                 if not more:
+                    if self._pending is not None:
+                        self._flush_chunk()
                     self._end_of_file(pos)
                     break
                 self.crc = zlib.crc32(memoryview(self.buf)[self._crc_from:pos], self.crc)
@@ -684,15 +784,27 @@ def scan_mcap(path: str | Path, decode: Callable[[str, str], bool] | None = None
     except OSError as err:
         raise DataFormatError(f"{path}: cannot be read ({err})") from err
     chans: dict[str, ChannelData] = {}
+    warnings = list(sc.warnings)
     for info in sc.channels.values():
+        first = chans.get(info.topic)
+        if first is None:
+            chans[info.topic] = info
+        elif first.schema == info.schema and first.encoding == info.encoding:
+            # one topic recorded on several channels (e.g. two publishers): one stream
+            first._times.extend(info._times)
+            first._parts.extend(info._parts)
+            first.count += info.count
+        else:
+            warnings.append(f"{path}: topic {info.topic} appears with two types "
+                            f"({first.schema}, {info.schema}); kept the first")
+    for info in chans.values():
         info.log_time = (np.concatenate(info._times) if info._times
                          else np.zeros(0, np.int64))
         if info._parts:
             info.fields = _concat_parts(info._parts)
         info._parts, info._times = [], []
-        chans.setdefault(info.topic, info)
     return McapScan(path=str(path), channels=chans, messages=sc.messages,
-                    warnings=sc.warnings, truncated_at=sc.truncated_at,
+                    warnings=warnings, truncated_at=sc.truncated_at,
                     crc_errors=sc.crc_errors)
 
 
@@ -804,10 +916,35 @@ def _times(src: str, ch: ChannelData, stamp: np.ndarray | None, log: np.ndarray,
 
 
 def _clean(src: str, topic: str, stamp: np.ndarray, values: dict[str, np.ndarray],
-           warnings: list[str]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Sort by stamp and drop repeated stamps, saying so."""
+           warnings: list[str], drop_nan: bool | None = False
+           ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Reject (or drop) NaN and inf, sort by stamp and drop repeated stamps, saying so.
+
+    ``drop_nan=None`` drops non-finite values silently (extras may be NaN where unset).
+    """
     if stamp.size == 0:
         raise DataFormatError(f"{src}: topic {topic} has no messages")
+    finite = np.ones(stamp.size, dtype=bool)
+    for v in values.values():
+        v = np.asarray(v)
+        if v.dtype.kind == "f":
+            finite &= np.all(np.isfinite(v.reshape(v.shape[0], -1)), axis=1)
+    bad = np.flatnonzero(~finite)
+    if bad.size:
+        if drop_nan is False:
+            raise DataFormatError(
+                f"{src}: topic {topic} has NaN or inf values in message(s) "
+                f"{', '.join(str(int(b)) for b in bad[:5])}"
+                f"{f' (and {bad.size - 5} more)' if bad.size > 5 else ''} (counted from 0); "
+                "fix the log or pass --drop-nan"
+            )
+        if drop_nan:
+            warnings.append(f"{src}: dropped {bad.size} message(s) of topic {topic} with NaN "
+                            "or inf")
+        stamp = stamp[finite]
+        values = {k: v[finite] for k, v in values.items()}
+        if stamp.size == 0:
+            raise DataFormatError(f"{src}: every message of topic {topic} has NaN or inf")
     if np.any(np.diff(stamp) < 0):
         order = np.argsort(stamp, kind="stable")
         stamp = stamp[order]
@@ -825,7 +962,7 @@ def _clean(src: str, topic: str, stamp: np.ndarray, values: dict[str, np.ndarray
 
 
 def _role_data(src: str, scan: McapScan, arm: str, role: str, topic: str, mapping: Mapping,
-               frames: dict, warnings: list[str]) -> TimedRole:
+               frames: dict, warnings: list[str], drop_nan: bool = False) -> TimedRole:
     ch = scan.channels.get(topic)
     if ch is None:
         present = ", ".join(sorted(scan.channels)) or "none"
@@ -864,7 +1001,8 @@ def _role_data(src: str, scan: McapScan, arm: str, role: str, topic: str, mappin
     else:
         stamp = _times(src, ch, f.get("stamp"), log, mapping, warnings)
         vals = {k: v for k, v in f.items() if k not in ("stamp",)}
-    stamp, vals = _clean(src, topic, np.asarray(stamp, dtype=np.int64), vals, warnings)
+    stamp, vals = _clean(src, topic, np.asarray(stamp, dtype=np.int64), vals, warnings,
+                         drop_nan)
     return TimedRole(stamp=stamp, values=vals, meta={"name": f"{arm}.{role}", "topic": topic,
                                                   "type": ch.schema})
 
@@ -874,6 +1012,7 @@ def read_mcap(
     mapping: Mapping | None = None,
     reference: str | None = None,
     gravity: np.ndarray | None = None,
+    drop_nan: bool = False,
 ) -> Recording:
     """Read a ROS 2 MCAP log into a :class:`~loadid_cli.types.Recording`.
 
@@ -889,6 +1028,8 @@ def read_mcap(
         Reference arm; default the mapping's, else the first arm in sorted order.
     gravity : ndarray, optional
         World gravity; default the mapping's, else (0, 0, -9.81).
+    drop_nan : bool
+        Drop messages with NaN or inf values (with a warning) instead of failing.
 
     Returns
     -------
@@ -912,13 +1053,11 @@ def read_mcap(
     wanted_topics: set[str] = set(mapping.topics.values())
 
     def want(topic: str, schema: str) -> bool:
-        if schema not in SUPPORTED_TYPES:
-            return False
-        if topic in wanted_topics or topic.startswith("/extras/"):
-            return True
-        if mapping.topics:
-            return False
-        return topic.rsplit("/", 1)[-1] in ROLES or topic in ("/tf",)
+        # the mapped topics, and every topic that a default name could pick
+        return schema in SUPPORTED_TYPES and (
+            topic in wanted_topics or topic.startswith("/extras/")
+            or topic.rsplit("/", 1)[-1] in ROLES or topic == "/tf"
+        )
 
     scan = scan_mcap(path, want)
     warnings = list(scan.warnings)
@@ -931,8 +1070,6 @@ def read_mcap(
         )
     for arm, r in roles.items():
         missing = [x for x in ("wrench", "pose") if x not in r]
-        if "twist" not in r and "imu" not in r:
-            missing.append("twist")
         if missing:
             want_t = ", ".join(f"/{arm}/{m}" for m in missing)
             raise DataFormatError(
@@ -943,7 +1080,7 @@ def read_mcap(
     for arm, r in roles.items():
         for role, topic in r.items():
             data[(arm, role)] = _role_data(src, scan, arm, role, topic, mapping, frames,
-                                           warnings)
+                                           warnings, drop_nan)
     extras = {}
     for topic, ch in scan.channels.items():
         if topic.startswith("/extras/") and ch.schema == "std_msgs/Float64" and ch.fields:
@@ -960,6 +1097,7 @@ def assemble_recording(
     gravity: np.ndarray | None = None,
     extras: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
     warnings: list[str] | None = None,
+    present: list[str] | None = None,
 ) -> Recording:
     """Align per-role streams on one time base and convert them to loadid's conventions.
 
@@ -978,6 +1116,8 @@ def assemble_recording(
         ``name -> (stamps ns, values)``, interpolated onto the time base (NaN outside).
     warnings : list of str, optional
         Warnings so far; the alignment's are added.
+    present : list of str, optional
+        The topics or files available, named in the message when a role is missing.
 
     Returns
     -------
@@ -989,10 +1129,11 @@ def assemble_recording(
     for arm in arms:
         have = {r for a, r in data if a == arm}
         missing = [x for x in ("wrench", "pose") if x not in have]
-        if "twist" not in have and "imu" not in have:
-            missing.append("twist")
         if missing:
-            raise DataFormatError(f"{src}: arm {arm} has no {', '.join(missing)} stream")
+            listed = f"; topics present: {', '.join(present)}" if present else ""
+            raise DataFormatError(
+                f"{src}: arm {arm} has no topic for {', '.join(missing)}{listed}"
+            )
     ref = reference or mapping.reference or arms[0]
     if ref not in arms:
         raise DataFormatError(f"{src}: reference sensor {ref!r} not found; arms: {arms}")
@@ -1037,7 +1178,8 @@ def assemble_recording(
                              rotations=rots))
     extras_src = {}
     for name, (st, v) in (extras or {}).items():
-        st, vals = _clean(src, f"extras {name}", np.asarray(st, np.int64), {"data": v}, warnings)
+        st, vals = _clean(src, f"extras {name}", np.asarray(st, np.int64), {"data": v}, warnings,
+                          drop_nan=None)
         extras_src[name] = Series(name=f"extras.{name}", t=secs(st), vectors=vals, rotations={})
     aligned = align_series(secs(base.stamp), series, max_gap=max_gap, source=src)
     warnings.extend(aligned.warnings)
@@ -1058,11 +1200,24 @@ def assemble_recording(
             lin_v = get[f"{arm}.twist"]["linear"]
             ang_v = get[f"{arm}.twist"]["angular"]
         else:
-            # no twist topic: v from the positions (world axes), ω from the IMU (sensor axes)
+            # no twist topic: v from the positions (world axes), ω from the IMU (sensor
+            # axes) or else from the orientations
             lin_v = derivative(t, position, mapping.derivative)
+            if imu is not None:
+                ang_v = _imu_axes(imu["angular_velocity"], rot, conv.twist_frame)
+                warnings.append(f"{src}: {arm} has no twist topic; its linear velocity was "
+                                "differentiated from the positions")
+            else:
+                ang_v = pose_angular_velocity(t, rot, mapping.derivative)
+                if conv.twist_frame == "sensor":
+                    ang_v = rot.inv().apply(ang_v)
+                warnings.append(
+                    f"{src}: {arm} has no twist topic; its twist was differentiated from the "
+                    f"pose (Savitzky–Golay, window {mapping.derivative.window:g} s, order "
+                    f"{mapping.derivative.order}), and its accelerations will be too"
+                )
             if conv.twist_frame == "sensor":
                 lin_v = rot.inv().apply(lin_v)
-            ang_v = _imu_axes(imu["angular_velocity"], rot, conv.twist_frame)
         lin_a = ang_a = None
         if f"{arm}.accel" in get:
             lin_a = get[f"{arm}.accel"]["linear"]
@@ -1096,6 +1251,41 @@ def assemble_recording(
         t=t, sensors=tuple(sensors), reference=ref, gravity=g, source=src, extras=extra_values,
         warnings=tuple(warnings), streams=tuple(streams),
     )
+
+
+def pose_angular_velocity(t: np.ndarray, rotation: Rotation, settings) -> np.ndarray:
+    """World-frame angular velocity from sampled orientations, by a Savitzky–Golay derivative.
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+    rotation : Rotation
+        Sensor-to-world rotations ``R(t)``.
+    settings : DerivativeSettings
+
+    Returns
+    -------
+    ndarray, shape (T, 3)
+        ``ω`` in world axes.
+
+    Notes
+    -----
+    With ``Ṙ = [ω]× R`` the unit quaternion obeys ``q̇ = ½ (0, ω) ⊗ q``, so
+    ``(0, ω) = 2 q̇ ⊗ q̄``; with ``q = (v, w)`` and ``q̇ = (u, s)`` (vector, scalar) the vector
+    part is ``ω = 2 (w u − s v − u × v)``. The quaternions are first made continuous (``q``
+    and ``−q`` are the same rotation) and ``q̇`` is differentiated with
+    :func:`loadid_cli.frames.derivative`.
+    """
+    q = rotation.as_quat()
+    if q.ndim == 1:
+        q = q[None, :]
+    flips = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0
+    sign = np.concatenate([[1.0], np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)])
+    q = q * sign[:, None]
+    dq = derivative(t, q, settings)
+    v, w = q[:, :3], q[:, 3:]
+    u, s = dq[:, :3], dq[:, 3:]
+    return 2.0 * (w * u - s * v - np.cross(u, v))
 
 
 def _imu_axes(v: np.ndarray, rot: Rotation, twist_frame: str) -> np.ndarray:

@@ -207,7 +207,8 @@ def read_plotjuggler(
             d.meta.update(name=f"{arm}.{role}")
             data[(arm, role)] = type(d)(stamp=st, values=vals, meta=d.meta)
     return assemble_recording(src, data, mapping, reference=reference, gravity=gravity,
-                              warnings=warnings)
+                              warnings=warnings,
+                              present=[f"{k} ({v})" for k, v in sorted(found.items())])
 
 
 # ------------------------------------------------------------------------------------------
@@ -324,7 +325,8 @@ def read_folder(
                         f"{src}: holds {len(bags)} .mcap files; give one of them "
                         f"({', '.join(b.name for b in bags[:5])})"
                     )
-                return read_mcap(bags[0], mapping, reference=reference, gravity=gravity)
+                return read_mcap(bags[0], mapping, reference=reference, gravity=gravity,
+                                 drop_nan=drop_nan)
             paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".csv", ".txt"))
         else:
             paths = [folder]
@@ -348,7 +350,7 @@ def read_folder(
     data = dict(sorted(data.items(), key=lambda kv: (kv[0][0], list(ECHO_COLUMNS).index(
         kv[0][1]))))
     return assemble_recording(src, data, mapping, reference=reference, gravity=gravity,
-                              warnings=warnings)
+                              warnings=warnings, present=sorted(p.name for p in paths))
 
 
 def inspect_csv(path: str | Path, mapping: Mapping | None = None):

@@ -14,6 +14,7 @@ from contextlib import contextmanager
 import matplotlib as mpl
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from PIL import Image
 
 __all__ = [
     "AXIS_COLORS",
@@ -48,6 +49,7 @@ _RC = {
     "legend.fontsize": 7.5,
     "legend.framealpha": 0.85,
     "axes.grid": True,
+    "axes.formatter.useoffset": False,  # 2.9995, not "+2.999" and 0.0005
     "grid.alpha": 0.3,
     "grid.linewidth": 0.6,
     "lines.linewidth": 1.2,
@@ -56,6 +58,7 @@ _RC = {
     "svg.fonttype": "none",  # text stays text in the SVG: smaller and searchable
     "svg.hashsalt": "loadid",  # deterministic ids, so regenerated SVGs diff cleanly
     "path.simplify": True,
+    "path.simplify_threshold": 0.3,  # pixels: invisible, and it keeps the SVGs small
 }
 
 
@@ -82,12 +85,23 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, height: float = 3.0,
 
 
 def figure_bytes(fig: Figure, fmt: str) -> bytes:
-    """The figure encoded as ``png`` or ``svg``."""
+    """The figure encoded as ``png`` or ``svg``.
+
+    PNGs are reduced to a 256-colour palette (Pillow, matplotlib's own image library): line
+    plots on white use few colours, so the file is about three times smaller and looks the
+    same.
+    """
     buf = io.BytesIO()
-    kw = {"dpi": PNG_DPI} if fmt == "png" else {}
-    meta = {"Software": None} if fmt == "png" else {"Date": None}
-    fig.savefig(buf, format=fmt, metadata=meta, **kw)
-    return buf.getvalue()
+    if fmt == "svg":
+        fig.savefig(buf, format="svg", metadata={"Date": None})
+        return buf.getvalue()
+    fig.savefig(buf, format="png", dpi=PNG_DPI, metadata={"Software": None},
+                facecolor="white")
+    img = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
+    pal = img.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    out = io.BytesIO()
+    pal.save(out, format="PNG", optimize=True)
+    return out.getvalue()
 
 
 def encode_figure(fig: Figure, stem: str) -> dict[str, bytes]:

@@ -29,7 +29,7 @@ from ..estimators.batch import BatchLeastSquares
 from ..frames import DerivativeSettings, grasp_geometry
 from ..types import OFFSET_AXES, Recording
 from . import figures as F
-from ._style import AXIS_COLORS, SECOND_COLORS, encode_figure
+from ._style import AXIS_COLORS, encode_figure
 from .urdf import urdf_inertial
 
 __all__ = [
@@ -46,7 +46,7 @@ __all__ = [
 #: ``progress(stage, done, total)``; called by :func:`build_report` and :func:`write_report`.
 Progress = Callable[[str, int, int], None]
 
-_MAX_POINTS = 2500  # per plotted line: the figures stay small and readable
+_MAX_POINTS = 900  # per plotted line and run: about one point per pixel column
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,13 @@ class ReportSettings:
     study : str, optional
         ``"excitation"`` adds the excitation-study table (§2.3.1).
     study_preset : str
-    title : str, optional
+    study_options : dict
+        Keyword arguments of :func:`loadid_cli.study.excitation_study` (default: world and
+        body axes, the preset's duration and rate).
+    pe_ratio : float
+        A persistent-excitation window is shaded as not exciting when the smallest eigenvalue
+        of its information matrix per sample, in the column-equilibrated scaling, is below
+        this fraction of the whole segment's (or when its rank is deficient).
     """
 
     model: str | None = None
@@ -84,7 +90,9 @@ class ReportSettings:
     window: float | None = None
     study: str | None = None
     study_preset: str = "thesis-sim"
+    study_options: dict = field(default_factory=dict)
     title: str | None = None
+    pe_ratio: float = 1e-4
 
 
 @dataclass(frozen=True)
@@ -256,15 +264,37 @@ def _runs(settings: ReportSettings, problem: Problem) -> list[tuple[str, Problem
     """The identification runs: one per sequence, or the whole problem."""
     if not settings.sequences:
         return [("whole log" if settings.segment is None else "segment", problem)]
+    seq_mod = _optional("..estimators.sequences")
+    names = [n for n, _, _ in settings.sequences]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise EstimationError(f"sequence name {dup[0]!r} is given twice")
     out = []
     for name, a, b in settings.sequences:
-        sub = problem.restrict(a, b)
-        if sub.n_samples == 0:
-            raise EstimationError(
-                f"{problem.recording.source}: sequence {name}={a:g}:{b:g} s holds no sample; "
-                f"the log spans {problem.t[0]:g} to {problem.t[-1]:g} s")
+        if seq_mod is not None:
+            sub = seq_mod.restrict_to_sequence(problem, seq_mod.Sequence(name, a, b))
+        else:
+            sub = problem.restrict(a, b)
+            if sub.n_samples == 0:
+                raise EstimationError(
+                    f"{problem.recording.source}: sequence {name}={a:g}:{b:g} s holds no "
+                    f"sample; the samples used span {problem.t[0]:g} to {problem.t[-1]:g} s")
         out.append((name, sub))
     return out
+
+
+def _identify(seq_mod: Any, estimator: Any, name: str, sub: Problem, span, truth, tol):
+    """One run: the sequences module's ``identify`` (with convergence times) when present."""
+    if seq_mod is None:
+        if hasattr(estimator, "replay"):
+            return estimator.replay(sub), None
+        return estimator.fit(sub), None
+    res = seq_mod.identify(sub, estimator, name=name, truth=truth,
+                           truth_source=(truth or {}).get("_source") or "truth",
+                           tolerances=tol)
+    d = res.to_dict()
+    d["span"] = list(span)
+    return res, d
 
 
 # -- sections --------------------------------------------------------------------------------
@@ -326,45 +356,93 @@ def _observability_section(obs_mod: Any, problem: Problem, runs, settings: Repor
     window = settings.window if settings.window is not None else min(2.0, shortest / 4)
     series = None
     if window > 0 and window <= span:
-        series = obs_mod.excitation_series(problem, window, scaling="raw")
+        raw_s = obs_mod.excitation_series(problem, window, scaling="raw")
+        norm_s = obs_mod.excitation_series(problem, window, scaling="normalized")
         p = problem.model.n_parameters
-        out["series"] = series.to_dict()
-        out["series"]["unexciting"] = _intervals(series.t_start, series.t_end,
-                                                 series.rank < p)
-        out["series"]["criterion"] = "window regressor rank below the number of parameters"
+        # (2.17) judged in the column-equilibrated (unit-free) scaling, per sample: a window
+        # is not exciting when its weakest direction carries less than pe_ratio of the
+        # weakest direction's share over the whole segment, or when its rank is deficient.
+        level = (norm.sigma_min**2 / norm.n_samples) if norm.rank == p else 0.0
+        per_sample = norm_s.lambda_min / np.maximum(norm_s.n_samples, 1)
+        threshold = settings.pe_ratio * level
+        flag = (raw_s.rank < p) | (per_sample < threshold)
+        out["series"] = raw_s.to_dict()
+        out["series"]["lambda_min_per_sample_normalized"] = per_sample
+        out["series"]["segment_lambda_min_per_sample_normalized"] = level
+        out["series"]["threshold"] = threshold
+        out["series"]["pe_ratio"] = settings.pe_ratio
+        out["series"]["unexciting"] = _intervals(raw_s.t_start, raw_s.t_end, flag)
+        out["series"]["criterion"] = (
+            f"rank below {p}, or smallest eigenvalue per sample (normalized scaling) below "
+            f"{settings.pe_ratio:g} of the whole segment's")
+        series = (raw_s, per_sample, threshold)
     return out, series
 
 
-def _rls_section(rec_mod: Any, runs, settings: ReportSettings, batch_est: dict):
+def _theta_rows(d: dict[str, Any]) -> list[dict[str, Any]]:
+    """Rows of the quantities the RLS replay tracks: m, c = mc/m, θ's inertia, offsets.
+
+    Keys are those of :func:`loadid_cli.estimators.sequences.convergence_times`.
+    """
+    std = d.get("std") or {}
+    cs = std.get("com") or [None] * 3
+    rows = [{"key": "m", "label": "mass m", "unit": "kg", "value": _num(d["mass"]),
+             "std": _num(std.get("mass"))}]
+    rows += [{"key": f"c_{a}", "label": f"centre of mass c_{a}", "unit": "m",
+              "value": _num(d["com"][k]), "std": _num(cs[k])} for k, a in enumerate("xyz")]
+    for name, val in d["theta"].items():
+        if name == "m" or name.startswith("mc_"):
+            continue
+        inertia = name.startswith("I_")
+        rows.append({"key": name, "label": (f"{name} about the origin of {d['reference']}"
+                                            if inertia else f"offset {name}"),
+                     "unit": "kg·m²" if inertia else ("N" if name.rsplit("/", 1)[1][0] == "f"
+                                                      else "N·m"),
+                     "value": _num(val), "std": _num(d["theta_std"].get(name))})
+    return rows
+
+
+def _rls_section(rec_mod: Any, runs, settings: ReportSettings, batch_est: dict,
+                 truth: dict | None):
     """RLS replay of every run; returns the JSON part and the replays by run name."""
     if rec_mod is None or not hasattr(rec_mod, "RecursiveLeastSquares"):
         raise NotImplementedError
+    seq_mod = _optional("..estimators.sequences")
     rls = rec_mod.RecursiveLeastSquares(forgetting=settings.forgetting, every=settings.every,
                                         threshold=settings.threshold)
+    tol = seq_mod.Tolerances() if seq_mod is not None else None
     out: dict[str, Any] = {
         "description": (
             f"Recursive least squares (2.14) replayed sample by sample, forgetting factor "
             f"λ = {settings.forgetting:g}, diffuse start (P₀ = {rls.p0:g}·diag(s²) in units of "
             "the physical parameter scales s), against the batch estimate on the same "
-            "samples; each run starts afresh."),
+            "samples; each run starts afresh. The inertia is θ's, about the origin of the "
+            "reference sensor, as in the convergence figures."),
         "settings": {"forgetting": settings.forgetting, "p0": rls.p0, "every": settings.every,
                      "reset": str(rls.reset)},
         "runs": {},
     }
+    if tol is not None:
+        out["convergence_tolerances"] = {"mass": tol.mass, "com": tol.com,
+                                         "inertia": tol.inertia, "offset": tol.offset}
+        out["convergence_reference"] = "truth" if truth is not None else "final"
     replays = {}
+    spans = {n: (a, b) for n, a, b in settings.sequences}
     for name, sub in runs:
-        rep = rls.replay(sub)
-        replays[name] = rep
-        d = _jsonable(rep.estimate.to_dict())
-        b_rows = {r["key"]: r for r in estimate_rows(batch_est[name])}
+        res, d = _identify(seq_mod, rls, name, sub, spans.get(name, sub.segment), truth, tol)
+        replays[name] = res
+        d = _jsonable(d if d is not None else res.estimate.to_dict())
+        conv = d.get("convergence") or {}
+        b_rows = {r["key"]: r for r in _theta_rows(batch_est[name])}
         rows = []
-        for r in estimate_rows(d):
+        for r in _theta_rows(d):
             b = b_rows.get(r["key"], {})
             rows.append({"key": r["key"], "label": r["label"], "unit": r["unit"],
                          "batch": b.get("value"), "batch_std": b.get("std"),
-                         "rls": r["value"], "rls_std": r["std"]})
+                         "rls": r["value"], "rls_std": r["std"],
+                         "convergence_time": conv.get(r["key"])})
         out["runs"][name] = {"t_span": d["t_span"], "n_samples": d["n_samples"],
-                             "resets": [e.t for e in rep.resets], "rows": rows,
+                             "resets": [e.t for e in res.resets], "rows": rows,
                              "unobservable": d["unobservable"], "estimate": d}
     return out, replays
 
@@ -414,7 +492,8 @@ def _study_section(settings: ReportSettings):
     study_mod = _optional("..study")
     if study_mod is None:
         return None
-    st = study_mod.excitation_study(settings.study_preset, axes=("world", "body"))
+    kw = {"axes": ("world", "body"), **settings.study_options}
+    st = study_mod.excitation_study(settings.study_preset, **kw)
     d = st.to_dict()
     d["markdown"] = st.to_markdown()
     return d
@@ -487,16 +566,20 @@ def build_report(
     results: dict[str, Any] = dict(main)
     runs = _runs(s, problem)
     bounds = _boundaries(s, problem.t)
-    seq_est = {}
+    seq_mod = _optional("..estimators.sequences")
     if s.sequences:
-        seq_est = {name: batch.fit(sub) for name, sub in runs}
-        results["sequences"] = {name: _jsonable(e.to_dict()) for name, e in seq_est.items()}
+        # as `loadid estimate --sequence` (each sequence on its own, batch)
+        results["sequences"] = {}
+        for (name, sub), (_, a, b) in zip(runs, s.sequences, strict=True):
+            res, d = _identify(seq_mod, batch, name, sub, (a, b), None, None)
+            results["sequences"][name] = _jsonable(d if d is not None else res.to_dict())
     omitted: dict[str, str] = {}
     rep: dict[str, Any] = {
         "loadid_version": __version__,
         "title": s.title or f"Identification report: {Path(recording.source).name}",
         "settings": {"model": problem.model.kind, "offsets": s.offsets,
                      "segment": list(problem.segment), "threshold": s.threshold,
+                     "pe_ratio": s.pe_ratio,
                      "sequences": {n: [a, b] for n, a, b in s.sequences},
                      "forgetting": s.forgetting, "every": s.every, "window": s.window,
                      "derivative": (None if s.derivative is None else
@@ -529,7 +612,7 @@ def build_report(
     rec_mod = _optional("..estimators.recursive")
     batch_by_run = results.get("sequences") or {runs[0][0]: main}
     try:
-        rep["rls"], trajectories = _rls_section(rec_mod, runs, s, batch_by_run)
+        rep["rls"], trajectories = _rls_section(rec_mod, runs, s, batch_by_run, truth)
     except NotImplementedError:
         omitted["rls"] = ("the RLS replay (loadid_cli.estimators.recursive) is not in this "
                           "version: no batch-against-RLS table and no convergence figures")
@@ -553,15 +636,18 @@ def build_report(
     tick("figures")
     figs.append(_excitation_fig(recording, problem, bounds))
     if series is not None:
-        ctr = 0.5 * (series.t_start + series.t_end)
+        raw_s, per_sample, threshold = series
+        ctr = 0.5 * (raw_s.t_start + raw_s.t_end)
         figs.append(_fig(
             "observability_pe", "observability", "Persistent excitation over time",
-            f"Smallest eigenvalue of Σφᵀφ (2.17) and the observability index O (2.23) over "
-            f"{series.window:g} s windows (plotted at their centres), raw units; shaded: "
-            f"windows whose regressor does not have full rank (not exciting).",
-            F.pe_figure(ctr, series.lambda_min, series.O,
-                        rep["observability"]["series"]["unexciting"], window=series.window,
-                        boundaries=bounds)))
+            f"Top: smallest eigenvalue of Σφᵀφ (2.17) per sample over {raw_s.window:g} s "
+            "windows, columns equilibrated over the whole segment (unit-free), and the "
+            f"threshold, {s.pe_ratio:g} of the whole segment's value. Bottom: the "
+            "observability index O (2.23) of every window, raw units as in the report. "
+            "Plotted at the window centres; shaded: not exciting.",
+            F.pe_figure(ctr, per_sample, raw_s.O,
+                        rep["observability"]["series"]["unexciting"], threshold=threshold,
+                        window=raw_s.window, boundaries=bounds)))
     if trajectories is not None:
         figs.extend(_convergence_figures(trajectories, problem, truth, bounds))
     if tracking_plot:
@@ -576,16 +662,22 @@ def build_report(
                       for f in figs]
 
     urdf = None
-    try:
-        cons = main["physical_consistency"]
-        note = None if cons["ok"] else ("WARNING: the estimate failed the physical-consistency "
-                                        "check; do not simulate with it")
+    inertial_unobs = [n for n in main["unobservable"] if "/" not in n]
+    if inertial_unobs:
+        rep["urdf"] = {"file": None, "reason": (
+            "the log leaves " + ", ".join(inertial_unobs) + " unobservable, so the payload "
+            "has no complete mass, centre of mass and inertia to write")}
+    elif main["physical_consistency"]["ok"] is False:
+        failed = [k.replace("_", " ") for k, v in main["physical_consistency"]["checks"].items()
+                  if v is False]
+        rep["urdf"] = {"file": None, "reason": (
+            "the estimate fails the physical-consistency check (" + ", ".join(failed) + "), "
+            "and a URDF with it would break a simulator")}
+    else:
         urdf = urdf_inertial(float(main["mass"]), np.asarray(main["com"], float),
                              np.asarray(main["inertia_com"], float),
-                             frame=f"reference sensor {main['reference']}", note=note)
+                             frame=f"reference sensor {main['reference']}")
         rep["urdf"] = {"file": "payload.urdf.xml", "frame": main["reference"]}
-    except (EstimationError, TypeError, ValueError) as err:
-        rep["urdf"] = {"file": None, "reason": str(err)}
     rep["omitted"] = omitted
     results["report"] = rep
     results = _jsonable(results)
@@ -598,10 +690,10 @@ def build_report(
     return Report(results=results, figures=tuple(figs), urdf=urdf, html=html)
 
 
-def _label(text: str, first: bool, unobservable: bool) -> str:
-    if not first:
-        return "_nolegend_"
-    return text + (" (unobservable)" if unobservable else "")
+def _line(label: str, first: bool, unobservable: bool, t, value, std, truth, color) -> F.Line:
+    """A trajectory line: dotted and without a band where the run leaves it unobservable."""
+    return F.Line(label if first else "_nolegend_", t, value, None if unobservable else std,
+                  truth, color, ":" if unobservable else "-")
 
 
 def _convergence_figures(replays: dict, problem: Problem, truth: dict | None,
@@ -625,25 +717,25 @@ def _convergence_figures(replays: dict, problem: Problem, truth: dict | None,
         th, sd = tr.theta[sl], tr.std[sl]
         col = {n: j for j, n in enumerate(names)}
         m, sm = th[:, col["m"]], sd[:, col["m"]]
-        mass_lines.append(F.Line(_label("$m$", first, "m" in unobs), t, m, sm,
-                                 tv.get("mass"), AXIS_COLORS[0]))
+        mass_lines.append(_line("$m$", first, "m" in unobs, t, m, sm, tv.get("mass"),
+                                AXIS_COLORS[0]))
         for a, ax in enumerate("xyz"):
             mc, smc = th[:, col[f"mc_{ax}"]], sd[:, col[f"mc_{ax}"]]
             with np.errstate(divide="ignore", invalid="ignore"):
                 c = mc / m
                 # first order in σ_m/m; the m–mc correlation is not in the trajectory
                 sc = np.sqrt((smc / m) ** 2 + (mc * sm / m**2) ** 2)
-            com_lines.append(F.Line(
-                _label(f"$c_{ax}$", first, bool({"m", f"mc_{ax}"} & unobs)), t, c, sc,
+            com_lines.append(_line(
+                f"$c_{ax}$", first, bool({"m", f"mc_{ax}"} & unobs), t, c, sc,
                 None if t_com is None else float(t_com[a]), AXIS_COLORS[a]))
         for a, (i, j, lab) in enumerate(((0, 0, "xx"), (1, 1, "yy"), (2, 2, "zz"))):
-            diag_lines.append(F.Line(
-                _label(f"$I_{{{lab}}}$", first, f"I_{lab}" in unobs), t,
+            diag_lines.append(_line(
+                f"$I_{{{lab}}}$", first, f"I_{lab}" in unobs, t,
                 th[:, col[f"I_{lab}"]], sd[:, col[f"I_{lab}"]],
                 None if t_io is None else float(np.asarray(t_io)[i, j]), AXIS_COLORS[a]))
         for a, (i, j, lab) in enumerate(((0, 1, "xy"), (0, 2, "xz"), (1, 2, "yz"))):
-            off_lines.append(F.Line(
-                _label(f"$I_{{{lab}}}$", first, f"I_{lab}" in unobs), t,
+            off_lines.append(_line(
+                f"$I_{{{lab}}}$", first, f"I_{lab}" in unobs, t,
                 th[:, col[f"I_{lab}"]], sd[:, col[f"I_{lab}"]],
                 None if t_io is None else float(np.asarray(t_io)[i, j]), AXIS_COLORS[a]))
         for g in off_groups:
@@ -651,7 +743,7 @@ def _convergence_figures(replays: dict, problem: Problem, truth: dict | None,
             tg = t_off.get(g)
             for a, axis in enumerate(OFFSET_AXES):
                 n = f"{g}/{axis}"
-                line = F.Line(_label(f"${axis[0]}_{axis[2]}$", first, n in unobs), t,
+                line = _line(f"${axis[0]}_{axis[2]}$", first, n in unobs, t,
                               th[:, col[n]], sd[:, col[n]],
                               None if tg is None else float(tg[a]), AXIS_COLORS[a % 3])
                 (fl if axis[0] == "f" else tl).append(line)
@@ -728,7 +820,8 @@ def write_report(report: Report, out_dir: str | os.PathLike[str],
                 k += 1
                 if progress is not None:
                     progress("writing figures", k, n)
-        (tmp / "results.json").write_text(json.dumps(report.results, indent=2) + "\n",
+        (tmp / "results.json").write_text(json.dumps(report.results, indent=2,
+                                                     allow_nan=False) + "\n",
                                           encoding="utf-8")
         written.append(Path("results.json"))
         (tmp / "index.html").write_text(report.html, encoding="utf-8")

@@ -12,8 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
-from ._style import AXIS_COLORS, BAND_ALPHA, SECOND_COLORS, TRUE_STYLE, new_figure, style
+from ._style import AXIS_COLORS, BAND_ALPHA, TRUE_STYLE, new_figure, style
 
 __all__ = [
     "Line",
@@ -23,8 +24,10 @@ __all__ = [
     "excitation_figure",
     "pe_figure",
     "tracking_figure",
-    "singular_values_figure",
 ]
+
+
+_BAND_POINTS = 300
 
 
 @dataclass(frozen=True)
@@ -118,7 +121,7 @@ def _mark_boundaries(axes, boundaries: Sequence[Boundary], resets: Sequence[floa
     for k, b in enumerate(boundaries):
         for ax in axes:
             if k > 0 or len(boundaries) > 1:
-                ax.axvline(b.start, color="0.35", linestyle=":", linewidth=1.0, zorder=1)
+                ax.axvline(b.start, color="0.45", linestyle="-", linewidth=0.9, zorder=1)
         top = axes[0]
         top.annotate(b.name, xy=(b.start, 1.0), xycoords=("data", "axes fraction"),
                      xytext=(3, -2), textcoords="offset points", va="top", ha="left",
@@ -149,19 +152,23 @@ def time_series_figure(
     with style():
         fig, axes = new_figure(len(panels), 1, height=0.4 + height_per_panel * len(panels))
         axes = axes[:, 0]
-        has_truth = has_band = False
+        has_truth = has_band = has_dotted = False
         for ax, panel in zip(axes, panels, strict=True):
             for ln in panel.lines:
                 t = np.asarray(ln.t, float)
                 v = np.asarray(ln.value, float)
                 ax.plot(t, v, color=ln.color, linestyle=ln.linestyle, label=ln.label,
                         zorder=3)
+                has_dotted |= ln.linestyle == ":"
                 if ln.std is not None:
                     s = np.asarray(ln.std, float)
                     ok = np.isfinite(s) & np.isfinite(v)
                     if np.any(ok):
-                        ax.fill_between(t, v - 2 * s, v + 2 * s, where=ok, color=ln.color,
-                                        alpha=BAND_ALPHA, linewidth=0, zorder=2)
+                        # bands are polygons, which matplotlib does not simplify: thin them
+                        k = max(1, int(np.ceil(t.size / _BAND_POINTS)))
+                        ax.fill_between(t[::k], (v - 2 * s)[::k], (v + 2 * s)[::k],
+                                        where=ok[::k], color=ln.color, alpha=BAND_ALPHA,
+                                        linewidth=0, zorder=2)
                         has_band = True
                 if ln.truth is not None and np.isfinite(ln.truth):
                     ax.axhline(ln.truth, color=ln.color, zorder=2.5, **TRUE_STYLE)
@@ -175,9 +182,11 @@ def time_series_figure(
             ax.set_ylabel(panel.ylabel)
             if panel.title:
                 ax.set_title(panel.title, loc="left")
-            handles, labels = ax.get_legend_handles_labels()
+            # solid proxies: a line dotted on one run keeps its plain legend entry
+            handles = [Line2D([], [], color=ln.color, label=ln.label) for ln in panel.lines
+                       if not ln.label.startswith("_")]
             if handles:
-                ax.legend(handles, labels, loc="best", ncol=min(len(handles), 3))
+                ax.legend(handles=handles, loc="best", ncol=min(len(handles), 3))
         _mark_boundaries(axes, boundaries, resets)
         axes[-1].set_xlabel(xlabel)
         notes = []
@@ -185,8 +194,10 @@ def time_series_figure(
             notes.append("dashed: true value")
         if has_band:
             notes.append("shaded: ±2σ")
+        if has_dotted:
+            notes.append("dotted line: unobservable on that run (no band)")
         if boundaries and len(boundaries) > 1:
-            notes.append("dotted: start of a sequence")
+            notes.append("grey line: start of a sequence")
         if resets:
             notes.append("dash-dot: covariance reset")
         if notes:
@@ -224,7 +235,10 @@ def pe_figure(t: np.ndarray, min_eig: np.ndarray, index_o: np.ndarray | None,
     t : ndarray
         Start (or centre) time of every window.
     min_eig : ndarray
-        Smallest eigenvalue of ``Σ φᵀφ`` over the window.
+        Smallest eigenvalue of ``Σ φᵀφ`` over the window divided by its number of samples
+        (column-equilibrated, unit-free).
+    threshold : float, optional
+        Level below which a window is not exciting, drawn dashed.
     index_o : ndarray, optional
         The observability index O of every window (2.23).
     unexciting : sequence of (start, end)
@@ -234,25 +248,31 @@ def pe_figure(t: np.ndarray, min_eig: np.ndarray, index_o: np.ndarray | None,
     with style():
         fig, axes = new_figure(n, 1, height=0.5 + 1.9 * n)
         axes = axes[:, 0]
-        wtxt = f" ({window:g} s windows)" if window else ""
-        series = [(min_eig, r"$\lambda_{\min}(\sum \phi^T\phi)$", "C0")]
+        wtxt = f", {window:g} s windows" if window else ""
+        series = [(min_eig, r"$\lambda_{\min}(\sum \phi^T\phi)\,/\,M$", "C0",
+                   r"$\lambda_{\min}/M$ (normalized)")]
         if index_o is not None:
-            series.append((index_o, "$O$", "C4"))
-        for ax, (y, lab, col) in zip(axes, series, strict=True):
+            series.append((index_o, "$O$", "C4", "$O$ (raw units)"))
+        for ax, (y, lab, col, ylab) in zip(axes, series, strict=True):
             y = np.asarray(y, float)
             pos = np.where(y > 0, y, np.nan)
             ax.plot(t, pos, color=col, label=lab + wtxt, marker=".", markersize=2.5)
             ax.set_yscale("log")
-            ax.set_ylabel(lab + " (raw units)")
+            ax.set_ylabel(ylab)
             for a, b in unexciting:
                 ax.axvspan(a, b, color="0.5", alpha=0.22, linewidth=0)
-            ax.legend(loc="lower right")
         if threshold is not None and threshold > 0:
             axes[0].axhline(threshold, color="0.2", linestyle="--", linewidth=1.0,
-                            label="excitation threshold")
-            axes[0].legend(loc="lower right")
+                            label="threshold")
+        for ax in axes:
+            ax.legend(loc="lower right")
+        notes = []
         if unexciting:
-            fig.supxlabel("grey: not persistently exciting", fontsize=7.5, color="0.3")
+            notes.append("grey band: not persistently exciting")
+        if boundaries and len(boundaries) > 1:
+            notes.append("grey line: start of a sequence")
+        if notes:
+            fig.supxlabel(" · ".join(notes), fontsize=7.5, color="0.3")
         axes[-1].set_xlabel("time $t$ (s)")
         _mark_boundaries(list(axes), boundaries, ())
     return fig
@@ -275,25 +295,10 @@ def tracking_figure(runs: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray
                 ax.plot(t, w[:, k], color=AXIS_COLORS[k], label="actual")
                 if col == 0:
                     ax.set_ylabel(rf"$\omega_{axis}$ (rad/s)")
-                ax.legend(loc="upper right", ncol=2)
             axes[0, col].set_title(title, loc="left")
             axes[-1, col].set_xlabel("time $t$ (s)")
-    return fig
-
-
-def singular_values_figure(sv: np.ndarray, names: Sequence[str] | None = None,
-                           label: str = "raw units") -> Figure:
-    """The singular values of the stacked regressor, largest first, on a log scale."""
-    sv = np.asarray(sv, float)
-    with style():
-        fig, axes = new_figure(1, 1, height=2.4)
-        ax = axes[0, 0]
-        k = np.arange(1, sv.size + 1)
-        pos = np.where(sv > 0, sv, np.nan)
-        ax.semilogy(k, pos, marker="o", color=SECOND_COLORS[1], label=f"$\\sigma_k$ ({label})")
-        ax.set_xlabel("index $k$ (largest first)")
-        ax.set_ylabel(r"singular value $\sigma_k$")
-        ax.set_xticks(k)
-        ax.legend(loc="upper right")
-        del names
+        fig.legend(handles=[Line2D([], [], color="0.15", label="desired", **TRUE_STYLE),
+                            *(Line2D([], [], color=c, label=f"actual $\\omega_{a}$")
+                              for c, a in zip(AXIS_COLORS, "xyz", strict=True))],
+                   loc="outside upper center", ncol=4)
     return fig

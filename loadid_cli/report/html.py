@@ -70,10 +70,17 @@ def _g(x: Any, fmt: str = ".4g") -> str:
     return _e(x)
 
 
-def _table(head: Sequence[str], rows: Sequence[Sequence[Any]], num_from: int = 1,
+def _scaled(x: Any, factor: float, unit: str) -> str:
+    """``x·factor`` with its unit, or "unobservable" for a missing value."""
+    if x is None or not math.isfinite(x):
+        return "unobservable"
+    return f"{x * factor:.3g}{unit}"
+
+
+def _table(head: Sequence[str] | None, rows: Sequence[Sequence[Any]], num_from: int = 1,
            classes: Sequence[str] | None = None) -> str:
-    out = ["<table><thead><tr>" + "".join(f"<th>{_e(h)}</th>" for h in head)
-           + "</tr></thead><tbody>"]
+    out = ["<table>" + ("" if head is None else "<thead><tr>" + "".join(
+        f"<th>{_e(h)}</th>" for h in head) + "</tr></thead>") + "<tbody>"]
     for k, row in enumerate(rows):
         cls = f' class="{classes[k]}"' if classes and classes[k] else ""
         cells = "".join(
@@ -134,7 +141,7 @@ def _data(rep: dict, figs: _Figures) -> str:
         ex = d["extras"]
         shown = ", ".join(_e(x) for x in ex[:12]) + (" …" if len(ex) > 12 else "")
         rows.append(("other columns", f"{len(ex)}: {shown}"))
-    out = ["<h2 id=\"data\">1. Data</h2>", _table(["", ""], rows, num_from=99)]
+    out = [_table(None, rows, num_from=99)]
     if d.get("streams"):
         keys = []
         for s in d["streams"]:
@@ -162,7 +169,7 @@ def _data(rep: dict, figs: _Figures) -> str:
 
 def _observability(rep: dict, figs: _Figures) -> str:
     o = rep["observability"]
-    out = ["<h2 id=\"observability\">2. Observability</h2>",
+    out = ["",
            "<p>Singular values of the stacked regressor over the samples used (2.20–2.22) and "
            "the observability index O = (σ₁⋯σ_L)^(1/L)/√M (2.23). <i>Raw</i>: SI units, as "
            "the report computes them; <i>normalized</i>: columns equilibrated, unit-free. "
@@ -216,11 +223,11 @@ def _estimates(results: dict, rep: dict) -> str:
             row.append(format_value(sr["value"], sr["std"]) if sr else "—")
         if truth:
             tv = truth.get(r["key"])
-            row.append(_g(tv, ".6g"))
+            row.append(_g(None if tv is None else round(tv, 12) + 0.0, ".6g"))
             row.append(_g(r["value"] - tv, ".3g") if tv is not None and r["value"] is not None
                        and math.isfinite(r["value"]) else "—")
         rows.append(row)
-    out = ["<h2 id=\"estimates\">3. Estimates</h2>",
+    out = ["",
            f"<p>Batch weighted least squares, model <code>{_e(results['model'])}</code>, "
            f"reference <code>{_e(results['reference'])}</code>, {results['n_samples']} "
            "samples: the numbers of <code>loadid estimate --json</code> on the same input. "
@@ -234,11 +241,9 @@ def _estimates(results: dict, rep: dict) -> str:
             label = "samples used" if name == "estimate" else name
             erow.append([
                 _e(label),
-                _g(100 * e["mass_relative"], ".3g") + " %" if "mass_relative" in e else "—",
-                _g(1e3 * e["com_norm"], ".3g") + " mm" if e.get("com_norm") is not None
-                else "—",
-                _g(100 * e["inertia_com_relative_to_largest_moment"], ".3g") + " %"
-                if e.get("inertia_com_relative_to_largest_moment") is not None else "—",
+                _scaled(e.get("mass_relative"), 100, " %"),
+                _scaled(e.get("com_norm"), 1e3, " mm"),
+                _scaled(e.get("inertia_com_relative_to_largest_moment"), 100, " %"),
             ])
         out.append("<h3>Errors against the truth</h3>")
         out.append(_table(["run", "mass (relative)", "centre of mass (distance)",
@@ -257,11 +262,13 @@ def _estimates(results: dict, rep: dict) -> str:
         c = d["physical_consistency"]
         out.append(f"<p class=\"mute\">Sequence {_e(n)}: physically consistent: "
                    f"{state[c['ok']]}.</p>")
-    if results["unobservable_combinations"]:
+    combos = results.get("identifiable_combinations",
+                         results.get("unobservable_combinations")) or []
+    if combos:
         out.append("<p>Determinable combinations of the unobservable parameters:</p><ul>"
                    + "".join(f"<li><code>{_e(c['expression'])}</code> = "
                              f"{format_value(c['value'], c['std'])}</li>"
-                             for c in results["unobservable_combinations"]) + "</ul>")
+                             for c in combos) + "</ul>")
     rms = results["residual_rms"]
     out.append("<p>Residual RMS per measured channel: "
                + ", ".join(f"{_e(k)} {_g(v, '.3g')}" for k, v in rms.items())
@@ -275,7 +282,17 @@ def _estimates(results: dict, rep: dict) -> str:
 def _rls(rep: dict) -> str:
     r = rep["rls"]
     out = ["<h3>Batch against recursive least squares</h3>",
-           f"<p>{_e(r['description'])}</p>"]
+           f"<p>{_e(r['description'])}"]
+    tol = r.get("convergence_tolerances")
+    if tol:
+        against = {"truth": "the true value", "final": "the final estimate"}[
+            r["convergence_reference"]]
+        out.append(f" Convergence time: the first time after which the RLS estimate stays "
+                   f"within {100 * tol['mass']:g} % (mass), {1e3 * tol['com']:g} mm (centre "
+                   f"of mass), {100 * tol['inertia']:g} % of the largest moment (inertia) and "
+                   f"{tol['offset']:g} N or N·m (offsets) of {against}; — when it never "
+                   "settles or the quantity is unobservable.")
+    out.append("</p>")
     for name, run in r["runs"].items():
         rows = []
         for row in run["rows"]:
@@ -294,9 +311,10 @@ def _rls(rep: dict) -> str:
 
 def _tracking(rep: dict, figs: _Figures) -> str:
     tr = rep["tracking"]
-    rows = [[_e(n), _e(r["source"])] + [_g(r["rms_error"][a], ".3g") for a in "xyz"]
+    rows = [[_e(n), _e(r["source"].replace("\\", "/").rsplit("/", 1)[-1])]
+            + [_g(r["rms_error"][a], ".3g") for a in "xyz"]
             + [_g(r["rms_error_norm"], ".3g")] for n, r in tr["runs"].items()]
-    return ("<h2 id=\"tracking\">5. Tracking</h2><p>Desired against actual angular velocity of "
+    return ("<p>Desired against actual angular velocity of "
             "the object, and the RMS of their difference over the samples used (rad/s).</p>"
             + _table(["run", "log", "ω_x", "ω_y", "ω_z", "norm"], rows, num_from=2)
             + figs.render("tracking"))
@@ -314,7 +332,7 @@ def _study(rep: dict) -> str:
         key = (c["axes"], c["scaling"], c["motion"])
         if key not in groups:
             groups.append(key)
-    out = ["<h2 id=\"study\">6. Excitation study</h2>",
+    out = ["",
            f"<p>{_e(st['description'])}. O of the model with and without offsets for "
            "the four excitation cases of the report's table (§2.3.1), from "
            "<code>loadid study excitation</code>.</p>"]
@@ -337,6 +355,12 @@ def _study(rep: dict) -> str:
                             + [_g(v) for v in st["report"][key]])
         out.append(f"<h3>ω prescribed in {_e(axes)} axes, {_e(scaling)} scaling</h3>")
         out.append(_table(head, rows, num_from=99))
+        unobs = [f"<li>{_e(c['case'])}, {'with' if c['offsets'] else 'without'} offsets: "
+                 + ", ".join(f"<code>{_e(u)}</code>" for u in c["unobservable"]) + "</li>"
+                 for c in cells if c["unobservable"] and (c["axes"], c["scaling"],
+                                                          c["motion"]) == (axes, scaling, motion)]
+        if unobs:
+            out.append("<p>Unobservable parameters:</p><ul>" + "".join(unobs) + "</ul>")
     return "".join(out)
 
 
@@ -355,42 +379,40 @@ def render_html(results: dict[str, Any], figures) -> str:
     parts = [f"<h1>{_e(rep['title'])}</h1>",
              f"<p class=\"meta\">Made by loadid {_e(rep['loadid_version'])} from "
              f"<code>{_e(rep['data']['file'])}</code>. Figures as PNG and SVG in "
-             "<code>figures/</code>, every number in <code>results.json</code>, the payload "
-             "in <code>payload.urdf.xml</code>.</p>"]
-    toc = [("data", "Data")]
-    body = [_data(rep, figs)]
+             "<code>figures/</code>, every number in <code>results.json</code>"
+             + (", the payload in <code>payload.urdf.xml</code>"
+                if (rep.get("urdf") or {}).get("file") else "") + ".</p>"]
+    sections = [("data", "Data", _data(rep, figs))]
     if "observability" in rep:
-        toc.append(("observability", "Observability"))
-        body.append(_observability(rep, figs))
-    toc.append(("estimates", "Estimates"))
+        sections.append(("observability", "Observability", _observability(rep, figs)))
     est = _estimates(results, rep)
     if "rls" in rep:
         est += _rls(rep)
-    body.append(est)
     urdf = rep.get("urdf") or {}
     if urdf.get("file"):
-        body.append(f"<p>The payload as a URDF <code>&lt;inertial&gt;</code> element (origin at "
-                    f"the centre of mass, inertia about it, axes of "
-                    f"<code>{_e(urdf['frame'])}</code>): "
-                    '<a href="payload.urdf.xml">payload.urdf.xml</a>.</p>')
+        est += (f"<p>The payload as a URDF <code>&lt;inertial&gt;</code> element (origin at "
+                f"the centre of mass, inertia about it, axes of "
+                f"<code>{_e(urdf['frame'])}</code>): "
+                '<a href="payload.urdf.xml">payload.urdf.xml</a>.</p>')
     else:
-        body.append(f"<p>No URDF: {_e(urdf.get('reason', ''))}</p>")
+        est += f"<p>No URDF file: {_e(urdf.get('reason', ''))}.</p>"
+    sections.append(("estimates", "Estimates", est))
     if figs.by_section.get("convergence"):
-        toc.append(("convergence", "Convergence"))
-        body.append("<h2 id=\"convergence\">4. Convergence</h2><p>The RLS estimates as the "
-                    "log is replayed sample by sample, as they would evolve online inside the "
-                    "controller (cf. figures 2.4–2.5 and 2.8–2.12 of the report).</p>"
-                    + figs.render("convergence"))
+        sections.append(("convergence", "Convergence", (
+            "<p>The RLS estimates as the log is replayed sample by sample, as they would "
+            "evolve online inside the controller (cf. figures 2.4–2.5 and 2.8–2.12 of the "
+            "report).</p>" + figs.render("convergence"))))
     if "tracking" in rep:
-        toc.append(("tracking", "Tracking"))
-        body.append(_tracking(rep, figs))
+        sections.append(("tracking", "Tracking", _tracking(rep, figs)))
     if "study" in rep:
-        toc.append(("study", "Excitation study"))
-        body.append(_study(rep))
+        sections.append(("study", "Excitation study", _study(rep)))
     if rep.get("omitted"):
-        toc.append(("omitted", "Not in this report"))
-        body.append("<h2 id=\"omitted\">Not in this report</h2><ul>" + "".join(
-            f"<li><b>{_e(k)}</b>: {_e(v)}</li>" for k, v in rep["omitted"].items()) + "</ul>")
+        sections.append(("omitted", "Not in this report", "<ul>" + "".join(
+            f"<li><b>{_e(k)}</b>: {_e(v)}.</li>" for k, v in rep["omitted"].items())
+            + "</ul>"))
+    toc = [(a, t) for a, t, _ in sections]
+    body = [f'<h2 id="{a}">{k}. {_e(t)}</h2>{b}' for k, (a, t, b) in
+            enumerate(sections, start=1)]
     nav = "<nav><ol>" + "".join(f'<li><a href="#{a}">{_e(t)}</a></li>' for a, t in toc) \
         + "</ol></nav>"
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"

@@ -38,7 +38,8 @@ def urdf_inertial(mass: float, com: np.ndarray, inertia_com: np.ndarray, *,
     Raises
     ------
     EstimationError
-        When a value is not finite (an unobservable parameter has no URDF value).
+        When a value is not finite (an unobservable parameter has no URDF value), the mass is
+        not positive or the inertia is not positive definite.
 
     Notes
     -----
@@ -56,6 +57,11 @@ def urdf_inertial(mass: float, com: np.ndarray, inertia_com: np.ndarray, *,
             "the log leaves some unobservable (see the report's observability section)"
         )
     ic = 0.5 * (ic + ic.T)
+    if not (mass > 0 and np.linalg.eigvalsh(ic)[0] > 0):
+        raise EstimationError(
+            "payload.urdf.xml: expected a positive mass and a positive definite inertia about "
+            f"the centre of mass; got m = {mass:.4g} kg and principal moments "
+            + ", ".join(f"{x:.4g}" for x in np.linalg.eigvalsh(ic)) + " kg·m²")
     lines = [
         f"<!-- payload identified by loadid; link frame: {frame} (origin and axes) -->",
         "<!-- origin: centre of mass; inertia about the centre of mass, link axes (kg m^2) -->",

@@ -18,6 +18,8 @@ __all__ = [
     "SimulationResult",
     "simulate",
     "truth",
+    "write_log",
+    "write_truth",
 ]
 
 _WHERE = {
@@ -29,6 +31,8 @@ _WHERE = {
     "SimulationResult": "engine",
     "simulate": "engine",
     "truth": "engine",
+    "write_log": "output",
+    "write_truth": "output",
 }
 
 

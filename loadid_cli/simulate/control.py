@@ -24,7 +24,7 @@ from ..estimators.recursive import OnlineRLS
 from ..frames import wrench_transform
 from ..models import regressor
 from ..types import OFFSET_AXES, PARAMETER_NAMES, offset_names
-from .dynamics import cross, orthonormalize, skew_many
+from .dynamics import axial, cross, orthonormalize, skew_many
 from .scenario import MotionSpec
 
 __all__ = [
@@ -285,9 +285,7 @@ class AdaptiveController:
         # orientation error: the axial vector of the skew part of R_i^d R_iᵀ, i.e. sin(θ)·axis
         # of the error rotation (the rotation vector to first order; a common choice in
         # impedance control, cf. Caccavale et al. 1999)
-        er = rot_d @ rotations.transpose(0, 2, 1)
-        e_rot = 0.5 * np.stack([er[:, 2, 1] - er[:, 1, 2], er[:, 0, 2] - er[:, 2, 0],
-                                er[:, 1, 0] - er[:, 0, 1]], axis=1)
+        e_rot = axial(rot_d @ rotations.transpose(0, 2, 1))
         # the diagonal gains act in the end-effector axes: rotate the errors there, weight
         # them, and rotate the sum back to world axes
         n = self.n
@@ -316,29 +314,44 @@ class AdaptiveController:
         self, wrench: np.ndarray, rot1: np.ndarray, a1: np.ndarray, w1: np.ndarray,
         dw1: np.ndarray,
     ) -> None:
-        """Feed one measured sample to the RLS and update θ̂.
+        """Feed measured samples to the RLS and update θ̂.
 
         Parameters
         ----------
-        wrench : ndarray, shape (N, 6)
-            Measured wrenches (with offset and noise), each in its sensor frame.
-        rot1 : ndarray, shape (3, 3)
+        wrench : ndarray, shape (K, N, 6)
+            Measured wrenches (with offset and noise), each in its sensor frame, of ``K``
+            consecutive samples (usually one).
+        rot1 : ndarray, shape (K, 3, 3)
             Rotation of {1}.
-        a1, w1, dw1 : ndarray, shape (3,)
+        a1, w1, dw1 : ndarray, shape (K, 3)
             Acceleration, angular velocity and angular acceleration of {1}, world axes.
+
+        Notes
+        -----
+        ``K`` samples go through :meth:`OnlineRLS.update_many`, which equals ``K`` calls of
+        :meth:`OnlineRLS.update`; only the refresh of the θ̂ that the inverse dynamics use is
+        then every ``K`` steps.
         """
         if self.rls is None:
             return
-        phi0 = regressor(
-            (a1 @ rot1)[None], (w1 @ rot1)[None], (dw1 @ rot1)[None], (self.gravity @ rot1)[None]
-        )[0]
+        def local(v: np.ndarray) -> np.ndarray:  # world → {1} axes, row by row
+            return (v[:, None, :] @ rot1)[:, 0, :]
+
+        phi0 = regressor(local(a1), local(w1), local(dw1),
+                         local(np.broadcast_to(self.gravity, a1.shape)))
+        k = phi0.shape[0]
         if self.model == "net":
-            y = np.einsum("nij,nj->i", self.transforms, wrench)
-            phi = np.hstack([phi0, np.eye(6)])
+            y = np.einsum("nij,knj->ki", self.transforms, wrench)
+            eye = np.broadcast_to(np.eye(6), (k, 6, 6))
         else:
-            y = wrench.reshape(-1)
-            phi = np.hstack([self.grasp_pinv @ phi0, np.eye(6 * self.n)])
-        theta = self.rls.update(phi, y)
+            y = wrench.reshape(k, -1)
+            phi0 = self.grasp_pinv @ phi0
+            eye = np.broadcast_to(np.eye(6 * self.n), (k, 6 * self.n, 6 * self.n))
+        phi = np.concatenate([phi0, eye], axis=2)
+        if k == 1:
+            theta = self.rls.update(phi[0], y[0])
+        else:
+            theta = self.rls.update_many(phi, y)
         # a non-physical transient estimate (m ≤ 0) is not fed to the inverse dynamics
         if np.all(np.isfinite(theta[:10])) and theta[0] > 0:
             self.theta = theta[:10].copy()

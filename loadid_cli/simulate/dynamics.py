@@ -19,6 +19,7 @@ __all__ = [
     "Evaluation",
     "ConstrainedDynamics",
     "cross",
+    "axial",
     "skew_many",
     "orthonormalize",
 ]
@@ -38,6 +39,14 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a × b`` row by row for (n, 3) or (3,) arrays: ``numpy.cross`` with less overhead on
     the tiny arrays of one control step (one ``einsum`` with the Levi-Civita symbol)."""
     return np.einsum("ijk,...j,...k->...i", _EPS, a, b)
+
+
+def axial(m: np.ndarray) -> np.ndarray:
+    """The axial vector of the skew part of each 3×3 matrix: ``vee((M − Mᵀ)/2)``, (n, 3).
+
+    For a rotation matrix it is ``sin(θ)·axis``: the rotation vector to first order.
+    """
+    return -0.5 * np.einsum("ijk,njk->ni", _EPS, m)
 
 
 def skew_many(v: np.ndarray) -> np.ndarray:
@@ -114,16 +123,26 @@ class Evaluation:
         Constrained accelerations of the body points, world axes.
     load_wrench : ndarray, shape (N, 6)
         Wrench ``(f, n)`` that end-effector i applies to the load, at its origin, world axes.
-    position_error, angle_error : ndarray, shape (N,)
-        Constraint drift: distance of each end-effector origin from its grasp point on the load
-        (m) and angle of its relative rotation from the grasp rotation (rad, first order).
+    position_drift, angle_drift : ndarray, shape (N, 3)
+        Constraint violation of each grasp: offset of the end-effector origin from its grasp
+        point on the load (m) and the axial vector of its relative rotation error (rad).
     """
 
     linear_acceleration: np.ndarray
     angular_acceleration: np.ndarray
     load_wrench: np.ndarray
-    position_error: np.ndarray
-    angle_error: np.ndarray
+    position_drift: np.ndarray
+    angle_drift: np.ndarray
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """Distance of each end-effector origin from its grasp point (m), shape (N,)."""
+        return np.linalg.norm(self.position_drift, axis=1)
+
+    @property
+    def angle_error(self) -> np.ndarray:
+        """Angle of each grasp's rotation error, to first order (rad), shape (N,)."""
+        return np.linalg.norm(self.angle_drift, axis=1)
 
 
 class ConstrainedDynamics:
@@ -148,10 +167,10 @@ class ConstrainedDynamics:
     The interaction wrenches of (2.34), ``h = P (b − A M⁻¹ h^Σ)`` with
     ``P = M^½ (A M^-½)⁺``, equal ``Aᵀ λ`` with ``λ = (A M⁻¹ Aᵀ)⁻¹ (b − A M⁻¹ h^Σ)`` when the
     constraints are independent (Udwadia–Kalaba [1]_): ``M^½ (A M^-½)⁺ =
-    M^½ M^-½ Aᵀ (A M⁻¹ Aᵀ)⁻¹``. That 6N×6N symmetric positive definite system is what is
-    solved here. ``Aᵀλ`` gives end-effector i the wrench ``λ_i`` and the load ``−λ_i`` at the
-    same point, so Newton's third law holds exactly and ``−λ_i`` is what the sensor of arm i
-    applies to the load.
+    M^½ M^-½ Aᵀ (A M⁻¹ Aᵀ)⁻¹``. For a star of grasps around one load this 6N×6N system
+    reduces to a 6×6 one for the load's acceleration (see :meth:`evaluate`). ``Aᵀλ`` gives
+    end-effector i the wrench ``λ_i`` and the load ``−λ_i`` at the same point, so Newton's
+    third law holds exactly and ``−λ_i`` is what the sensor of arm i applies to the load.
 
     **Drift.** Integrating ``A ẍ = b`` lets the position-level constraints drift. ``b`` is
     replaced by ``b − 2α ċ − α² c`` (Baumgarte [2]_) with ``c`` the position and orientation
@@ -169,32 +188,33 @@ class ConstrainedDynamics:
     def __init__(self, body: MultiBody) -> None:
         self.body = body
         n = body.n_arms
-        b = n + 1
         self._n = n
-        # body-axes inertias of all bodies (load full, end-effectors diagonal) and inverses
-        jb = np.zeros((b, 3, 3))
-        jb[0] = body.inertia
-        jb[1:] = np.einsum("nj,jk->njk", np.asarray(body.ee_inertia, dtype=float), np.eye(3))
-        self._jb = jb
-        self._jb_inv = np.linalg.inv(jb)
-        mass_inv = np.empty((b, 3))
-        mass_inv[0] = 1.0 / body.mass
-        mass_inv[1:] = 1.0 / np.asarray(body.ee_mass, dtype=float)
-        self._mass_inv = mass_inv[:, None, :]
-        # constant parts of A: -I on the load's blocks, +I on the arm's
-        a = np.zeros((6 * n, 6 * b))
-        for i in range(n):
-            a[6 * i: 6 * i + 6, 0:6] = -np.eye(6)
-            a[6 * i: 6 * i + 6, 6 * (i + 1): 6 * (i + 2)] = np.eye(6)
-        self._a = a
-        self._a_lever = a.reshape(n, 6, b, 6)[:, 0:3, 0, 3:6]  # the S(r_i) blocks (a view)
-        self._minv = np.zeros((6 * b, 6 * b))
-        self._minv_blocks = np.zeros((b, 6, 6))
-        self._diag = np.arange(b)
+        self._inertia = np.asarray(body.inertia, dtype=float)
+        self._mass = float(body.mass)
         self._grasp_pos = np.asarray(body.grasp_positions, dtype=float)
-        self._grasp_rot_t = np.asarray(body.grasp_rotations, dtype=float).transpose(0, 2, 1)
-        self._applied = np.zeros((b, 6))
-        self._applied[0, :3] = body.mass * np.asarray(body.gravity, dtype=float)
+        self._grasp_rot = np.asarray(body.grasp_rotations, dtype=float)
+        self._grasp_rot_t = self._grasp_rot.transpose(0, 2, 1)
+        self._gravity = np.asarray(body.gravity, dtype=float)
+        # Everything below is constant in the load's axes. M_i of each end-effector in the
+        # load's axes, at its grasp orientation R_0i (its own orientation up to the drift)
+        rb = np.zeros((n, 6, 6))
+        rb[:, :3, :3] = self._grasp_rot
+        rb[:, 3:, 3:] = self._grasp_rot
+        diag = np.hstack([np.asarray(body.ee_mass, dtype=float),
+                          np.asarray(body.ee_inertia, dtype=float)])
+        self._mi = (rb * diag[:, None, :]) @ rb.transpose(0, 2, 1)
+        self._ji = self._mi[:, 3:, 3:]
+        # T_i = [[I, −S(r_i⁰)], [0, I]]: twist of the load's centre of mass → of arm i
+        t = np.tile(np.eye(6), (n, 1, 1))
+        t[:, :3, 3:] = -skew_many(self._grasp_pos)
+        self._tmat = t
+        self._tt = t.transpose(0, 2, 1)
+        self._ttm = self._tt @ self._mi
+        m0 = np.zeros((6, 6))
+        m0[:3, :3] = self._mass * np.eye(3)
+        m0[3:, 3:] = self._inertia
+        # the composite inertia M₀ + Σ T_iᵀ M_i T_i of the Schur complement (see evaluate)
+        self._composite_inv = np.linalg.inv(m0 + (self._ttm @ t).sum(axis=0))
 
     def evaluate(self, state: BodyState, control: np.ndarray) -> Evaluation:
         """Constrained accelerations and interaction wrenches.
@@ -204,49 +224,73 @@ class ConstrainedDynamics:
         state : BodyState
         control : ndarray, shape (N, 6)
             Control wrench ``h_i^Σ`` on each end-effector at its origin, world axes.
+
+        Notes
+        -----
+        With ``ẋ_i = T_i ẋ₀`` for a rigid grasp, ``T_i = [[I, −S(r_i)], [0, I]]``, the
+        constraint rows (2.29) are ``A = [−T_i … I …]``, and the multipliers follow from the
+        6×6 system of the load alone (the Schur complement of ``A M⁻¹ Aᵀ``)::
+
+            (M₀ + Σ T_iᵀ M_i T_i) ẍ₀ = h₀^Σ + Σ T_iᵀ (h_i^Σ − M_i β_i)
+            ẍ_i = T_i ẍ₀ + β_i,    λ_i = M_i ẍ_i − h_i^Σ
+
+        with ``β_i = (ω₀ × (ω₀ × r_i), 0)`` (2.30) plus the Baumgarte terms. This is the
+        unique solution of (2.33)–(2.34) (tested against the formula of (2.34) itself), at a
+        cost linear in N. It is written in the load's axes, where ``r_i⁰``, ``T_i``, the
+        load's inertia and (at the grasp orientation) ``M_i`` are constant, so that the
+        composite inertia is inverted once: each evaluation rotates the world vectors in,
+        solves with the constant inverse and rotates the accelerations and wrenches out.
         """
         n = self._n
         rot = state.R
-        rot_t = rot.transpose(0, 2, 1)
-        w = state.w
-        # world-axes inverse masses and inertias, and the gyroscopic moments ω × (J ω)
-        jw = rot @ self._jb @ rot_t
-        blocks = self._minv_blocks
-        blocks[:, :3, :3] = (rot * self._mass_inv) @ rot_t
-        blocks[:, 3:, 3:] = rot @ self._jb_inv @ rot_t
-        minv = self._minv
-        minv.reshape(n + 1, 6, n + 1, 6)[self._diag, :, self._diag, :] = blocks
-        hs = self._applied.copy()
-        hs[1:] += control
-        hs[:, 3:] -= cross(w, (jw @ w[:, :, None])[:, :, 0])
-        # constraints (2.29–2.30), with the current lever arms r_i = R₀ r_i⁰
+        r0 = rot[0]
+        # Within an RK4 step the stage rotations are off SO(3) by O(Δt²); one Newton–Schulz
+        # step R (3I − RᵀR)/2 brings the load's back to O(Δt⁴), so that rotating in and out
+        # of its axes keeps the grasp kinematics consistent
+        r0 = 0.5 * r0 @ (3.0 * np.eye(3) - r0.T @ r0)
+        # world vectors → load axes in one product: ω of all bodies, grasp offsets and their
+        # rates, the control wrenches and gravity (row vectors: x_b = x_w R₀)
+        world = np.concatenate([
+            state.w, state.p[1:] - state.p[0], state.v[1:] - state.v[0],
+            control.reshape(2 * n, 3), self._gravity[None],
+        ])
+        loc = world @ r0
+        w = loc[:n + 1]
         w0 = w[0]
-        r = self._grasp_pos @ rot_t[0]
-        self._a_lever[...] = skew_many(r)
-        a = self._a
+        dp, dv = loc[n + 1:2 * n + 1], loc[2 * n + 1:3 * n + 1]
+        hs = loc[3 * n + 1:5 * n + 1].reshape(n, 6)
+        g = loc[-1]
+        r = self._grasp_pos
+        # load at its centre of mass: h₀^Σ = (m g, −ω × (I ω)) (2.1)
+        h0 = np.empty(6)
+        h0[:3] = self._mass * g
+        h0[3:] = -cross(w0, self._inertia @ w0)
+        # end-effectors (2.31): h_i^Σ = control − (0, ω_i × (J_i ω_i))
+        we = w[1:]
+        hs[:, 3:] -= cross(we, (self._ji @ we[:, :, None])[:, :, 0])
+        # grasp kinematics (2.26) and the drift: c = position and orientation error
         w0r = cross(w0, r)
-        cp = state.p[1:] - state.p[0] - r
-        dcp = state.v[1:] - state.v[0] - w0r
-        # orientation error: the axial vector of the skew part of R_i (R₀ R_0i)ᵀ, the rotation
-        # vector to first order (the errors are of order 1e-9 rad)
-        err = rot[1:] @ self._grasp_rot_t @ rot_t[0]
-        cr = 0.5 * np.stack([err[:, 2, 1] - err[:, 1, 2], err[:, 0, 2] - err[:, 2, 0],
-                             err[:, 1, 0] - err[:, 0, 1]], axis=1)
-        dcr = w[1:] - w0
+        cp = dp - r
+        dcp = dv - w0r
+        cr = axial(r0.T @ rot[1:] @ self._grasp_rot_t)
         al = self.body.baumgarte
-        rhs = np.empty((n, 6))
-        rhs[:, :3] = cross(w0, w0r) - 2.0 * al * dcp - al * al * cp
-        rhs[:, 3:] = -2.0 * al * dcr - al * al * cr
-        au = minv @ hs.reshape(-1)
-        minv_at = minv @ a.T
-        lam = np.linalg.solve(a @ minv_at, rhs.reshape(-1) - a @ au)
-        acc = (au + minv_at @ lam).reshape(n + 1, 6)
+        beta = np.empty((n, 6))
+        beta[:, :3] = cross(w0, w0r) - 2.0 * al * dcp - al * al * cp
+        beta[:, 3:] = -2.0 * al * (we - w0) - al * al * cr
+        rhs = h0 + np.einsum("nij,nj->i", self._tt, hs) - np.einsum("nij,nj->i", self._ttm, beta)
+        acc = np.empty((n + 1, 6))
+        acc[0] = self._composite_inv @ rhs
+        acc[1:] = np.einsum("nij,j->ni", self._tmat, acc[0]) + beta
+        lam = np.einsum("nij,nj->ni", self._mi, acc[1:]) - hs
+        # back to world axes
+        out = np.concatenate([acc.reshape(2 * n + 2, 3), lam.reshape(2 * n, 3), cp, cr]) @ r0.T
+        acc_w = out[:2 * n + 2].reshape(n + 1, 6)
         return Evaluation(
-            linear_acceleration=acc[:, :3],
-            angular_acceleration=acc[:, 3:],
-            load_wrench=-lam.reshape(n, 6),
-            position_error=np.sqrt(np.sum(cp * cp, axis=1)),
-            angle_error=np.sqrt(np.sum(cr * cr, axis=1)),
+            linear_acceleration=acc_w[:, :3],
+            angular_acceleration=acc_w[:, 3:],
+            load_wrench=-out[2 * n + 2:4 * n + 2].reshape(n, 6),
+            position_drift=out[4 * n + 2:5 * n + 2],
+            angle_drift=out[5 * n + 2:],
         )
 
     def rk4_step(

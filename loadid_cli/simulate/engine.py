@@ -35,7 +35,7 @@ class SimulationResult:
     tracking_rms : ndarray, shape (3,)
         RMS of ``ω − ω^d`` per world axis over the whole run at the control rate (rad/s).
     max_position_drift, max_angle_drift : float
-        Largest grasp constraint violation over the run (m, rad).
+        Largest component of a grasp constraint violation over the run (m, rad).
     internal_rms : float
         RMS over the run of the internal part ``(I − G₁⁺G₁) h`` of the true arm wrenches.
     final_estimate : dict
@@ -185,6 +185,7 @@ def simulate(scenario: Scenario) -> SimulationResult:
     offsets = np.array([a.offset for a in arms])
 
     state = _initial_state(scenario, dmot, body)
+    every = ctl.estimator_every
     # logs at the control rate
     pos = np.empty((steps + 1, n + 1, 3))
     rots = np.empty((steps + 1, n + 1, 3, 3))
@@ -206,9 +207,12 @@ def simulate(scenario: Scenario) -> SimulationResult:
         true_w[k] = hs
         pos[k], rots[k], vel[k], omg[k] = state.p, state.R, state.v, state.w
         acc[k], dom[k] = ev.linear_acceleration, ev.angular_acceleration
-        drift_p[k] = ev.position_error.max()
-        drift_r[k] = ev.angle_error.max()
-        controller.observe(hs + offsets + noise[k], rs[0], acc[k, 1], omg[k, 1], dom[k, 1])
+        drift_p[k] = np.abs(ev.position_drift).max()
+        drift_r[k] = np.abs(ev.angle_drift).max()
+        if k % every == every - 1 or k == steps:
+            j = slice(k - k % every, k + 1)
+            controller.observe(true_w[j] + offsets + noise[j], rots[j, 1], acc[j, 1],
+                               omg[j, 1], dom[j, 1])
         if k < steps:
             state = dyn.rk4_step(state, u, dt, first=ev)
     return _assemble(scenario, controller, dmot, t, pos, rots, vel, omg, acc, dom, true_w,

@@ -174,6 +174,9 @@ class ControlSpec:
         The controller's nominal (initial) parameters are ``(1 − nominal_error) · θ``.
     baumgarte : float
         Baumgarte rate α (1/s) of the constraint stabilisation ``c̈ + 2α ċ + α² c = 0``.
+    estimator_every : int
+        The RLS takes every control sample; the θ̂ used by the inverse dynamics is refreshed
+        every ``estimator_every`` steps (1: at the control rate; larger is faster).
     """
 
     rate: float
@@ -183,6 +186,7 @@ class ControlSpec:
     p0: float
     nominal_error: float
     baumgarte: float
+    estimator_every: int
 
 
 @dataclass(frozen=True)
@@ -508,7 +512,10 @@ def scenario_from_dict(raw: dict, source: str = "<scenario>") -> Scenario:
         p0=ctl.number("p0", 1e2, positive=True),
         nominal_error=ctl.number("nominal_error", 0.0),
         baumgarte=ctl.number("baumgarte", 50.0, nonneg=True),
+        estimator_every=int(ctl.number("estimator_every", 1, positive=True)),
     )
+    if control.estimator_every != ctl.table.get("estimator_every", 1):
+        raise ctl.fail("estimator_every", "a positive integer")
     if control.forgetting > 1.0:
         raise ctl.fail("forgetting", "0 < λ <= 1")
     if not -1.0 < control.nominal_error < 1.0:

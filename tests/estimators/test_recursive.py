@@ -15,7 +15,12 @@ from loadid_cli.estimators.recursive import (
     prior_scales,
     textbook_rls,
 )
-from loadid_cli.estimators.sequences import Sequence, convergence_times, reference_from_truth
+from loadid_cli.estimators.sequences import (
+    Sequence,
+    convergence_times,
+    reference_from_truth,
+    restrict_to_sequence,
+)
 from tests.helpers.payload_change import euler_motion, generate, payload_change_log, thesis_sim
 
 
@@ -176,15 +181,15 @@ def test_static_and_dynamic_sequences():
     rng = np.random.default_rng(10)
     rec, _, _ = thesis_sim(10.0, rng=rng, start=5.0)
     prob = _stacked(rec)
-    static = prob.restrict(*[Sequence("static", 0.0, 5.0).start, 5.0])
-    dynamic = prob.restrict(5.0, np.inf)
+    static = restrict_to_sequence(prob, Sequence("static", 0.0, 5.0))
+    dynamic = restrict_to_sequence(prob, Sequence("dynamic", 5.0, np.inf))
     est_s = RecursiveLeastSquares().fit(static)
     est_d = RecursiveLeastSquares().fit(dynamic)
     batch_s = BatchLeastSquares().fit(static)
     assert set(batch_s.unobservable) <= set(est_s.unobservable) | {"mc_z"}
     assert {"I_xx", "I_yy", "I_zz"} <= set(est_s.unobservable)
     assert est_d.unobservable == ()
-    assert est_s.to_dict()["theta"]["I_xx"] is None or np.isnan(est_s.to_dict()["theta"]["I_xx"])
+    assert np.isnan(est_s.to_dict()["theta"]["I_xx"])
 
 
 @pytest.mark.parametrize("policy", ["trace:1e-3", "eig:1e-8"])
@@ -284,3 +289,22 @@ def test_single_arm_generator_log_is_recovered():
     est = RecursiveLeastSquares().fit(make_problem(rec, model="single", offsets=False))
     err = np.abs(est.theta - np.asarray(truth["theta10"]))
     assert np.all(err <= 5 * est.std + 1e-9)
+
+
+@pytest.mark.parametrize("lam, mass_tol", [(0.95, None), (0.99, 0.1)])
+def test_adaptive_control_range_is_stable(sim6, lam, mass_tol):
+    """λ in the report's 0.95–0.99 at 1 kHz: a memory of 20–100 samples, noisy but stable.
+
+    With 20 samples of memory the data barely outweigh the prior (p0 = 1), so only
+    boundedness is asserted for λ = 0.95.
+    """
+    rec, truth = sim6
+    prob = _stacked(rec)
+    p0 = 1.0
+    rp = RecursiveLeastSquares(forgetting=lam, p0=p0).replay(prob)
+    tr = rp.trajectory
+    assert np.all(np.isfinite(tr.theta)) and np.all(np.isfinite(tr.std))
+    assert np.all(tr.std <= np.sqrt(p0) * prior_scales(prob) * (1 + 1e-9))
+    if mass_tol is not None:  # the mass, the best excited parameter, stays near the truth
+        m = tr.column("m")[tr.t > 1.0]
+        assert np.median(np.abs(m - truth["mass"])) < mass_tol * truth["mass"]

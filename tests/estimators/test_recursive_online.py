@@ -8,8 +8,6 @@ import pytest
 from loadid_cli.estimators.recursive import OnlineRLS, textbook_rls
 
 
-
-
 def _closed_form(phi, y, lam, theta0, p0):
     """Minimiser of ‖θ − θ₀‖²_{P₀⁻¹} + Σ λ^{T−j} ‖y_j − Φ_j θ‖² by one dense solve."""
     t = phi.shape[0]

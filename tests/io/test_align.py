@@ -104,3 +104,21 @@ def test_extras_keep_the_base_and_are_nan_outside():
     x = out.values["e"]["x"]
     assert np.isnan(x[0]) and np.isnan(x[-1])
     assert x[4] == pytest.approx(2.0)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 30))
+def test_slerp_equals_scipy_slerp(seed, n):
+    from scipy.spatial.transform import Slerp
+
+    rng = np.random.default_rng(seed)
+    t = np.unique(np.sort(rng.uniform(0, 5, n)))
+    if t.size < 2:
+        return
+    rot = Rotation.random(t.size, random_state=seed)
+    q = np.concatenate([np.sort(rng.uniform(t[0], t[-1], 40)), t])
+    got = slerp(t, rot, q)
+    ref = Slerp(t, rot)(q)
+    assert np.max((ref.inv() * got).magnitude()) < 1e-12
+    # at the samples, the samples themselves (to the rounding of scipy's normalisation)
+    np.testing.assert_allclose(slerp(t, rot, t).as_quat(), rot.as_quat(), rtol=0, atol=4e-16)

@@ -220,3 +220,19 @@ def test_short_payload_is_an_error():
                                   "geometry_msgs.msg.WrenchStamped"])
 def test_type_names_normalise(name):
     assert normalise_type(name) == "geometry_msgs/WrenchStamped"
+
+
+@pytest.mark.parametrize("frames", [["ft"] * 40, ["ft", "left_ft"] * 20])
+def test_equal_and_mixed_payload_lengths_agree_with_generic_decoder(rng, frames):
+    # one frame_id for all (one payload length: column slices) or two (per-message cursors)
+    typ = "geometry_msgs/msg/TwistStamped"
+    vals = rng.normal(size=(len(frames), 6))
+    msgs = [{"header": _header((i, 7 * i), f), "twist": {"linear": _v3(v[:3]),
+                                                        "angular": _v3(v[3:])}}
+            for i, (f, v) in enumerate(zip(frames, vals.tolist(), strict=True))]
+    payloads, ref = _build(typ, msgs)
+    out = decode_cdr(typ, *_concat(payloads))
+    expect = np.array([[m.twist.linear.x, m.twist.linear.y, m.twist.linear.z,
+                        m.twist.angular.x, m.twist.angular.y, m.twist.angular.z] for m in ref])
+    np.testing.assert_array_equal(np.hstack([out["linear"], out["angular"]]), expect)
+    assert out["stamp"].tolist() == [_stamp_ns(m.header) for m in ref]

@@ -330,3 +330,86 @@ def test_estimate_cli_on_mcap_errors_in_one_line(tmp_path):
     res = CliRunner().invoke(main, ["estimate", str(p)])
     assert res.exit_code == 2
     assert res.output.count("\n") == 1 and "no sensor topics found" in res.output
+
+
+def test_nan_values_are_rejected_or_dropped(tmp_path, rng):
+    rec = make_recording(rng, n_arms=1, n=100)
+    msgs = ros_messages(rec)
+    wrench = [m for m in msgs if m[0] == "/arm1/wrench"]
+    wrench[7][3].wrench.torque.y = float("nan")
+    p = mcap_write(tmp_path / "x.mcap", msgs)
+    with pytest.raises(DataFormatError, match=r"topic /arm1/wrench has NaN or inf values in "
+                                              r"message\(s\) 7 .*--drop-nan"):
+        load(p)
+    out = load(p, drop_nan=True)
+    assert out.n_samples == 99 and 0.007 not in out.t.round(9).tolist()
+    assert any("dropped 1 message(s) of topic /arm1/wrench" in w for w in out.warnings)
+
+
+def test_partial_topics_mapping_keeps_default_names(tmp_path, rng):
+    rec = make_recording(rng, n_arms=1, n=50)
+    msgs = [(("/ft" if t == "/arm1/wrench" else t), ty, lg, m)
+            for t, ty, lg, m in ros_messages(rec)]
+    out = read_mcap(mcap_write(tmp_path / "x.mcap", msgs),
+                    _mapping(tmp_path, '[topics]\n"arm1.wrench" = "/ft"\n'))
+    _same_arrays(rec, out)
+
+
+def test_one_topic_on_two_channels_is_one_stream(tmp_path, rng):
+    from ingest_helpers import to_dict
+    from mcap.writer import Writer
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from loadid_cli.io.mcap_write import MSGDEFS
+
+    rec = make_recording(rng, n_arms=1, n=60)
+    p = tmp_path / "two.mcap"
+    with open(p, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="tests")
+        ids, encs = {}, {}
+        for topic, typ, log, m in ros_messages(rec):
+            if typ not in encs:
+                sid = w.register_schema(typ, "ros2msg", MSGDEFS[typ].encode())
+                encs[typ] = (sid, serialize_dynamic(typ, MSGDEFS[typ])[typ])
+            second = topic == "/arm1/wrench" and log >= 30 * 10**6
+            key = (topic, second)
+            if key not in ids:
+                ids[key] = w.register_channel(topic, "cdr", encs[typ][0])
+            w.add_message(ids[key], log_time=log, publish_time=log,
+                          data=bytes(encs[typ][1](to_dict(m))))
+        w.finish()
+    _same_arrays(rec, read_mcap(p))
+
+
+def test_twist_is_differentiated_from_the_pose_when_missing(tmp_path, rng):
+    rec = make_recording(rng, n_arms=2, n=2000)
+    msgs = [m for m in ros_messages(rec) if not m[0].endswith(("/twist", "/accel"))]
+    out = read_mcap(mcap_write(tmp_path / "x.mcap", msgs))
+    assert any("twist was differentiated from the pose" in w for w in out.warnings)
+    for a, b in zip(rec.sensors, out.sensors, strict=True):
+        # smooth motion at 1 kHz: the Savitzky–Golay derivative is accurate inside the log
+        inner = slice(100, -100)
+        np.testing.assert_allclose(b.angular_velocity[inner], a.angular_velocity[inner],
+                                   atol=1e-5)
+        np.testing.assert_allclose(b.linear_velocity[inner], a.linear_velocity[inner],
+                                   atol=1e-5)
+        assert b.linear_acceleration is None
+
+
+def test_pose_angular_velocity_about_a_fixed_axis():
+    from loadid_cli.frames import DerivativeSettings
+    from loadid_cli.io.mcap import pose_angular_velocity
+
+    t = np.arange(0, 4, 1e-3)
+    axis = np.array([1.0, 2.0, -2.0]) / 3.0
+    angle = 3.0 * t + 0.5 * t**2  # ω = (3 + t) axis, past π so the quaternion sign flips
+    rot = Rotation.from_rotvec(np.outer(angle, axis)) * Rotation.from_rotvec([0.3, 0.0, 0.1])
+    w = pose_angular_velocity(t, rot, DerivativeSettings())
+    # a cubic Savitzky–Golay fit has a bias that grows with the window (quaternion
+    # components turn at up to 3.5 rad/s here): small at 0.05 s, negligible at 11 samples
+    np.testing.assert_allclose(w[50:-50], np.outer(3.0 + t, axis)[50:-50], rtol=1e-5,
+                               atol=1e-9)
+    w = pose_angular_velocity(t, rot, DerivativeSettings(window=0.011, order=3))
+    np.testing.assert_allclose(w[50:-50], np.outer(3.0 + t, axis)[50:-50], rtol=1e-8,
+                               atol=1e-9)

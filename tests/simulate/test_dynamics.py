@@ -40,7 +40,7 @@ def test_orthonormalize_is_the_nearest_rotation(rng):
     np.testing.assert_allclose(out, rot, atol=1e-5)
 
 
-def _system(rng, n_arms=3, gravity=(0.0, 0.0, -9.81), baumgarte=0.0):
+def _system(rng, n_arms=3, gravity=(0.0, 0.0, -9.81), baumgarte=0.0, isotropic=False):
     a = rng.normal(size=(3, 3))
     q, _ = np.linalg.qr(a)
     inertia = q @ np.diag([0.3, 0.4, 0.5]) @ q.T
@@ -49,7 +49,8 @@ def _system(rng, n_arms=3, gravity=(0.0, 0.0, -9.81), baumgarte=0.0):
         inertia=inertia,
         grasp_positions=rng.normal(scale=0.4, size=(n_arms, 3)),
         grasp_rotations=Rotation.random(n_arms, random_state=5).as_matrix(),
-        ee_mass=rng.uniform(0.5, 3.0, size=(n_arms, 3)),
+        ee_mass=(np.repeat(rng.uniform(0.5, 3.0, size=(n_arms, 1)), 3, axis=1) if isotropic
+                 else rng.uniform(0.5, 3.0, size=(n_arms, 3))),
         ee_inertia=rng.uniform(0.01, 0.1, size=(n_arms, 3)),
         gravity=np.asarray(gravity, dtype=float),
         baumgarte=baumgarte,
@@ -142,7 +143,9 @@ def _free_motion(body, state, dt, t_end):
 
 
 def test_free_tumbling_conserves_energy_and_momentum(rng):
-    body, state = _system(rng, gravity=(0.0, 0.0, 0.0), baumgarte=50.0)
+    # a translational mass is a point mass: isotropic (an anisotropic apparent mass of an
+    # impedance controller is allowed, but does not conserve energy as it turns)
+    body, state = _system(rng, gravity=(0.0, 0.0, 0.0), baumgarte=50.0, isotropic=True)
 
     def invariants(s):
         m, j = _world_inertias(body, s)

@@ -91,6 +91,8 @@ def test_unknown_preset_and_missing_file(tmp_path):
         (lambda r: r["control"].update(model="magic"), "control.model: expected one of"),
         (lambda r: r["arm_defaults"].update(stiffness="stiff"), "arms\\[0\\].stiffness"),
         (lambda r: r.update(arms=[]), "key arms: expected 1 to 4"),
+        (lambda r: r["control"].update(estimator_every=2.5), "estimator_every: expected a pos"),
+        (lambda r: r["output"].update(rates={"pose": 500.0}), "output.rates.pose: expected a"),
     ],
 )
 def test_bad_scenarios_name_the_key(change, message):

@@ -1,0 +1,256 @@
+"""Benchmark: replaying a two-arm log through RLS, textbook loop against loadid's block recursion.
+
+Run on demand (not part of the tests)::
+
+    python benchmarks/bench_rls.py [--samples 1000000] [--every 0.01 0.1] [--chunk 50000]
+    python benchmarks/bench_rls.py --doc-numbers   # the figures of docs/recursive.md
+
+The log: two arms, the stacked model with offsets (22 parameters, 12 rows per sample), 1 kHz,
+a load swung on three axes, wrenches ``Φθ + noise``. It is generated chunk by chunk, so that
+nothing of the size of the log is ever held in memory; generating it is timed apart and left
+out of both rates.
+
+- **Baseline:** the textbook covariance form of (2.14), one ``numpy.linalg.solve`` per sample
+  (:func:`loadid_cli.estimators.recursive.textbook_rls`), carried across the chunks.
+- **loadid:** :func:`loadid_cli.estimators.recursive.replay_arrays`, the same recursion
+  evaluated exactly at the end of blocks of ``--every`` seconds (one Gram matrix per block,
+  a cumulative sum across blocks, θ and ``P`` solved at the trajectory rows).
+
+Both start from the same prior (``P₀ = diag(s²)``, λ = 1) and see the same whitened rows; the
+script prints both rates, their ratio, the relative difference of the final estimates, and
+the peak traced memory of loadid's replay for the full log and for a tenth of it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import tracemalloc
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from loadid_cli.estimators.base import make_problem
+from loadid_cli.estimators.recursive import replay_arrays, textbook_rls
+from loadid_cli.identifiability import physical_scales
+from loadid_cli.types import Recording, SensorStream
+
+RATE = 1000.0
+NOISE = np.sqrt(0.005)
+
+
+def _chunk_recording(t: np.ndarray, rng: np.random.Generator) -> Recording:
+    w = np.column_stack([np.sin(2 * np.pi * t / p) for p in (5, 3, 2)])
+    dw = np.column_stack([2 * np.pi / p * np.cos(2 * np.pi * t / p) for p in (5, 3, 2)])
+    rot = Rotation.from_rotvec(0.8 * np.column_stack(
+        [np.sin(2 * np.pi * t / p + k) for k, p in enumerate((7, 11, 13))]))
+    sensors = []
+    for k, offset in enumerate((np.array([0.5, 0, 0]), np.array([-0.5, 0, 0]))):
+        pos = rot.apply(offset)
+        zeros = np.zeros((t.size, 3))
+        sensors.append(SensorStream(
+            name=f"arm{k + 1}", force=zeros, torque=zeros, position=pos,
+            rotation=rot * Rotation.from_euler("z", np.pi * k),
+            linear_velocity=np.cross(w, pos), angular_velocity=w,
+            linear_acceleration=np.cross(dw, pos) + np.cross(w, np.cross(w, pos)),
+            angular_acceleration=dw))
+    return Recording(t=t, sensors=tuple(sensors), reference="arm1")
+
+
+class _Log:
+    """Chunks ``(t, Φ/σ, y/σ)`` of the benchmark log, regenerated identically on every pass."""
+
+    def __init__(self, samples: int, chunk: int, seed: int = 0) -> None:
+        self.samples, self.chunk, self.seed = samples, chunk, seed
+        self.generation_time = 0.0
+        rec = _chunk_recording(np.arange(200) / RATE, np.random.default_rng(seed))
+        self.names = make_problem(rec, model="stacked", offsets=True).model.parameter_names
+        self.theta = np.r_[3.0, -1.5, 0.0, 0.0, 10.0, 0.0, 0.0, 10.75, 0.0, 10.75,
+                           np.full(12, 0.1)]
+        self.scales = physical_scales(self.names, mass=3.0, length=0.5)
+
+    def __iter__(self):
+        rng = np.random.default_rng(self.seed)
+        for start in range(0, self.samples, self.chunk):
+            t0 = time.perf_counter()
+            t = np.arange(start, min(start + self.chunk, self.samples)) / RATE
+            prob = make_problem(_chunk_recording(t, rng), model="stacked", offsets=True)
+            phi, _ = prob.model.system(prob.recording, prob.kinematics, prob.index)
+            y = phi @ self.theta + rng.normal(scale=NOISE, size=phi.shape[:2])
+            phi /= NOISE
+            y /= NOISE
+            self.generation_time += time.perf_counter() - t0
+            yield t, phi, y
+
+
+def _run_textbook(log: _Log, p0: np.ndarray) -> tuple[np.ndarray, float]:
+    theta, cov = np.zeros(p0.size), np.diag(p0)
+    log.generation_time = 0.0
+    t0 = time.perf_counter()
+    for _, phi, y in log:
+        theta, cov = textbook_rls(phi, y, theta0=theta, p0=cov)
+    return theta, time.perf_counter() - t0 - log.generation_time
+
+
+def _exact(log: _Log, p0: np.ndarray) -> np.ndarray:
+    """The minimiser of ‖θ‖²_{P₀⁻¹} + Σ‖y − Φθ‖², by a tall-skinny QR over the chunks."""
+    p = p0.size
+    raug = np.hstack([np.diag(1.0 / np.sqrt(p0)), np.zeros((p, 1))])
+    for _, phi, y in log:
+        rows = np.hstack([phi.reshape(-1, p), y.reshape(-1, 1)])
+        raug = np.linalg.qr(np.vstack([raug, rows]), mode="r")
+    return np.linalg.solve(raug[:p, :p], raug[:p, p])
+
+
+def _run_loadid(log: _Log, p0: np.ndarray, every: float, trace: bool = False):
+    log.generation_time = 0.0
+    if trace:
+        tracemalloc.start()
+    t0 = time.perf_counter()
+    block = max(1, int(round(every * RATE)))
+    state = replay_arrays(iter(log), n_parameters=p0.size, p0=p0, block=block,
+                          every_blocks=1, scales=log.scales)
+    elapsed = time.perf_counter() - t0 - log.generation_time
+    peak = 0
+    if trace:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    return state, elapsed, peak
+
+
+def doc_numbers() -> None:
+    """The figures quoted in ``docs/recursive.md`` (``--doc-numbers``)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from loadid_cli.estimators.gradient import GradientEstimator
+    from loadid_cli.estimators.recursive import OnlineRLS, RecursiveLeastSquares
+    from loadid_cli.estimators.sequences import convergence_times, reference_from_truth
+    from tests.helpers.payload_change import payload_change_log, thesis_sim
+
+    # 1. the textbook covariance form with λ = 0.99 on a still load (weak excitation)
+    rec, _, _ = thesis_sim(10.0, rng=np.random.default_rng(1), rates=(0.0, 0.0, 0.0))
+    prob = make_problem(rec, model="stacked", offsets=True)
+    phi, y = prob.model.system(prob.recording, prob.kinematics, prob.index)
+    theta, cov = np.zeros(22), 1e2 * np.eye(22)
+    lost = None
+    with np.errstate(all="ignore"):
+        for k in range(0, phi.shape[0], 100):
+            theta, cov = textbook_rls(phi[k:k + 100], y[k:k + 100], forgetting=0.99,
+                                      theta0=theta, p0=cov)
+            ev = np.linalg.eigvalsh(0.5 * (cov + cov.T)) if np.all(np.isfinite(cov)) else [-1]
+            if ev[0] < 0:
+                lost = (k + 100) / RATE
+                break
+    est = OnlineRLS(22, forgetting=0.99, p0=1e2)
+    worst = np.inf
+    for k in range(phi.shape[0]):
+        est.update(phi[k], y[k])
+        if k % 100 == 99:
+            worst = min(worst, np.linalg.eigvalsh(est.covariance)[0])
+    print(f"still load, λ = 0.99, P0 = 100 I, 1 kHz: textbook covariance indefinite after "
+          f"{lost} s; square-root form: smallest eigenvalue over 10 s {worst:.3g}, largest "
+          f"{np.linalg.eigvalsh(est.covariance)[-1]:.4g} (bound 100)")
+
+    # 2. P0 = 1e6 I with λ = 1
+    rec, truth, _ = thesis_sim(3.0, rng=np.random.default_rng(2))
+    prob = make_problem(rec, model="stacked", offsets=True)
+    phi, y = prob.model.system(prob.recording, prob.kinematics, prob.index)
+    ols = np.linalg.lstsq(phi.reshape(-1, 22), y.ravel(), rcond=None)[0]
+    with np.errstate(all="ignore"):
+        th_tb, _ = textbook_rls(phi, y, p0=1e6)
+    est = OnlineRLS(22, p0=1e6)
+    est.update_many(phi, y)
+    print(f"P0 = 1e6 I, λ = 1, 3 s: textbook mass {th_tb[0]:.6g} kg, relative distance to "
+          f"least squares {np.linalg.norm(th_tb - ols) / np.linalg.norm(ols):.3g}; "
+          f"square-root form {np.linalg.norm(est.theta - ols) / np.linalg.norm(ols):.3g}")
+
+    # 3. the report's simulation: convergence to the truth
+    rec, truth, _ = thesis_sim(10.0, rng=np.random.default_rng(3))
+    prob = make_problem(rec, model="stacked", offsets=True)
+    ref = reference_from_truth(truth, prob.model.parameter_names)
+    for label, estimator in (("RLS λ=1", RecursiveLeastSquares()),
+                             ("gradient μ=0.5", GradientEstimator())):
+        conv = convergence_times(estimator.replay(prob).trajectory, ref, t_start=0.0)
+        shown = ", ".join(f"{k} {conv[k]['time']}" for k in ("m", "c_x", "c_y", "c_z",
+                                                             "I_xx", "I_yy", "I_zz"))
+        print(f"thesis-sim (default tolerances), {label}: convergence times (s): {shown}")
+
+    # 4. a payload change: 1 kg added at t = 30 s
+    rec, _, after = payload_change_log(np.random.default_rng(4), duration=36.0)
+    prob = make_problem(rec, model="stacked", offsets=True)
+    for label, estimator in (("--reset detect", RecursiveLeastSquares(reset="detect")),
+                             ("--memory 1", RecursiveLeastSquares(memory=1.0)),
+                             ("--memory 0.5", RecursiveLeastSquares(memory=0.5))):
+        rp = estimator.replay(prob)
+        tr = rp.trajectory
+        m = tr.column("m")
+        late = tr.t >= 33.0
+        err = np.max(np.abs(m[late] - after["mass"])) / after["mass"]
+        resets = ", ".join(f"{r.t:.3f}" for r in rp.resets) or "none"
+        print(f"payload change, {label}: resets at {resets} s; largest mass error after "
+              f"33 s {100 * err:.2f} %")
+
+    # 5. false alarms on a log without change
+    rec, _, _ = thesis_sim(120.0, rng=np.random.default_rng(5))
+    rp = RecursiveLeastSquares(reset="detect").replay(
+        make_problem(rec, model="stacked", offsets=True))
+    print(f"no change, 120 s at 1 kHz, --reset detect: {len(rp.resets)} reset(s)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--doc-numbers", action="store_true",
+                    help="print the figures quoted in docs/recursive.md and exit")
+    ap.add_argument("--samples", type=int, default=1_000_000)
+    ap.add_argument("--every", type=float, nargs="+", default=[0.01, 0.1],
+                    help="trajectory steps (= block lengths) to time, seconds "
+                         "(default 0.01 0.1)")
+    ap.add_argument("--chunk", type=int, default=50_000)
+    args = ap.parse_args()
+    if args.doc_numbers:
+        doc_numbers()
+        return
+    log = _Log(args.samples, args.chunk)
+    p0 = log.scales**2
+    n = args.samples
+
+    runs = [(every, *_run_loadid(log, p0, every)[:2]) for every in args.every]
+    theta_tb, t_tb = _run_textbook(log, p0)
+    gen = log.generation_time
+    exact = _exact(log, p0)
+
+    def rel(a, b):
+        return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-3 * log.scales)))
+
+    print(f"{n} samples at {RATE:.0f} Hz, stacked model with offsets: "
+          f"{len(log.names)} parameters, 12 rows per sample")
+    print(f"log generation (not counted)     : {gen:8.2f} s per pass")
+    print(f"textbook RLS loop (2.14)         : {t_tb:8.2f} s  {n / t_tb:10.0f} samples/s")
+    for every, state, t_ours in runs:
+        rows = len(state.trajectory(log.names))
+        print(f"loadid block RLS, rows {every:<5g} s  : {t_ours:8.2f} s  "
+              f"{n / t_ours:10.0f} samples/s  ({rows} trajectory rows)  "
+              f"ratio {t_tb / t_ours:.1f}")
+    state = runs[0][1]
+    print("largest relative difference of the final estimates "
+          "(denominator max(|θ|, 1e-3 × scale)):")
+    for every, st, _ in runs:
+        print(f"  loadid (rows {every:g} s) vs exact (QR of all rows and the prior): "
+              f"{rel(st.theta, exact):.2e}")
+    print(f"  textbook vs exact: {rel(theta_tb, exact):.2e};  "
+          f"loadid vs textbook: {rel(state.theta, theta_tb):.2e}")
+    z = np.abs(state.theta - log.theta) / np.sqrt(np.diag(state.cov))
+    print(f"  loadid vs the true parameters: largest |error| / std = {z.max():.2f}")
+
+    small = _Log(max(n // 10, args.chunk), args.chunk)
+    _, _, peak_small = _run_loadid(small, p0, args.every[0], trace=True)
+    _, _, peak_full = _run_loadid(log, p0, args.every[0], trace=True)
+    print(f"peak traced memory of the loadid replay: {peak_small / 2**20:.1f} MiB for "
+          f"{small.samples} samples, {peak_full / 2**20:.1f} MiB for {n} samples "
+          "(the chunk plus the trajectory)")
+
+
+if __name__ == "__main__":
+    main()

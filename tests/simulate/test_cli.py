@@ -1,0 +1,98 @@
+"""``loadid simulate`` through click's CliRunner."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from loadid_cli.cli import main
+from loadid_cli.io import load
+from loadid_cli.simulate.scenario import preset_path
+
+from .conftest import preset_dict
+
+TRUTH_KEYS = {"reference", "mass", "com", "inertia_com", "inertia_origin", "offsets", "theta",
+              "scenario"}
+
+
+def test_csv_and_truth(tmp_path):
+    out, truth = tmp_path / "s.csv", tmp_path / "s.truth.json"
+    res = CliRunner().invoke(main, ["simulate", "--preset", "thesis-sim", "--duration", "0.3",
+                                    "-o", str(out), "--truth", str(truth)])
+    assert res.exit_code == 0, res.output
+    assert "RMS omega tracking error" in res.output
+    rec = load(out)
+    assert rec.sensor_names == ("arm1", "arm2") and rec.n_samples == 61
+    assert {"obj.wx_d", "obj.wx_a", "est.m", "internal.arm1_fx"} <= set(rec.extras)
+    data = json.loads(truth.read_text())
+    assert TRUTH_KEYS <= set(data)
+    assert data["mass"] == 3.0 and data["reference"] == "arm1"
+    assert data["scenario"]["duration"] == 0.3
+    np.testing.assert_allclose(data["theta"]["I_yy"], 10.0 + 3.0 * 0.25)
+    assert data["offsets"]["arm2"] == [0.1] * 6
+    assert not list(tmp_path.glob(".*.tmp"))  # atomic writes leave no temporary file
+
+
+def test_mcap_output_reads_back_like_csv(tmp_path):
+    runner = CliRunner()
+    args = ["simulate", "--preset", "thesis-sim", "--duration", "0.2", "--seed", "4"]
+    assert runner.invoke(main, args + ["-o", str(tmp_path / "a.csv")]).exit_code == 0
+    res = runner.invoke(main, args + ["-o", str(tmp_path / "a.mcap")])
+    assert res.exit_code == 0, res.output
+    a, b = load(tmp_path / "a.csv"), load(tmp_path / "a.mcap")
+    assert a.sensor_names == b.sensor_names
+    np.testing.assert_allclose(b.sensor("arm2").force, a.sensor("arm2").force, atol=1e-8)
+
+
+def test_nominal_error_alone_turns_the_estimator_off(tmp_path):
+    out = tmp_path / "f.csv"
+    res = CliRunner().invoke(main, ["simulate", "--preset", "thesis-sim", "--duration", "0.2",
+                                    "--nominal-error", "0.2", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "estimator off" in res.output
+    np.testing.assert_allclose(load(out).extras["est.m"], 2.4)
+
+
+def test_scenario_file_and_excite(tmp_path):
+    assert preset_dict()["duration"] == 30.0
+    text = tmp_path / "x.toml"
+    text.write_text(preset_path("thesis-sim").read_text().replace("duration = 30.0",
+                                                                  "duration = 0.2"))
+    out = tmp_path / "z.csv"
+    res = CliRunner().invoke(main, ["simulate", str(text), "--excite", "z", "-q", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert res.output == ""
+    w = load(out).extras["obj.wx_d"]
+    assert np.all(w == 0.0)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["-o", "x.csv"], "exactly one of SCENARIO.toml or --preset"),
+        (["s.toml", "--preset", "thesis-sim", "-o", "x.csv"], "exactly one of"),
+        (["--preset", "thesis-sim", "-o", "x.txt", "--duration", "0.01"],
+         "unknown output format '.txt'"),
+        (["missing.toml", "-o", "x.csv"], "missing.toml: no such scenario file"),
+        (["--preset", "nope", "-o", "x.csv"], "Invalid value for '--preset'"),
+    ],
+)
+def test_usage_errors_exit_2_with_one_line(args, message, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(main, ["simulate", *args])
+    assert res.exit_code == 2
+    assert message in res.output
+    assert "Traceback" not in res.output
+    assert not (tmp_path / "x.csv").exists() and not (tmp_path / "x.txt").exists()
+
+
+def test_bad_scenario_key_is_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("duration = 1.0\n[load]\nmass = -3.0\n")
+    res = CliRunner().invoke(main, ["simulate", str(bad), "-o", str(tmp_path / "o.csv")])
+    assert res.exit_code == 2
+    assert res.output.strip().count("\n") == 0
+    assert "bad.toml: key load.mass: expected a positive number" in res.output
