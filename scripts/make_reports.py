@@ -7,15 +7,15 @@ Run from the repository root (a few minutes on two cores)::
 It writes, with ``loadid report`` itself (the click command, not a copy of it):
 
 - ``reports/thesis-sim/``: ``data/thesis-sim.csv`` with its truth, the figure-2.6 baseline (the
-  same preset simulated with the estimator off and 20 %-off nominal parameters, made here in a
-  temporary folder with ``loadid_cli.simulate``) and the excitation-study table;
+  same preset simulated with the estimator off and 20 %-off nominal parameters, made here with
+  ``loadid_cli.simulate`` into ``build/make_reports/``) and the excitation-study table;
 - ``reports/thesis-experiment/``: ``data/thesis-experiment.csv`` with its truth and the
   sequences ``static=0:50`` and ``dynamic=50:``, default (net) model;
 - ``reports/thesis-experiment-stacked/``: the same with ``--model stacked``, the report's
   formulation (2.11), whose per-sensor offsets are figures 2.11–2.12.
 
-A log missing from ``data/`` is simulated from its preset into the temporary folder (what
-``scripts/make_data.py`` writes to ``data/``). Every number and figure comes from the code.
+A log missing from ``data/`` is simulated from its preset into ``build/make_reports/`` too
+(what ``scripts/make_data.py`` writes to ``data/``). Every number and figure comes from the code.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -74,25 +73,27 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     os.chdir(ROOT)  # the reports name the bundled logs by their path in the repository
     todo = [r for r in REPORTS if not args.only or r[0] in args.only]
-    with tempfile.TemporaryDirectory(prefix="loadid-reports-") as tmpdir:
-        tmp = Path(tmpdir)
-        logs: dict[str, tuple[Path, Path]] = {}
-        for _, preset, _ in todo:
-            if preset in logs:
-                continue
-            log, truth = args.data / f"{preset}.csv", args.data / f"{preset}.truth.json"
-            if log.resolve().is_relative_to(ROOT):
-                log, truth = log.resolve().relative_to(ROOT), truth.resolve().relative_to(ROOT)
-            logs[preset] = (log, truth) if log.is_file() and truth.is_file() else \
-                _simulated(preset, tmp)
-        baseline = None
-        for folder, preset, extra in todo:
-            if "{baseline}" in extra and baseline is None:
-                baseline, _ = _simulated(preset, tmp, estimator=False, nominal_error=0.2)
-            log, truth = logs[preset]
-            rel = [str(baseline) if a == "{baseline}" else a for a in extra]
-            _run(["report", str(log), "--truth", str(truth), *rel, "-o",
-                  str(args.out / folder), "--quiet"])
+    # simulated logs go to build/ (ignored by git) under a fixed name, so that the reports
+    # name them the same way at every run
+    tmp = Path("build") / "make_reports"
+    tmp.mkdir(parents=True, exist_ok=True)
+    logs: dict[str, tuple[Path, Path]] = {}
+    for _, preset, _ in todo:
+        if preset in logs:
+            continue
+        log, truth = args.data / f"{preset}.csv", args.data / f"{preset}.truth.json"
+        if log.resolve().is_relative_to(ROOT):
+            log, truth = log.resolve().relative_to(ROOT), truth.resolve().relative_to(ROOT)
+        logs[preset] = (log, truth) if log.is_file() and truth.is_file() else \
+            _simulated(preset, tmp)
+    baseline = None
+    for folder, preset, extra in todo:
+        if "{baseline}" in extra and baseline is None:
+            baseline, _ = _simulated(preset, tmp, estimator=False, nominal_error=0.2)
+        log, truth = logs[preset]
+        rel = [str(baseline) if a == "{baseline}" else a for a in extra]
+        _run(["report", str(log), "--truth", str(truth), *rel, "-o",
+              str(args.out / folder), "--quiet"])
 
 
 if __name__ == "__main__":

@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+import json
+import math
+from pathlib import Path
+from typing import Any
+
 import click
 
+from ..errors import DataFormatError
 from ..estimators.base import make_problem
 from ..estimators.batch import BatchLeastSquares
+from ..estimators.detect import ChiSquareDetector
+from ..estimators.gradient import GradientEstimator
+from ..estimators.recursive import RecursiveLeastSquares, ResetPolicy
+from ..estimators.sequences import Tolerances, identify, identify_sequences, parse_sequence
 from ..frames import DerivativeSettings
 from ..io import load, load_mapping
 from ._common import (
@@ -18,10 +28,163 @@ from ._common import (
     output_option,
     run_guarded,
     segment_option,
+    write_text_atomic,
 )
-from ._format import format_estimate
+from ._format import format_estimate, format_value
 
 __all__ = ["estimate"]
+
+METHODS = ("batch", "rls", "gradient")
+
+
+class _SequenceType(click.ParamType):
+    """``NAME=START:END`` in seconds; either end may be empty."""
+
+    name = "NAME=A:B"
+
+    def convert(self, value: Any, param: Any, ctx: Any):
+        if not isinstance(value, str):
+            return value
+        try:
+            return parse_sequence(value)
+        except ValueError as err:
+            self.fail(str(err), param, ctx)
+
+
+class _ResetType(click.ParamType):
+    name = "trace:V|eig:V|detect"
+
+    def convert(self, value: Any, param: Any, ctx: Any):
+        if isinstance(value, ResetPolicy):
+            return value
+        try:
+            return ResetPolicy.parse(value)
+        except ValueError as err:
+            self.fail(str(err), param, ctx)
+
+
+class _ToleranceType(click.ParamType):
+    name = "KEY=V,..."
+
+    def convert(self, value: Any, param: Any, ctx: Any):
+        if isinstance(value, Tolerances):
+            return value
+        try:
+            return Tolerances.parse(value)
+        except ValueError as err:
+            self.fail(str(err), param, ctx)
+
+
+class _Theta0Type(click.ParamType):
+    """``m=3,mc_x=-1.5`` → dict of floats."""
+
+    name = "NAME=V,..."
+
+    def convert(self, value: Any, param: Any, ctx: Any):
+        if isinstance(value, dict):
+            return value
+        out: dict[str, float] = {}
+        for part in str(value).split(","):
+            key, eq, val = part.partition("=")
+            try:
+                if not eq or not key.strip():
+                    raise ValueError
+                out[key.strip()] = float(val)
+            except ValueError:
+                self.fail(f"{part!r} is not NAME=VALUE (e.g. m=3,mc_x=-1.5)", param, ctx)
+        return out
+
+
+def _read_truth(path: str) -> dict[str, Any]:
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as err:
+        raise DataFormatError(f"{path}: cannot read the truth file ({err})") from err
+    except json.JSONDecodeError as err:
+        raise DataFormatError(f"{path}: not JSON (line {err.lineno}: {err.msg})") from err
+    if not isinstance(data, dict):
+        raise DataFormatError(f"{path}: expected a JSON object with the keys of --json")
+    return data
+
+
+def _sequence_path(path: str, name: str) -> Path:
+    p = Path(path)
+    return p.with_name(f"{p.stem}.{name}{p.suffix or '.csv'}")
+
+
+def _format_convergence(d: dict[str, Any]) -> list[str]:
+    conv = d.get("convergence")
+    if conv is None:
+        return []
+    tol = d["convergence_tolerances"]
+    ref = "the truth" if d["convergence_reference"] == "truth" else "the final estimate"
+    lines = [f"  convergence (stays within tolerance of {ref}; mass ±{tol['mass']:g} relative, "
+             f"com ±{tol['com']:g} m, inertia ±{tol['inertia']:g} of the largest moment, "
+             f"offsets ±{tol['offset']:g}):"]
+    for name, t in conv.items():
+        lines.append(f"    {name:<20}{'never' if t is None else f'{t:.3f} s':>14}")
+    return lines
+
+
+def _format_resets(d: dict[str, Any]) -> list[str]:
+    det = d.get("details", {})
+    if "resets" not in det:
+        return []
+    resets = det["resets"]
+    if not resets:
+        return [f"  covariance resets ({det.get('reset', 'none')}): none"]
+    shown = ", ".join(f"{r['t']:.3f} s" for r in resets[:20])
+    more = f" (and {len(resets) - 20} more)" if len(resets) > 20 else ""
+    return [f"  covariance resets ({det.get('reset')}): {len(resets)} at {shown}{more}"]
+
+
+def _side_by_side(seqs: dict[str, dict[str, Any]]) -> str:
+    """Sequences as columns (figures 2.8–2.12 of the report, as a table)."""
+    names = list(seqs)
+    first = seqs[names[0]]
+    rows: list[tuple[str, list[str]]] = []
+
+    def cell(v, s):
+        return format_value(v, s)
+
+    rows.append(("mass (kg)", [cell(seqs[n]["mass"], seqs[n]["std"]["mass"]) for n in names]))
+    for k, axis in enumerate("xyz"):
+        rows.append((f"com {axis} (m)", [cell(seqs[n]["com"][k], seqs[n]["std"]["com"][k])
+                                         for n in names]))
+    for i, lab in enumerate(("xx", "yy", "zz")):
+        rows.append((f"inertia_com {lab}", [
+            cell(seqs[n]["inertia_com"][i][i], seqs[n]["std"]["inertia_com"][i][i])
+            for n in names]))
+    for owner in first["offsets"]:
+        for k, axis in enumerate(("f_x", "f_y", "f_z", "t_x", "t_y", "t_z")):
+            rows.append((f"{owner}/{axis}", [
+                cell(seqs[n]["offsets"][owner][k], seqs[n]["std"]["offsets"][owner][k])
+                for n in names]))
+    if "convergence" in first:
+        for q in ("m", "c_x", "c_y", "c_z"):
+            rows.append((f"converged {q} (s)", [
+                "never" if seqs[n]["convergence"].get(q) is None
+                else f"{seqs[n]['convergence'][q]:.3f}" for n in names]))
+    width = max(24, *(len(x) + 2 for n in names for x in [n]))
+    widths = [max(width, *(len(r[1][j]) + 2 for r in rows)) for j in range(len(names))]
+    head = f"  {'':<22}" + "".join(f"{n:>{w}}" for n, w in zip(names, widths, strict=True))
+    spans = f"  {'span (s)':<22}" + "".join(
+        f"{_span(seqs[n]['span']):>{w}}" for n, w in zip(names, widths, strict=True))
+    lines = ["sequences:", head, spans]
+    for label, cells in rows:
+        lines.append(f"  {label:<22}" + "".join(f"{c:>{w}}" for c, w in
+                                                 zip(cells, widths, strict=True)))
+    for n in names:
+        if seqs[n]["unobservable"]:
+            lines.append(f"  {n}: unobservable: " + ", ".join(seqs[n]["unobservable"]))
+    return "\n".join(lines)
+
+
+def _span(span) -> str:
+    a, b = span
+    a = "" if a is None or not math.isfinite(a) else f"{a:g}"
+    b = "" if b is None or not math.isfinite(b) else f"{b:g}"
+    return f"{a}:{b}"
 
 
 @click.command()
@@ -39,11 +202,53 @@ __all__ = ["estimate"]
               show_default=True,
               help="A direction is unobservable when its standard error exceeds this "
                    "fraction of the parameter's physical scale.")
+@click.option("--method", type=click.Choice(METHODS), default="batch", show_default=True,
+              help="batch: least squares over the samples; rls: recursive least squares "
+                   "(2.14) replayed sample by sample; gradient: the gradient estimator, a "
+                   "baseline.")
+@click.option("--lambda", "lam", type=click.FloatRange(0, 1, min_open=True), default=None,
+              help="RLS forgetting factor per sample, 0 < λ ≤ 1 (2.15) [default 1]. Its "
+                   "memory depends on the rate: at 1 kHz λ = 0.99 remembers only 0.1 s, too "
+                   "short to identify 22 parameters in noise; prefer --memory.")
+@click.option("--memory", type=click.FloatRange(min=0, min_open=True), default=None,
+              metavar="SECONDS",
+              help="RLS forgetting as a time constant: λ = exp(−Δt/τ) at every sample.")
+@click.option("--reset", type=_ResetType(), default=None,
+              help="RLS covariance resetting: trace:V when tr P̃ < V, eig:V when its smallest "
+                   "eigenvalue < V (P̃: covariance in units of the parameter scales), or "
+                   "detect: when a χ² test on the residuals finds a change of the payload.")
+@click.option("--false-alarm", type=click.FloatRange(0, 0.5, min_open=True, max_open=True),
+              default=1e-6, show_default=True,
+              help="--reset detect: false-alarm probability of one 10 ms block test.")
+@click.option("--p0", type=click.FloatRange(min=0, min_open=True), default=1e6,
+              show_default=True,
+              help="RLS initial (and reset) covariance, in units of the parameter scales "
+                   "squared (large: diffuse start).")
+@click.option("--theta0", type=_Theta0Type(), default=None,
+              help="RLS/gradient initial estimate, e.g. m=3,mc_x=-1.5 (others 0).")
+@click.option("--gain", type=click.FloatRange(0, 2, min_open=True, max_open=True),
+              default=0.5, show_default=True, help="Gradient estimator step μ.")
+@click.option("--trajectory", type=click.Path(dir_okay=False), default=None,
+              metavar="FILE.csv",
+              help="rls/gradient: write the estimate over time (t, every parameter, "
+                   "<name>_std, resets); sequences go to FILE.<name>.csv.")
+@click.option("--every", type=click.FloatRange(min=0, min_open=True), default=0.01,
+              show_default=True, metavar="SECONDS", help="Trajectory step.")
+@click.option("--sequence", "sequences", type=_SequenceType(), multiple=True,
+              help="Also identify NAME=A:B (seconds, either end may be empty) on its own, "
+                   "e.g. --sequence static=0:50 --sequence dynamic=50: (repeatable).")
+@click.option("--truth", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="JSON with the true parameters (keys of --json): convergence is measured "
+                   "against them instead of the final estimate.")
+@click.option("--tolerance", type=_ToleranceType(), default=None,
+              help="Convergence tolerances, e.g. mass=0.01,com=0.005,inertia=0.05,offset=0.05 "
+                   "(mass and inertia relative, com in m and offsets absolute).")
 @json_option
 @output_option
 @run_guarded
 def estimate(log, mapping, reference, gravity, drop_nan, model, offsets, segment, sg_window,
-             sg_order, threshold, as_json, output):
+             sg_order, threshold, method, lam, memory, reset, false_alarm, p0, theta0, gain,
+             trajectory, every, sequences, truth, tolerance, as_json, output):
     """Estimate the payload's inertial parameters and the sensor offsets from LOG.
 
     LOG is a CSV log in the canonical format (see the README), an MCAP file or a folder of
@@ -51,12 +256,28 @@ def estimate(log, mapping, reference, gravity, drop_nan, model, offsets, segment
     centre-of-mass quantities, about the centre of mass, in the reference sensor's axes.
     Parameters the data cannot determine are reported as unobservable.
 
+    With --method rls or gradient the log is replayed sample by sample, as an adaptive
+    controller would run; the convergence time of every quantity is reported.
+
     \b
     Examples:
       loadid estimate data/thesis-sim.csv
       loadid estimate run.csv --model stacked --segment 50: --json -o est.json
       loadid estimate run.mcap --map robot.toml --reference left
+      loadid estimate run.csv --method rls --memory 2 --reset detect --trajectory traj.csv
+      loadid estimate run.csv --sequence static=0:50 --sequence dynamic=50:
     """
+    recursive_only = {"--lambda": lam is not None, "--memory": memory is not None,
+                      "--reset": reset is not None}
+    if method != "rls":
+        used = [k for k, v in recursive_only.items() if v]
+        if used:
+            raise click.UsageError(f"{', '.join(used)} need(s) --method rls")
+    if method == "batch" and (trajectory or truth):
+        raise click.UsageError("--trajectory and --truth need --method rls or gradient")
+    if lam is not None and memory is not None:
+        raise click.UsageError("give --lambda or --memory, not both")
+    truth_data = _read_truth(truth) if truth else None
     m = load_mapping(mapping)
     rec = load(log, m, reference=reference, gravity=gravity, drop_nan=drop_nan)
     settings = DerivativeSettings(
@@ -65,8 +286,38 @@ def estimate(log, mapping, reference, gravity, drop_nan, model, offsets, segment
     )
     problem = make_problem(rec, model=model, offsets=offsets, segment=segment,
                            derivative=settings)
-    result = BatchLeastSquares(threshold=threshold).fit(problem).to_dict()
-    text = dumps(result) if as_json else format_estimate(result, str(log))
+    if method == "batch":
+        estimator = BatchLeastSquares(threshold=threshold)
+    elif method == "rls":
+        estimator = RecursiveLeastSquares(
+            forgetting=1.0 if lam is None else lam, memory=memory, reset=reset, p0=p0,
+            theta0=theta0, every=every, block=min(0.01, every), threshold=threshold,
+            detector=ChiSquareDetector(false_alarm=false_alarm),
+        )
+    else:
+        estimator = GradientEstimator(gain=gain, theta0=theta0, every=every,
+                                      threshold=threshold)
+    kwargs = {"truth": truth_data, "truth_source": truth, "tolerances": tolerance}
+    main_result = identify(problem, estimator, **kwargs)
+    seq_results = identify_sequences(problem, estimator, list(sequences), **kwargs)
+
+    result = main_result.to_dict()
+    if sequences:
+        result["sequences"] = {n: r.to_dict() for n, r in seq_results.items()}
+    if trajectory and main_result.trajectory is not None:
+        write_text_atomic(trajectory, main_result.trajectory.to_csv())
+        for n, r in seq_results.items():
+            write_text_atomic(_sequence_path(trajectory, n), r.trajectory.to_csv())
+
+    if as_json:
+        text = dumps(result)
+    else:
+        body = {k: v for k, v in result.items() if k not in ("convergence", "sequences")}
+        parts = [format_estimate(body, str(log)), *_format_resets(result),
+                 *_format_convergence(result)]
+        if sequences:
+            parts.append(_side_by_side(result["sequences"]))
+        text = "\n".join(parts)
     emit(text, output)
     if not as_json or output:
         for w in result["warnings"]:

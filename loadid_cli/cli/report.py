@@ -90,6 +90,9 @@ class _Bar:
 @click.option("--lambda", "forgetting", type=click.FloatRange(0, 1, min_open=True),
               default=1.0, show_default=True,
               help="RLS forgetting factor of the convergence figures (per sample).")
+@click.option("--memory", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="RLS forgetting as a time constant in seconds instead of --lambda "
+                   "(λ = exp(−Δt/τ)).")
 @click.option("--every", type=click.FloatRange(min=0, min_open=True), default=0.05,
               show_default=True, help="Time step (s) of the plotted RLS trajectory.")
 @click.option("--window", type=click.FloatRange(min=0, min_open=True), default=None,
@@ -116,14 +119,15 @@ class _Bar:
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar and no summary line.")
 @run_guarded
 def report(log, mapping, reference, gravity, drop_nan, model, offsets, segment, truth,
-           sequences, forgetting, every, window, pe_ratio, baseline, study, sg_window, sg_order,
-           threshold, title, out_dir, quiet):
+           sequences, forgetting, memory, every, window, pe_ratio, baseline, study, sg_window,
+           sg_order, threshold, title, out_dir, quiet):
     """Write the experiment report of LOG into the folder OUTPUT.
 
     OUTPUT gets index.html (self-contained, figures embedded, printable), figures/ (every
     figure as PNG and SVG), results.json (every number; its top-level keys are those of
     loadid estimate --json on the same input) and payload.urdf.xml (the payload as a URDF
-    <inertial> element, origin at the centre of mass, in the reference sensor's frame).
+    <inertial> element, origin at the centre of mass, in the reference sensor's frame; written
+    when the mass, centre of mass and inertia are observable and physically consistent).
 
     \b
     Examples:
@@ -131,6 +135,8 @@ def report(log, mapping, reference, gravity, drop_nan, model, offsets, segment, 
       loadid report data/thesis-experiment.csv --truth data/thesis-experiment.truth.json \\
           --sequence static=0:50 --sequence dynamic=50: --model stacked -o reports/exp
     """
+    if memory is not None and forgetting != 1.0:
+        raise click.UsageError("give --lambda or --memory, not both")
     m = load_mapping(mapping)
     bar = _Bar(not quiet)
     bar("loading", 0, 1)
@@ -142,7 +148,8 @@ def report(log, mapping, reference, gravity, drop_nan, model, offsets, segment, 
         derivative=DerivativeSettings(
             window=sg_window if sg_window is not None else m.derivative.window,
             order=sg_order if sg_order is not None else m.derivative.order),
-        threshold=threshold, sequences=tuple(sequences), forgetting=forgetting, every=every,
+        threshold=threshold, sequences=tuple(sequences), forgetting=forgetting, memory=memory,
+        every=every,
         window=window, study=study, title=title, pe_ratio=pe_ratio,
     )
     truth_d = _read_truth(truth) if truth else None

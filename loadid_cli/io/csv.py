@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .._atomic import atomic_path
 from ..errors import DataFormatError
 from ..types import Recording
 from .common import check_time, describe_rows, quaternion_rotation, sensor_stream
@@ -204,9 +205,6 @@ def write_csv(recording: Recording, path: str | Path, extras: bool = True) -> No
 
     The file is written to a temporary name in the same folder and renamed into place.
     """
-    import os
-    import tempfile
-
     cols: dict[str, np.ndarray] = {"t": recording.t}
     for s in recording.sensors:
         q = s.rotation.as_quat()
@@ -229,13 +227,5 @@ def write_csv(recording: Recording, path: str | Path, extras: bool = True) -> No
         cols.update({f"{s.name}.{k}": v for k, v in parts.items()})
     if extras:
         cols.update(recording.extras)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         pd.DataFrame(cols).to_csv(tmp, index=False, float_format="%.10g")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

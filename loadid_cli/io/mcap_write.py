@@ -7,12 +7,11 @@ the ``mcap`` library.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_path
 from ..types import Recording
 
 __all__ = ["MSGDEFS", "write_mcap", "encode_stamped"]
@@ -210,34 +209,26 @@ def write_mcap(
             body[:, 4:] = v[ok].astype("<f8").view(np.uint8).reshape(-1, 8)
             topics.append((f"/extras/{name}", "std_msgs/msg/Float64", stamps[ok], body))
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            w = Writer(fh, compression=comp, chunk_size=chunk_size)
-            w.start(profile="ros2", library="loadid")
-            schema_ids: dict[str, int] = {}
-            chans = []
-            for topic, typ, _, _ in topics:
-                if typ not in schema_ids:
-                    schema_ids[typ] = w.register_schema(typ, "ros2msg", MSGDEFS[typ].encode())
-                chans.append(w.register_channel(topic, "cdr", schema_ids[typ]))
-            # interleave the topics in time order, as a recorder would
-            all_t = np.concatenate([st for _, _, st, _ in topics]) if topics else np.zeros(0)
-            which = np.concatenate([np.full(st.size, i) for i, (_, _, st, _) in
-                                    enumerate(topics)]) if topics else np.zeros(0, int)
-            row = np.concatenate([np.arange(st.size) for _, _, st, _ in topics]) if topics \
-                else np.zeros(0, int)
-            order = np.lexsort((which, all_t))
-            raw = [p for _, _, _, p in topics]
-            add = w.add_message
-            for i, j, ts in zip(which[order].tolist(), row[order].tolist(),
-                                all_t[order].tolist(), strict=True):
-                add(channel_id=chans[i], log_time=ts, publish_time=ts, sequence=j,
-                    data=raw[i][j].tobytes())
-            w.finish()
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        w = Writer(fh, compression=comp, chunk_size=chunk_size)
+        w.start(profile="ros2", library="loadid")
+        schema_ids: dict[str, int] = {}
+        chans = []
+        for topic, typ, _, _ in topics:
+            if typ not in schema_ids:
+                schema_ids[typ] = w.register_schema(typ, "ros2msg", MSGDEFS[typ].encode())
+            chans.append(w.register_channel(topic, "cdr", schema_ids[typ]))
+        # interleave the topics in time order, as a recorder would
+        all_t = np.concatenate([st for _, _, st, _ in topics]) if topics else np.zeros(0)
+        which = np.concatenate([np.full(st.size, i) for i, (_, _, st, _) in
+                                enumerate(topics)]) if topics else np.zeros(0, int)
+        row = np.concatenate([np.arange(st.size) for _, _, st, _ in topics]) if topics \
+            else np.zeros(0, int)
+        order = np.lexsort((which, all_t))
+        raw = [p for _, _, _, p in topics]
+        add = w.add_message
+        for i, j, ts in zip(which[order].tolist(), row[order].tolist(),
+                            all_t[order].tolist(), strict=True):
+            add(channel_id=chans[i], log_time=ts, publish_time=ts, sequence=j,
+                data=raw[i][j].tobytes())
+        w.finish()

@@ -92,11 +92,12 @@ def figure_bytes(fig: Figure, fmt: str) -> bytes:
     same.
     """
     buf = io.BytesIO()
-    if fmt == "svg":
-        fig.savefig(buf, format="svg", metadata={"Date": None})
-        return buf.getvalue()
-    fig.savefig(buf, format="png", dpi=PNG_DPI, metadata={"Software": None},
-                facecolor="white")
+    with style():  # some settings (simplification, SVG text and ids) act when drawing
+        if fmt == "svg":
+            fig.savefig(buf, format="svg", metadata={"Date": None})
+            return buf.getvalue()
+        fig.savefig(buf, format="png", dpi=PNG_DPI, metadata={"Software": None},
+                    facecolor="white")
     img = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
     pal = img.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     out = io.BytesIO()

@@ -46,7 +46,7 @@ __all__ = [
 #: ``progress(stage, done, total)``; called by :func:`build_report` and :func:`write_report`.
 Progress = Callable[[str, int, int], None]
 
-_MAX_POINTS = 900  # per plotted line and run: about one point per pixel column
+_MAX_POINTS = 900  # per plotted line: about one point per pixel column
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,8 @@ class ReportSettings:
         Sequences identified separately (``--sequence NAME=A:B``), as in figures 2.8–2.12.
     forgetting : float
         RLS forgetting factor λ (2.15).
+    memory : float, optional
+        RLS forgetting as a time constant τ (s), ``λ_k = exp(−Δt_k/τ)``, instead.
     every : float
         Decimation of the RLS trajectory (s).
     window : float, optional
@@ -86,6 +88,7 @@ class ReportSettings:
     threshold: float = 1.0
     sequences: tuple[tuple[str, float, float], ...] = ()
     forgetting: float = 1.0
+    memory: float | None = None
     every: float = 0.05
     window: float | None = None
     study: str | None = None
@@ -124,7 +127,6 @@ class Report:
     figures: tuple[FigureRecord, ...]
     urdf: str | None
     html: str = ""
-    notes: tuple[str, ...] = field(default=())
 
 
 def _jsonable(obj: Any) -> Any:
@@ -408,17 +410,24 @@ def _rls_section(rec_mod: Any, runs, settings: ReportSettings, batch_est: dict,
     if rec_mod is None or not hasattr(rec_mod, "RecursiveLeastSquares"):
         raise NotImplementedError
     seq_mod = _optional("..estimators.sequences")
-    rls = rec_mod.RecursiveLeastSquares(forgetting=settings.forgetting, every=settings.every,
-                                        threshold=settings.threshold)
+    try:
+        rls = rec_mod.RecursiveLeastSquares(forgetting=settings.forgetting,
+                                            memory=settings.memory, every=settings.every,
+                                            threshold=settings.threshold)
+    except ValueError as err:
+        raise EstimationError(f"--lambda/--memory: {err}") from err
+    lam = (f"memory τ = {settings.memory:g} s" if settings.memory is not None
+           else f"forgetting factor λ = {settings.forgetting:g}")
     tol = seq_mod.Tolerances() if seq_mod is not None else None
     out: dict[str, Any] = {
         "description": (
-            f"Recursive least squares (2.14) replayed sample by sample, forgetting factor "
-            f"λ = {settings.forgetting:g}, diffuse start (P₀ = {rls.p0:g}·diag(s²) in units of "
+            f"Recursive least squares (2.14) replayed sample by sample, {lam}, diffuse "
+            f"start (P₀ = {rls.p0:g}·diag(s²) in units of "
             "the physical parameter scales s), against the batch estimate on the same "
             "samples; each run starts afresh. The inertia is θ's, about the origin of the "
             "reference sensor, as in the convergence figures."),
-        "settings": {"forgetting": settings.forgetting, "p0": rls.p0, "every": settings.every,
+        "settings": {"forgetting": settings.forgetting, "memory": settings.memory,
+                     "p0": rls.p0, "every": settings.every,
                      "reset": str(rls.reset)},
         "runs": {},
     }
@@ -581,7 +590,8 @@ def build_report(
                      "segment": list(problem.segment), "threshold": s.threshold,
                      "pe_ratio": s.pe_ratio,
                      "sequences": {n: [a, b] for n, a, b in s.sequences},
-                     "forgetting": s.forgetting, "every": s.every, "window": s.window,
+                     "forgetting": s.forgetting, "memory": s.memory, "every": s.every,
+                     "window": s.window,
                      "derivative": (None if s.derivative is None else
                                     {"window": s.derivative.window,
                                      "order": s.derivative.order}),
@@ -712,7 +722,7 @@ def _convergence_figures(replays: dict, problem: Problem, truth: dict | None,
         tr = rp.trajectory
         first = k == 0
         unobs = set(rp.estimate.unobservable)
-        sl = _decimate(len(tr))
+        sl = _decimate(len(tr), _MAX_POINTS // len(replays))  # one budget per figure
         t = tr.t[sl]
         th, sd = tr.theta[sl], tr.std[sl]
         col = {n: j for j, n in enumerate(names)}

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._atomic import write_text_atomic
 from ..io import write_csv
 from .engine import SimulationResult
 from .scenario import ScenarioError
@@ -66,29 +65,15 @@ def write_log(
             raise ScenarioError(f"{path}: per-stream rates need an .mcap output; a CSV log "
                                 "has one time base (set output.rate instead)")
         write_csv(result.recording, path)
-        return
-    from ..io.mcap_write import write_mcap
+    else:
+        from ..io.mcap_write import write_mcap
 
-    try:
-        write_mcap(result.recording, path, rates=rates)
-    except ValueError as err:
-        raise ScenarioError(f"{path}: {err}") from err
+        try:
+            write_mcap(result.recording, path, rates=rates)
+        except ValueError as err:
+            raise ScenarioError(f"{path}: {err}") from err
 
 
 def write_truth(result: SimulationResult, path: str | Path) -> None:
     """Write the truth JSON (keys of ``loadid estimate --json`` and the scenario), atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(_jsonable(result.truth), indent=2) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        # mkstemp creates the file 0600; give it the permissions of a normally created file
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, json.dumps(_jsonable(result.truth), indent=2) + "\n")

@@ -207,6 +207,9 @@ def test_bad_sequence_is_a_usage_error(logs, tmp_path):
     log, *_ = logs["static"]
     r = run("report", log, "--sequence", "0:5", "-o", tmp_path / "x")
     assert r.exit_code == 2 and "NAME=START:END" in r.output
+    r = run("report", log, "--lambda", "0.99", "--memory", "2", "-o", tmp_path / "x")
+    assert r.exit_code == 2 and "not both" in r.output
+    assert not (tmp_path / "x").exists()
 
 
 DATA = Path(__file__).resolve().parents[2] / "data"

@@ -59,3 +59,6 @@ def test_truth_json_is_complete_and_readable(short, tmp_path):
     os.umask(umask)
     # the permissions of a normally created file, not the 0600 of the temporary file
     assert stat.S_IMODE(os.stat(path).st_mode) == 0o666 & ~umask
+    log = tmp_path / "t" / "log.csv"
+    write_log(short, log)
+    assert stat.S_IMODE(os.stat(log).st_mode) == 0o666 & ~umask
