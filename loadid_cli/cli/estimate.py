@@ -291,7 +291,8 @@ def estimate(log, mapping, reference, gravity, drop_nan, model, offsets, segment
     elif method == "rls":
         estimator = RecursiveLeastSquares(
             forgetting=1.0 if lam is None else lam, memory=memory, reset=reset, p0=p0,
-            theta0=theta0, every=every, block=min(0.01, every), threshold=threshold,
+            theta0=theta0, every=every, block=every / max(1, round(every / 0.01)),
+            threshold=threshold,
             detector=ChiSquareDetector(false_alarm=false_alarm),
         )
     else:
@@ -303,7 +304,7 @@ def estimate(log, mapping, reference, gravity, drop_nan, model, offsets, segment
 
     result = main_result.to_dict()
     if sequences:
-        result["sequences"] = {n: r.to_dict() for n, r in seq_results.items()}
+        result["sequences"] = {n: r.to_dict(span=True) for n, r in seq_results.items()}
     if trajectory and main_result.trajectory is not None:
         write_text_atomic(trajectory, main_result.trajectory.to_csv())
         for n, r in seq_results.items():

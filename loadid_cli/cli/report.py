@@ -10,7 +10,7 @@ from typing import Any
 import click
 
 from ..errors import DataFormatError
-from ..estimators.sequences import parse_sequence
+from ..estimators.sequences import Tolerances, parse_sequence
 from ..frames import DerivativeSettings
 from ..io import load, load_mapping
 from ..report import ReportSettings, build_report, write_report
@@ -38,6 +38,14 @@ class _SequenceType(click.ParamType):
         except ValueError as err:
             self.fail(str(err), param, ctx)
         return (seq.name, seq.start, seq.end)
+
+
+def _check_tolerances(ctx: Any, param: Any, value: str | None) -> str | None:
+    try:
+        Tolerances.parse(value)
+    except ValueError as err:
+        raise click.BadParameter(str(err)) from err
+    return value
 
 
 def _read_truth(path: str) -> dict:
@@ -93,6 +101,10 @@ class _Bar:
 @click.option("--memory", type=click.FloatRange(min=0, min_open=True), default=None,
               help="RLS forgetting as a time constant in seconds instead of --lambda "
                    "(λ = exp(−Δt/τ)).")
+@click.option("--tolerance", "tolerances", default=None, metavar="KEY=V,…",
+              callback=_check_tolerances,
+              help="Convergence tolerances, e.g. mass=0.01,com=0.005,inertia=0.05,offset=0.05 "
+                   "(mass and inertia relative, com in m and offsets absolute).")
 @click.option("--every", type=click.FloatRange(min=0, min_open=True), default=0.05,
               show_default=True, help="Time step (s) of the plotted RLS trajectory.")
 @click.option("--window", type=click.FloatRange(min=0, min_open=True), default=None,
@@ -119,15 +131,16 @@ class _Bar:
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar and no summary line.")
 @run_guarded
 def report(log, mapping, reference, gravity, drop_nan, model, offsets, segment, truth,
-           sequences, forgetting, memory, every, window, pe_ratio, baseline, study, sg_window,
-           sg_order, threshold, title, out_dir, quiet):
+           sequences, forgetting, memory, tolerances, every, window, pe_ratio, baseline, study,
+           sg_window, sg_order, threshold, title, out_dir, quiet):
     """Write the experiment report of LOG into the folder OUTPUT.
 
     OUTPUT gets index.html (self-contained, figures embedded, printable), figures/ (every
-    figure as PNG and SVG), results.json (every number; its top-level keys are those of
-    loadid estimate --json on the same input) and payload.urdf.xml (the payload as a URDF
-    <inertial> element, origin at the centre of mass, in the reference sensor's frame; written
-    when the mass, centre of mass and inertia are observable and physically consistent).
+    figure as PNG and SVG), results.json (every number; but for its "report" key it is the
+    output of loadid estimate --json with the same options) and payload.urdf.xml (the payload
+    as a URDF <inertial> element, origin at the centre of mass, in the reference sensor's
+    frame; written when the mass, centre of mass and inertia are observable and physically
+    consistent).
 
     \b
     Examples:
@@ -149,7 +162,7 @@ def report(log, mapping, reference, gravity, drop_nan, model, offsets, segment, 
             window=sg_window if sg_window is not None else m.derivative.window,
             order=sg_order if sg_order is not None else m.derivative.order),
         threshold=threshold, sequences=tuple(sequences), forgetting=forgetting, memory=memory,
-        every=every,
+        tolerances=tolerances, every=every,
         window=window, study=study, title=title, pe_ratio=pe_ratio,
     )
     truth_d = _read_truth(truth) if truth else None

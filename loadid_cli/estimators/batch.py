@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..errors import EstimationError
 from ..identifiability import GRAVITY_NORM, Combination, Identifiability, analyze, physical_scales
+from ..models import build_model
 from .base import Estimate, Problem
 
 __all__ = ["BatchLeastSquares", "channel_noise", "residual_correlation_length"]
@@ -216,6 +217,36 @@ class BatchLeastSquares:
             return ident.scales * (vt[:k].T @ ((u[:, :k].T @ normal.qty) / sv[:k]))
         return self._pinv_apply(ident, normal.rhs)
 
+    def _against_net(self, problem: Problem, theta: np.ndarray, cov: np.ndarray,
+                     details: dict) -> list[str]:
+        """Compare a stacked estimate with the net model's on the same samples.
+
+        Notes
+        -----
+        Both models are consistent when there is no varying internal wrench; the net model is
+        consistent in any case. A difference of the ten inertial parameters larger than four
+        combined standard errors, ``|θ_s − θ_n| / √(σ_s² + σ_n²)``, is a bias of the stacked
+        model (2.11), even when the internal wrench is too small to see sample by sample.
+        """
+        net_model = build_model(problem.recording, "net", offsets=problem.model.offsets,
+                                grasp=problem.model.grasp)
+        net = self.fit(replace(problem, model=net_model))
+        diff = np.abs(theta[:10] - net.theta[:10])
+        spread = np.sqrt(np.diag(cov)[:10] + np.diag(net.covariance)[:10])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            z = diff / spread
+        z = np.where(np.isfinite(z), z, 0.0)
+        worst = int(np.argmax(z))
+        details["stacked_vs_net_max_z"] = float(z[worst])
+        if z[worst] > 4.0:
+            name = problem.model.parameter_names[worst]
+            return [
+                f"the stacked and net estimates of {name} differ by {z[worst]:.1f} standard "
+                "errors: an internal (squeezing) wrench biases the stacked model (2.11); use "
+                "--model net"
+            ]
+        return []
+
     # -- the fit -------------------------------------------------------------------------
     def fit(self, problem: Problem) -> Estimate:
         """Estimate the parameters of ``problem``.
@@ -348,6 +379,7 @@ class BatchLeastSquares:
             details["accelerations"] = "derived from the twist (Savitzky-Golay)"
         if model.kind == "stacked":
             warnings.extend(_internal_wrench_check(problem, details))
+            warnings.extend(self._against_net(problem, theta, cov, details))
         t = problem.t
         return Estimate(
             method="batch",

@@ -30,11 +30,14 @@ from scipy.signal import lfilter
 from ..errors import EstimationError
 from ..identifiability import GRAVITY_NORM, Combination, analyze, physical_scales
 from .base import Estimate, Problem
-from .batch import _internal_wrench_check, channel_noise
+from .batch import _internal_wrench_check, channel_noise, residual_correlation_length
 from .detect import ChiSquareDetector
 
 _dgeqrf = lapack.dgeqrf
 _dtrtrs = lapack.dtrtrs
+
+#: Residual samples (the last ones) used to measure their correlation in time.
+_CORRELATION_SAMPLES = 65536
 
 __all__ = [
     "OnlineRLS",
@@ -849,12 +852,30 @@ def _final_estimate(
     n, p, nout = problem.n_samples, model.n_parameters, model.n_outputs
     prior_info = np.zeros((p, p)) if prior_info is None else prior_info
     ss = np.zeros(nout)
+    tail: list[np.ndarray] = []  # the last whitened residuals, for their correlation
+    kept = 0
     for chunk in problem.chunks(chunk_size):
         phi, y = model.system(problem.recording, problem.kinematics, chunk)
         e = y - phi @ theta
         ss += np.sum(e**2, axis=0)
+        tail.append(e / sigma[None, :])
+        kept += e.shape[0]
+        while tail and kept - tail[0].shape[0] >= _CORRELATION_SAMPLES:
+            kept -= tail.pop(0).shape[0]
     residual_rms = np.sqrt(ss / n)
     s2 = float(np.sum(ss / sigma**2)) / max(n * nout - p, 1)
+    # residuals correlated in time (derived accelerations, model error) carry less
+    # information than white ones: inflate by the long-run variance factor, as the batch
+    # estimator's classical covariance does
+    inflation = 1.0
+    if n > 10:
+        lag, rho = residual_correlation_length(np.vstack(tail)[-_CORRELATION_SAMPLES:])
+        if lag > 1:
+            ll = np.arange(1, rho.size)
+            inflation = max(1.0, 1.0 + 2.0 * float(np.sum(rho[1:] * (1 - ll / (ll[-1] + 1)))))
+        details["residual_correlation_lag"] = lag
+    details["variance_inflation"] = inflation
+    s2 *= inflation
     s_w = float(np.sqrt(s2))
     # observability is judged on the data alone: the prior's information P₀⁻¹ is removed
     data_info = info - prior_info

@@ -303,10 +303,14 @@ class Identification:
     reference: str
     tolerances: Tolerances
 
-    def to_dict(self) -> dict[str, Any]:
-        """The estimate's JSON object, plus ``convergence`` for recursive estimators."""
+    def to_dict(self, span: bool = False) -> dict[str, Any]:
+        """The estimate's JSON object, plus ``convergence`` for recursive estimators.
+
+        ``span=True`` adds the requested interval (for the entries of ``sequences``).
+        """
         d = self.estimate.to_dict()
-        d["span"] = list(self.span)
+        if span:
+            d["span"] = list(self.span)
         if self.convergence is not None:
             d["convergence"] = {k: v["time"] for k, v in self.convergence.items()}
             d["convergence_reference"] = self.reference

@@ -64,6 +64,9 @@ class ReportSettings:
         RLS forgetting factor λ (2.15).
     memory : float, optional
         RLS forgetting as a time constant τ (s), ``λ_k = exp(−Δt_k/τ)``, instead.
+    tolerances : str, optional
+        Convergence tolerances, ``mass=0.01,com=0.005,inertia=0.05,offset=0.05`` (any
+        subset; see :class:`loadid_cli.estimators.sequences.Tolerances`).
     every : float
         Decimation of the RLS trajectory (s).
     window : float, optional
@@ -89,6 +92,7 @@ class ReportSettings:
     sequences: tuple[tuple[str, float, float], ...] = ()
     forgetting: float = 1.0
     memory: float | None = None
+    tolerances: str | None = None
     every: float = 0.05
     window: float | None = None
     study: str | None = None
@@ -418,7 +422,12 @@ def _rls_section(rec_mod: Any, runs, settings: ReportSettings, batch_est: dict,
         raise EstimationError(f"--lambda/--memory: {err}") from err
     lam = (f"memory τ = {settings.memory:g} s" if settings.memory is not None
            else f"forgetting factor λ = {settings.forgetting:g}")
-    tol = seq_mod.Tolerances() if seq_mod is not None else None
+    tol = None
+    if seq_mod is not None:
+        try:
+            tol = seq_mod.Tolerances.parse(settings.tolerances)
+        except ValueError as err:
+            raise EstimationError(f"--tolerance: {err}") from err
     out: dict[str, Any] = {
         "description": (
             f"Recursive least squares (2.14) replayed sample by sample, {lam}, diffuse "
@@ -570,14 +579,16 @@ def build_report(
     problem = make_problem(recording, model=s.model, offsets=s.offsets, segment=s.segment,
                            derivative=s.derivative)
     batch = BatchLeastSquares(threshold=s.threshold)
-    est = batch.fit(problem)
-    main = _jsonable(est.to_dict())
-    results: dict[str, Any] = dict(main)
     runs = _runs(s, problem)
     bounds = _boundaries(s, problem.t)
     seq_mod = _optional("..estimators.sequences")
+    # exactly what `loadid estimate [--sequence …] --json` computes and prints
+    if seq_mod is not None:
+        main = _jsonable(seq_mod.identify(problem, batch).to_dict())
+    else:
+        main = _jsonable(batch.fit(problem).to_dict())
+    results: dict[str, Any] = dict(main)
     if s.sequences:
-        # as `loadid estimate --sequence` (each sequence on its own, batch)
         results["sequences"] = {}
         for (name, sub), (_, a, b) in zip(runs, s.sequences, strict=True):
             res, d = _identify(seq_mod, batch, name, sub, (a, b), None, None)

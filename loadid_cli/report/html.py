@@ -122,6 +122,12 @@ class _Figures:
         return "".join(out)
 
 
+#: Stream metadata shown in the data section (all of it is in results.json).
+_STREAM_COLUMNS = {"name": "stream", "topic": "topic", "type": "type", "count": "messages",
+                   "rate_hz": "rate (Hz)", "rate": "rate (Hz)", "jitter_s": "jitter (s)",
+                   "n_gaps": "gaps"}
+
+
 def _data(rep: dict, figs: _Figures) -> str:
     d = rep["data"]
     rows = [
@@ -143,13 +149,11 @@ def _data(rep: dict, figs: _Figures) -> str:
         rows.append(("other columns", f"{len(ex)}: {shown}"))
     out = [_table(None, rows, num_from=99)]
     if d.get("streams"):
-        keys = []
-        for s in d["streams"]:
-            keys += [k for k in s if k not in keys]
+        present = {k for s in d["streams"] for k in s}
+        keys = [k for k in _STREAM_COLUMNS if k in present]
         out.append("<h3>Streams</h3>")
-        out.append(_table(keys, [[_g(s.get(k)) if not isinstance(s.get(k), list | dict)
-                                  else _e(s.get(k)) for k in keys] for s in d["streams"]],
-                          num_from=99))
+        out.append(_table([_STREAM_COLUMNS[k] for k in keys],
+                          [[_g(s.get(k)) for k in keys] for s in d["streams"]], num_from=99))
     if d.get("grasp"):
         out.append("<h3>Grasp geometry</h3><p>Relative poses of the sensors in the reference "
                    "frame {1}, the mean over the log, and how far they moved (a rigid grasp "

@@ -45,3 +45,11 @@ def test_every_table_number_comes_from_the_results(logs):
     np.testing.assert_allclose([rows[f"com_{a}"]["value"] for a in "xyz"], rep.results["com"])
     assert rows["I_xy"]["value"] == rep.results["inertia_com"][0][1]
     assert rows["lumped/t_z"]["std"] == rep.results["std"]["offsets"]["lumped"][5]
+
+
+def test_a_report_is_reproducible_byte_for_byte(logs):
+    # committed reports must diff cleanly when regenerated: no dates, no random SVG ids
+    _, _, rec, _ = logs["static"]
+    a, b = build_report(rec), build_report(rec)
+    assert a.html == b.html and a.results == b.results
+    assert [f.files for f in a.figures] == [f.files for f in b.figures]

@@ -77,18 +77,21 @@ def test_results_match_loadid_estimate_json(dynamic_report, logs):
     log, *_ = logs["dynamic"]
     est = estimate_json(log)
     res = _results(out)
-    assert {k: res[k] for k in est} == est
+    assert {k: v for k, v in res.items() if k != "report"} == est
 
 
 def test_sequences_match_loadid_estimate_on_each_segment(sequence_report, logs):
     out, _ = sequence_report
     log, *_ = logs["mixed"]
     res = _results(out)
-    whole = estimate_json(log, "--model", "stacked")
-    assert {k: res[k] for k in whole} == whole
+    whole = estimate_json(log, "--model", "stacked", "--sequence", "static=0:6",
+                          "--sequence", "dynamic=6:")
+    assert {k: v for k, v in res.items() if k != "report"} == whole
+    # and each sequence is the estimate of its segment alone
     for name, seg in (("static", "0:6"), ("dynamic", "6:")):
         est = estimate_json(log, "--model", "stacked", "--segment", seg)
-        assert {k: res["sequences"][name][k] for k in est} == est
+        assert {k: res["sequences"][name][k] for k in est if k != "span"} == {
+            k: v for k, v in est.items() if k != "span"}
 
 
 def test_urdf_parses_and_inertia_is_spd(dynamic_report):
@@ -209,6 +212,8 @@ def test_bad_sequence_is_a_usage_error(logs, tmp_path):
     assert r.exit_code == 2 and "NAME=START:END" in r.output
     r = run("report", log, "--lambda", "0.99", "--memory", "2", "-o", tmp_path / "x")
     assert r.exit_code == 2 and "not both" in r.output
+    r = run("report", log, "--tolerance", "mass=1,bogus=2", "-o", tmp_path / "x")
+    assert r.exit_code == 2 and "--tolerance" in r.output and "bogus" in r.output
     assert not (tmp_path / "x").exists()
 
 
@@ -229,8 +234,26 @@ def test_report_of_the_bundled_log(tmp_path):
         for name in f["files"]:
             assert (out / name).is_file() and f'href="{name}"' in html
     est = estimate_json(log, "--segment", "0:8")
-    assert {k: res[k] for k in est} == est
+    assert {k: v for k, v in res.items() if k != "report"} == est
     # the preset's truth is recovered within the foundations' accuracy bars
     err = res["report"]["errors"]["estimate"]
     assert abs(err["mass_relative"]) < 0.005 and err["com_norm"] < 0.002
     assert err["inertia_com_relative_to_largest_moment"] < 0.02
+
+
+def test_mcap_log_lists_its_topics_and_rates(logs, tmp_path):
+    from loadid_cli.io.mcap_write import write_mcap
+
+    _, _, rec, _ = logs["static"]
+    log = tmp_path / "static.mcap"
+    write_mcap(rec, log)
+    out = tmp_path / "mcap"
+    r = run("report", log, "-o", out, "--quiet")
+    assert r.exit_code == 0, r.output
+    streams = _results(out)["report"]["data"]["streams"]
+    topics = {s["topic"] for s in streams}
+    assert {"/arm1/wrench", "/arm2/pose"} <= topics
+    html = (out / "index.html").read_text()
+    for s in streams:
+        assert f"<td>{s['topic']}</td>" in html
+    assert {k: v for k, v in _results(out).items() if k != "report"} == estimate_json(log)
