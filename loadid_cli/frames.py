@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
 from scipy.spatial.transform import Rotation
 
 from .types import Recording
@@ -202,6 +201,8 @@ def derivative(t: np.ndarray, x: np.ndarray, settings: DerivativeSettings) -> np
     than 0.1 % the signal is interpolated onto a uniform grid, differentiated there and
     interpolated back.
     """
+    from scipy.signal import savgol_filter  # imported here: scipy.signal takes ~1 s to load
+
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     n = t.shape[0]

@@ -4,38 +4,62 @@ Each command lives in its own module and only parses arguments, calls one librar
 formats the result. :func:`run_guarded` turns a :class:`~loadid_cli.errors.LoadidError` into one
 line on stderr with its exit code (2 for a user's mistake, 3 for a failed excitation gate), and
 any other exception into one line with exit code 1.
+
+Commands are imported only when they run (or for ``--help``), so ``loadid estimate`` does not pay
+for matplotlib and the simulator.
 """
 
 from __future__ import annotations
 
+import importlib
+from typing import Any
+
 import click
 
 from .._version import __version__
-from .estimate import estimate
-from .inspect import inspect
-from .observability import observability
-from .report import report
-from .simulate import simulate
-from .study import study
 
-__all__ = ["main"]
+__all__ = ["main", "COMMANDS"]
+
+#: command name → (module, attribute, one-line summary)
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "estimate": ("estimate", "estimate", "Estimate the payload and the sensor offsets."),
+    "inspect": ("inspect", "inspect", "List the streams, rates, gaps and arms of a log."),
+    "observability": ("observability", "observability",
+                      "Singular values, observability index O, persistent excitation."),
+    "report": ("report", "report", "Write an HTML experiment report with figures."),
+    "simulate": ("simulate", "simulate", "Simulate arms holding a load under adaptive control."),
+    "study": ("study", "study", "Studies of the report (the excitation table)."),
+}
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _LazyGroup(click.Group):
+    """A group whose commands are imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        module, attr, _ = COMMANDS[name]
+        return getattr(importlib.import_module(f"{__name__}.{module}"), attr)
+
+    def format_commands(self, ctx: click.Context, formatter: Any) -> None:
+        rows = [(name, COMMANDS[name][2]) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="loadid")
 def main() -> None:
     """Identify payload inertial parameters and F/T sensor offsets from robot logs.
 
     \b
     Examples:
-      loadid estimate data/example-2arm.csv
-      loadid estimate run.csv --model stacked --json -o estimate.json
+      loadid estimate data/thesis-sim.csv
+      loadid estimate run.mcap --model stacked --json -o estimate.json
+      loadid observability run.csv --window 5
+      loadid report run.csv -o reports/run1
+      loadid simulate --preset thesis-sim -o sim.csv --truth sim.truth.json
     """
-
-
-main.add_command(estimate)
-main.add_command(inspect)
-main.add_command(observability)
-main.add_command(report)
-main.add_command(simulate)
-main.add_command(study)

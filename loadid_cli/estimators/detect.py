@@ -33,7 +33,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 __all__ = ["ChiSquareDetector", "DetectorState"]
 
@@ -83,6 +82,8 @@ class ChiSquareDetector:
         tr_c2 = dof + 2.0 * trace_ps + trace_ps2
         g = tr_c2 / tr_c
         h = tr_c**2 / tr_c2
+        from scipy.stats import chi2  # scipy.stats takes ~0.7 s to import: only when used
+
         return tr_c, g * chi2.isf(self.false_alarm, h)
 
     def scan(

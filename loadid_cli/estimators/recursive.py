@@ -25,7 +25,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import lapack, solve_triangular
-from scipy.signal import lfilter
 
 from ..errors import EstimationError
 from ..identifiability import GRAVITY_NORM, Combination, analyze, physical_scales
@@ -679,6 +678,8 @@ class _BlockReplay:
             w = float(wb[0])
             k = wb.size
             af = a_x.reshape(k, -1)
+            from scipy.signal import lfilter  # slow to import; only this path needs it
+
             a_out = lfilter([1.0], [1.0, -w], af, axis=0, zi=w * self.a.reshape(1, -1))[0]
             b_out = lfilter([1.0], [1.0, -w], b_x, axis=0, zi=w * self.b[None])[0]
             return a_out.reshape(s.shape), b_out

@@ -308,3 +308,24 @@ def test_adaptive_control_range_is_stable(sim6, lam, mass_tol):
     if mass_tol is not None:  # the mass, the best excited parameter, stays near the truth
         m = tr.column("m")[tr.t > 1.0]
         assert np.median(np.abs(m - truth["mass"])) < mass_tol * truth["mass"]
+
+
+def test_resets_follow_the_per_sample_recursion(sim6):
+    """After every reset the replay continues exactly as OnlineRLS reset at the same sample."""
+    rec, _ = sim6
+    prob = make_problem(rec.take(slice(0, 2500)), model="stacked", offsets=True)
+    rp = RecursiveLeastSquares(reset="trace:2e-2", p0=1.0, forgetting=0.999).replay(prob)
+    assert len(rp.resets) >= 2
+    phi, y = prob.model.system(prob.recording, prob.kinematics, prob.index)
+    sigma = channel_noise(y)
+    scales = prior_scales(prob)
+    online = OnlineRLS(phi.shape[2], forgetting=0.999, p0=scales**2)
+    reset_at = {int(round((r.t - prob.t[0]) * 1000)) for r in rp.resets}
+    rows = {}
+    for k in range(phi.shape[0]):
+        rows[k] = online.update(phi[k] / sigma[:, None], y[k] / sigma)
+        if k in reset_at:
+            online.reset()
+    idx = np.round((rp.trajectory.t - prob.t[0]) * 1000).astype(int)
+    ref = np.array([rows[i] for i in idx])
+    assert np.max(np.abs(rp.trajectory.theta - ref) / rp.trajectory.std) < 1e-6
