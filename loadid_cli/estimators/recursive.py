@@ -470,14 +470,62 @@ def _lower_inverse(low: np.ndarray) -> np.ndarray:
     return out
 
 
+_SCHUR_SPLIT = 10  # the ten inertial parameters; the offsets follow them
+
+
+def _diagonal_tail(a: np.ndarray, q: int) -> bool:
+    """Whether ``A[q:, q:]`` is diagonal in every matrix of the stack."""
+    tail = a[:, q:, q:]
+    return tail.shape[1] > 0 and not np.any(tail - np.einsum("kii->ki", tail)[:, :, None]
+                                            * np.eye(tail.shape[1]))
+
+
+def _schur_diag_solve(a: np.ndarray, b: np.ndarray, q: int):
+    """θ = A⁻¹b and diag A⁻¹ when the trailing block ``A₂₂`` is diagonal.
+
+    Notes
+    -----
+    With ``A = [[A₁₁, A₁₂], [A₂₁, Δ]]`` and ``Δ`` diagonal (offset columns are the identity,
+    so their information is a weighted count times the identity), block elimination of the
+    offsets first gives the Schur complement ``S = A₁₁ − A₁₂ Δ⁻¹ A₂₁`` (SPD, 10×10), and::
+
+        θ₁ = S⁻¹ (b₁ − A₁₂ Δ⁻¹ b₂),        θ₂ = Δ⁻¹ (b₂ − A₂₁ θ₁)
+        diag P₁₁ = diag S⁻¹,              diag P₂₂ = Δ⁻¹ + diag(M S⁻¹ Mᵀ),  M = Δ⁻¹ A₂₁
+
+    This is Cholesky with the offsets eliminated first, at a fifth of the cost for 22
+    parameters.
+    """
+    delta = np.einsum("kii->ki", a[:, q:, q:])
+    m = a[:, q:, :q] / delta[:, :, None]  # Δ⁻¹ A₂₁
+    schur = a[:, :q, :q] - np.matmul(a[:, :q, q:], m)
+    rhs = b[:, :q] - np.einsum("kji,kj->ki", m, b[:, q:])
+    d = 1.0 / np.sqrt(np.einsum("kii->ki", schur))
+    dd = d[:, :, None] * d[:, None, :]
+    linv = _lower_inverse(np.linalg.cholesky(schur * dd))
+    cov1 = np.matmul(np.swapaxes(linv, -1, -2), linv) * dd
+    th1 = np.einsum("kij,kj->ki", cov1, rhs)
+    th2 = b[:, q:] / delta - np.einsum("kij,kj->ki", m, th1)
+    var2 = 1.0 / delta + np.einsum("kij,kjl,kil->ki", m, cov1, m)
+    return np.hstack([th1, th2]), np.hstack([np.einsum("kii->ki", cov1), var2])
+
+
 def _jacobi_solve(a: np.ndarray, b: np.ndarray, full: bool = True):
     """θ = A⁻¹b and P = A⁻¹ for a stack of SPD matrices, with diagonal (column) scaling.
 
     Scaling by ``D = diag(A)^{-1/2}`` is the column scaling of the regressor: the Cholesky
     factor is taken of ``D A D = L Lᵀ``, which has a unit diagonal, and
     ``P = D L⁻ᵀ L⁻¹ D`` is symmetric positive definite by construction. With ``full=False``
-    only ``diag P`` is returned (shape (k, p)).
+    only ``diag P`` is returned (shape (k, p)); when the offsets' block is diagonal it is
+    computed by :func:`_schur_diag_solve`.
     """
+    if not full and a.shape[-1] > _SCHUR_SPLIT and _diagonal_tail(a, _SCHUR_SPLIT):
+        try:
+            with np.errstate(all="ignore"):
+                th, var = _schur_diag_solve(a, b, _SCHUR_SPLIT)
+            if np.all(np.isfinite(th)) and np.all(var > 0):
+                return th, var
+        except np.linalg.LinAlgError:
+            pass  # a Schur complement that rounding made indefinite: the full path below
     d = 1.0 / np.sqrt(np.einsum("...ii->...i", a))
     dd = d[..., :, None] * d[..., None, :]
     try:
