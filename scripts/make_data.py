@@ -7,8 +7,9 @@ Usage::
     python scripts/make_data.py --compare  # also the figure 2.6 comparison (estimator on/off)
     python scripts/make_data.py --check    # only estimate the bundled logs against the truth
 
-The logs are the built-in presets with their own seeds, at their output rates (200 Hz for
-thesis-sim, 50 Hz for thesis-experiment), so that each CSV stays under 10 MB.
+The logs are the built-in presets with their own seeds. thesis-sim is logged at 100 Hz (the
+preset logs at 200 Hz) so that the Quick-start example stays under 5 MB; thesis-experiment at
+its own 50 Hz.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +32,8 @@ from loadid_cli.simulate.scenario import load_scenario
 __all__ = ["main"]
 
 ROOT = Path(__file__).resolve().parents[1]
+#: log rates of the bundled files that differ from the presets' (Hz)
+BUNDLED_RATES = {"thesis-sim": 100.0}
 
 
 def _summary(name: str, result, seconds: tuple[float, float]) -> str:
@@ -71,6 +75,8 @@ def main() -> None:
         return
     for name in ("thesis-sim", "thesis-experiment"):
         sc = load_scenario(name)
+        if name in BUNDLED_RATES:
+            sc = replace(sc, output=replace(sc.output, rate=BUNDLED_RATES[name]))
         t0, c0 = time.perf_counter(), time.process_time()
         result = simulate(sc)
         seconds = (time.process_time() - c0, time.perf_counter() - t0)

@@ -25,7 +25,7 @@ def _files(name):
 @pytest.mark.parametrize("name", ["thesis-sim", "thesis-experiment"])
 def test_bundled_logs_are_small_and_match_their_scenario(name):
     log, truth = _files(name)
-    assert log.stat().st_size < 10e6
+    assert log.stat().st_size < (5e6 if name == "thesis-sim" else 10e6)
     assert truth["scenario"]["name"] == name
     rec = read_csv(log)
     assert rec.sensor_names == ("arm1", "arm2")
