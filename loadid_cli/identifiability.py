@@ -21,6 +21,7 @@ __all__ = [
     "Identifiability",
     "analyze",
     "format_combination",
+    "evaluate_combinations",
 ]
 
 GRAVITY_NORM = 9.81
@@ -94,6 +95,28 @@ class Combination:
             "value": self.value,
             "std": self.std,
         }
+
+
+def evaluate_combinations(
+    combinations: tuple[Combination, ...] | list[Combination],
+    names: tuple[str, ...] | list[str],
+    theta: np.ndarray,
+    covariance: np.ndarray,
+) -> tuple[Combination, ...]:
+    """The combinations with their values ``wᵀθ`` and standard errors ``√(wᵀ C w)``.
+
+    ``theta`` and ``covariance`` are the full estimate (any minimum-norm choice along the
+    unobservable directions: a determinable combination does not depend on it).
+    """
+    names = list(names)
+    out = []
+    for c in combinations:
+        w = np.zeros(len(names))
+        for name, val in c.weights.items():
+            w[names.index(name)] = val
+        out.append(Combination(weights=c.weights, value=float(w @ theta),
+                               std=float(np.sqrt(max(w @ covariance @ w, 0.0)))))
+    return tuple(out)
 
 
 def format_combination(weights: dict[str, float]) -> str:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import json
 import math
 import os
 import sys
@@ -15,6 +14,7 @@ import click
 import numpy as np
 
 from .._atomic import write_text_atomic
+from .._json import dumps, to_jsonable
 from ..errors import LoadidError
 
 __all__ = [
@@ -34,6 +34,7 @@ __all__ = [
     "write_text_atomic",
     "emit",
     "to_jsonable",
+    "dumps",
 ]
 
 
@@ -159,20 +160,3 @@ def emit(text: str, output: str | None) -> None:
         click.echo(text)
 
 
-def to_jsonable(obj: Any) -> Any:
-    """Numpy arrays and scalars to lists and floats; NaN and inf to null."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return to_jsonable(obj.item())
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    return obj
-
-
-def dumps(obj: Any) -> str:
-    return json.dumps(to_jsonable(obj), indent=2)

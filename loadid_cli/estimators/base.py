@@ -25,6 +25,7 @@ __all__ = [
     "Estimate",
     "inertial_quantities",
     "physical_consistency",
+    "check_common_options",
 ]
 
 
@@ -113,6 +114,22 @@ def make_problem(
     if lin.kind != "single":
         warns.extend(lin.grasp.slips())
     return Problem(recording, lin, kin, index, (start, end), tuple(warns))
+
+
+def check_common_options(threshold: float, chunk_size: int, weighting: str) -> None:
+    """Check the hyperparameters that every estimator shares.
+
+    Raises
+    ------
+    ValueError
+        ``threshold`` not positive, ``chunk_size`` below 1, or an unknown ``weighting``.
+    """
+    if not (np.isfinite(threshold) and threshold > 0):
+        raise ValueError("threshold must be a positive number")
+    if chunk_size < 1:
+        raise ValueError("chunk_size must be at least 1")
+    if weighting not in ("noise", "none"):
+        raise ValueError("weighting must be 'noise' or 'none'")
 
 
 class Estimator(Protocol):

@@ -7,9 +7,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import EstimationError
-from ..identifiability import GRAVITY_NORM, Combination, Identifiability, analyze, physical_scales
+from ..identifiability import (
+    GRAVITY_NORM,
+    Identifiability,
+    analyze,
+    evaluate_combinations,
+    physical_scales,
+)
 from ..models import build_model
-from .base import Estimate, Problem
+from .base import Estimate, Problem, check_common_options
 
 __all__ = ["BatchLeastSquares", "channel_noise", "residual_correlation_length"]
 
@@ -127,12 +133,7 @@ class BatchLeastSquares:
     solver: str = "auto"
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.threshold) and self.threshold > 0):
-            raise ValueError("threshold must be a positive number")
-        if self.chunk_size < 1:
-            raise ValueError("chunk_size must be at least 1")
-        if self.weighting not in ("noise", "none"):
-            raise ValueError("weighting must be 'noise' or 'none'")
+        check_common_options(self.threshold, self.chunk_size, self.weighting)
         if self.solver not in ("auto", "qr", "gram"):
             raise ValueError("solver must be 'auto', 'qr' or 'gram'")
 
@@ -364,14 +365,8 @@ class BatchLeastSquares:
         cov = full_cov.copy()
         cov[~obs, :] = np.nan
         cov[:, ~obs] = np.nan
-        names = list(model.parameter_names)
-        combos = []
-        for c in ident.combinations:
-            w = np.zeros(p)
-            for name, val in c.weights.items():
-                w[names.index(name)] = val
-            combos.append(Combination(weights=c.weights, value=float(w @ th_full),
-                                      std=float(np.sqrt(max(w @ full_cov @ w, 0.0)))))
+        combos = evaluate_combinations(ident.combinations, model.parameter_names, th_full,
+                                       full_cov)
         sv_all = ident.singular_values
         details["condition_number"] = float(sv_all[0] / sv_all[k - 1]) if k else float("inf")
         warnings = list(problem.warnings)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Estimate, Problem
+from .base import Estimate, Problem, check_common_options
 from .recursive import (
     Replay,
     Trajectory,
@@ -72,12 +72,7 @@ class GradientEstimator:
             raise ValueError("gain must satisfy 0 < μ < 2")
         if not (np.isfinite(self.every) and self.every > 0):
             raise ValueError("every must be a positive number of seconds")
-        if self.weighting not in ("noise", "none"):
-            raise ValueError("weighting must be 'noise' or 'none'")
-        if not (np.isfinite(self.threshold) and self.threshold > 0):
-            raise ValueError("threshold must be a positive number")
-        if self.chunk_size < 1:
-            raise ValueError("chunk_size must be at least 1")
+        check_common_options(self.threshold, self.chunk_size, self.weighting)
 
     def fit(self, problem: Problem) -> Estimate:
         """The final estimate of :meth:`replay`."""

@@ -27,8 +27,8 @@ import numpy as np
 from scipy.linalg import lapack, solve_triangular
 
 from ..errors import EstimationError
-from ..identifiability import GRAVITY_NORM, Combination, analyze, physical_scales
-from .base import Estimate, Problem
+from ..identifiability import GRAVITY_NORM, analyze, evaluate_combinations, physical_scales
+from .base import Estimate, Problem, check_common_options
 from .batch import _internal_wrench_check, channel_noise, residual_correlation_length
 from .detect import ChiSquareDetector
 
@@ -943,14 +943,7 @@ def _final_estimate(
                     threshold=threshold)
     obs = ident.observable
     covariance = s2 * cov
-    names = list(model.parameter_names)
-    combos = []
-    for c in ident.combinations:
-        w = np.zeros(p)
-        for name, val in c.weights.items():
-            w[names.index(name)] = val
-        combos.append(Combination(weights=c.weights, value=float(w @ theta),
-                                  std=float(np.sqrt(max(w @ covariance @ w, 0.0)))))
+    combos = evaluate_combinations(ident.combinations, model.parameter_names, theta, covariance)
     theta_out = np.where(obs, theta, np.nan)
     cov_out = covariance.copy()
     cov_out[~obs, :] = np.nan
@@ -1065,12 +1058,7 @@ class RecursiveLeastSquares:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number of seconds")
-        if self.weighting not in ("noise", "none"):
-            raise ValueError("weighting must be 'noise' or 'none'")
-        if not (np.isfinite(self.threshold) and self.threshold > 0):
-            raise ValueError("threshold must be a positive number")
-        if self.chunk_size < 1:
-            raise ValueError("chunk_size must be at least 1")
+        check_common_options(self.threshold, self.chunk_size, self.weighting)
 
     method = "rls"
 

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .._json import to_jsonable
 from .._version import __version__
 from ..errors import EstimationError, LoadidError
 from ..estimators.base import Problem, make_problem
@@ -131,21 +132,6 @@ class Report:
     figures: tuple[FigureRecord, ...]
     urdf: str | None
     html: str = ""
-
-
-def _jsonable(obj: Any) -> Any:
-    """Numpy to lists and floats; NaN and inf to None (the rules of ``loadid estimate``)."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    return obj
 
 
 def _optional(module: str) -> Any | None:
@@ -449,7 +435,7 @@ def _rls_section(rec_mod: Any, runs, settings: ReportSettings, batch_est: dict,
     for name, sub in runs:
         res, d = _identify(seq_mod, rls, name, sub, spans.get(name, sub.segment), truth, tol)
         replays[name] = res
-        d = _jsonable(d if d is not None else res.estimate.to_dict())
+        d = to_jsonable(d if d is not None else res.estimate.to_dict())
         conv = d.get("convergence") or {}
         b_rows = {r["key"]: r for r in _theta_rows(batch_est[name])}
         rows = []
@@ -584,15 +570,15 @@ def build_report(
     seq_mod = _optional("..estimators.sequences")
     # exactly what `loadid estimate [--sequence …] --json` computes and prints
     if seq_mod is not None:
-        main = _jsonable(seq_mod.identify(problem, batch).to_dict())
+        main = to_jsonable(seq_mod.identify(problem, batch).to_dict())
     else:
-        main = _jsonable(batch.fit(problem).to_dict())
+        main = to_jsonable(batch.fit(problem).to_dict())
     results: dict[str, Any] = dict(main)
     if s.sequences:
         results["sequences"] = {}
         for (name, sub), (_, a, b) in zip(runs, s.sequences, strict=True):
             res, d = _identify(seq_mod, batch, name, sub, (a, b), None, None)
-            results["sequences"][name] = _jsonable(d if d is not None else res.to_dict())
+            results["sequences"][name] = to_jsonable(d if d is not None else res.to_dict())
     omitted: dict[str, str] = {}
     rep: dict[str, Any] = {
         "loadid_version": __version__,
@@ -701,7 +687,7 @@ def build_report(
         rep["urdf"] = {"file": "payload.urdf.xml", "frame": main["reference"]}
     rep["omitted"] = omitted
     results["report"] = rep
-    results = _jsonable(results)
+    results = to_jsonable(results)
 
     tick("html")
     from .html import render_html

@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from .._atomic import write_text_atomic
+from .._json import to_jsonable
 from ..io import write_csv
 from .engine import SimulationResult
 from .scenario import ScenarioError
@@ -17,20 +14,6 @@ from .scenario import ScenarioError
 __all__ = ["write_log", "write_truth", "LOG_SUFFIXES"]
 
 LOG_SUFFIXES = (".csv", ".mcap")
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def write_log(
@@ -76,4 +59,4 @@ def write_log(
 
 def write_truth(result: SimulationResult, path: str | Path) -> None:
     """Write the truth JSON (keys of ``loadid estimate --json`` and the scenario), atomically."""
-    write_text_atomic(path, json.dumps(_jsonable(result.truth), indent=2) + "\n")
+    write_text_atomic(path, json.dumps(to_jsonable(result.truth), indent=2) + "\n")
