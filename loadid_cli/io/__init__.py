@@ -58,6 +58,11 @@ def load(
 
         return read_mcap(path, mapping, reference=reference, gravity=gravity,
                          drop_nan=drop_nan)
+    if path.suffix.lower() == ".mcap":
+        raise DataFormatError(
+            f"{path}: not an MCAP file (its first bytes are not the MCAP magic "
+            f"{MCAP_MAGIC!r}); expected a file from `ros2 bag record -s mcap`"
+        )
     from .ros_csv import is_plotjuggler, read_header, read_plotjuggler
 
     if b"\x00" not in head and is_plotjuggler(read_header(path)):

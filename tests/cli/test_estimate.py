@@ -145,3 +145,10 @@ def test_internal_error_exit_1(log, monkeypatch):
     r = run("estimate", path)
     assert r.exit_code == 1 and "internal error" in r.output and "kaboom" in r.output
     assert "Traceback" not in r.output
+
+
+def test_file_named_mcap_that_is_not_mcap(tmp_path):
+    bad = tmp_path / "run.mcap"
+    bad.write_text("t,arm1.fx\n0,1\n")
+    r = run("estimate", bad)
+    assert r.exit_code == 2 and "not an MCAP file" in r.output and "Traceback" not in r.output
