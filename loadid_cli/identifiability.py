@@ -267,7 +267,7 @@ def analyze(
             for row in _rref(basis):
                 keep = np.abs(row) > 1e-9 * np.max(np.abs(row))
                 weights = {names[j_idx[k]]: float(row[k]) for k in np.flatnonzero(keep)}
-                if len(weights) > 1 or weights:
+                if weights:
                     combos.append(Combination(weights=weights))
     return Identifiability(
         singular_values=sv,
