@@ -498,14 +498,14 @@ def _schur_diag_solve(a: np.ndarray, b: np.ndarray, q: int):
     delta = np.einsum("kii->ki", a[:, q:, q:])
     m = a[:, q:, :q] / delta[:, :, None]  # Δ⁻¹ A₂₁
     schur = a[:, :q, :q] - np.matmul(a[:, :q, q:], m)
-    rhs = b[:, :q] - np.einsum("kji,kj->ki", m, b[:, q:])
+    rhs = b[:, :q] - np.matmul(b[:, None, q:], m)[:, 0]
     d = 1.0 / np.sqrt(np.einsum("kii->ki", schur))
     dd = d[:, :, None] * d[:, None, :]
     linv = _lower_inverse(np.linalg.cholesky(schur * dd))
     cov1 = np.matmul(np.swapaxes(linv, -1, -2), linv) * dd
-    th1 = np.einsum("kij,kj->ki", cov1, rhs)
-    th2 = b[:, q:] / delta - np.einsum("kij,kj->ki", m, th1)
-    var2 = 1.0 / delta + np.einsum("kij,kjl,kil->ki", m, cov1, m)
+    th1 = np.matmul(cov1, rhs[:, :, None])[:, :, 0]
+    th2 = b[:, q:] / delta - np.matmul(m, th1[:, :, None])[:, :, 0]
+    var2 = 1.0 / delta + np.sum(np.matmul(m, cov1) * m, axis=2)
     return np.hstack([th1, th2]), np.hstack([np.einsum("kii->ki", cov1), var2])
 
 
