@@ -177,3 +177,24 @@ def test_fit_does_not_mutate_estimator(rng):
     assert repr(est) == before
     with pytest.raises(ValueError):
         BatchLeastSquares(threshold=-1)
+
+
+def test_stacked_is_checked_against_net_on_the_bundled_logs():
+    """Regression on data/: in thesis-experiment the stacked model's centre of mass is biased
+    although the internal wrench is below the noise sample by sample; the comparison with the
+    net model flags it. In thesis-sim (G⁺ distribution, small squeeze) the two agree."""
+    from pathlib import Path
+
+    from loadid_cli.io import read_csv
+
+    data = Path(__file__).resolve().parents[2] / "data"
+    exp = read_csv(data / "thesis-experiment.csv")
+    stacked = BatchLeastSquares().fit(make_problem(exp, model="stacked"))
+    assert stacked.details["internal_wrench_rms"] < stacked.details["internal_wrench_noise"]
+    assert stacked.details["stacked_vs_net_max_z"] > 4
+    assert any("stacked and net estimates" in w and "--model net" in w
+               for w in stacked.warnings)
+    sim = read_csv(data / "thesis-sim.csv")
+    ok = BatchLeastSquares().fit(make_problem(sim, model="stacked"))
+    assert ok.details["stacked_vs_net_max_z"] < 4
+    assert not any("stacked and net estimates" in w for w in ok.warnings)
