@@ -16,6 +16,8 @@ import numpy as np
 from .._atomic import write_text_atomic
 from .._json import dumps, to_jsonable
 from ..errors import LoadidError
+from ..frames import DerivativeSettings
+from ..io.mapping import Mapping
 
 __all__ = [
     "run_guarded",
@@ -31,6 +33,8 @@ __all__ = [
     "json_option",
     "output_option",
     "load_options",
+    "derivative_options",
+    "derivative_settings",
     "write_text_atomic",
     "emit",
     "to_jsonable",
@@ -143,6 +147,32 @@ output_option = click.option(
     "-o", "--output", type=click.Path(dir_okay=False), default=None,
     help="Write the output to FILE (atomically) instead of stdout.",
 )
+
+
+sg_window_option = click.option(
+    "--sg-window", type=click.FloatRange(min=0, min_open=True), default=None,
+    help="Savitzky–Golay window (s) for accelerations derived from the twist "
+         "[default: mapping file, else 0.05].",
+)
+sg_order_option = click.option(
+    "--sg-order", type=click.IntRange(1, 6), default=None,
+    help="Savitzky–Golay polynomial order [default: mapping file, else 3].",
+)
+
+
+def derivative_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """``--sg-window`` and ``--sg-order``; see :func:`derivative_settings`."""
+    return sg_window_option(sg_order_option(func))
+
+
+def derivative_settings(
+    mapping: Mapping, sg_window: float | None, sg_order: int | None
+) -> DerivativeSettings:
+    """The options where given, else the mapping file's ``[derivative]`` (or the defaults)."""
+    return DerivativeSettings(
+        window=sg_window if sg_window is not None else mapping.derivative.window,
+        order=sg_order if sg_order is not None else mapping.derivative.order,
+    )
 
 
 def load_options(func: Callable[..., Any]) -> Callable[..., Any]:

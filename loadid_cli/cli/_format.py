@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
+
+from .._fmt import format_value
 
 __all__ = ["format_estimate", "format_value"]
 
@@ -21,16 +22,6 @@ def _unit(name: str) -> str:
     if name.startswith("I_"):
         return _UNITS["I"]
     return _UNITS[base[0]]
-
-
-def format_value(value: float | None, std: float | None) -> str:
-    """``1.2345 ± 0.0012`` with the digits that the standard error supports."""
-    if value is None or not math.isfinite(value):
-        return "unobservable"
-    if std is None or not math.isfinite(std) or std <= 0:
-        return f"{value:.6g}"
-    digits = max(0, min(10, 1 - int(math.floor(math.log10(std)))))
-    return f"{value:.{digits}f} ± {std:.2g}"
 
 
 def format_estimate(d: dict[str, Any], source: str) -> str:

@@ -16,9 +16,10 @@ from ..estimators.detect import ChiSquareDetector
 from ..estimators.gradient import GradientEstimator
 from ..estimators.recursive import RecursiveLeastSquares, ResetPolicy
 from ..estimators.sequences import Tolerances, identify, identify_sequences, parse_sequence
-from ..frames import DerivativeSettings
 from ..io import load, load_mapping
 from ._common import (
+    derivative_options,
+    derivative_settings,
     dumps,
     emit,
     json_option,
@@ -193,11 +194,7 @@ def _span(span) -> str:
 @model_option
 @offsets_option
 @segment_option
-@click.option("--sg-window", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Savitzky–Golay window (s) for accelerations derived from the twist "
-                   "[default: mapping file, else 0.05].")
-@click.option("--sg-order", type=click.IntRange(1, 6), default=None,
-              help="Savitzky–Golay polynomial order [default: mapping file, else 3].")
+@derivative_options
 @click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=1.0,
               show_default=True,
               help="A direction is unobservable when its standard error exceeds this "
@@ -280,10 +277,7 @@ def estimate(log, mapping, reference, gravity, drop_nan, model, offsets, segment
     truth_data = _read_truth(truth) if truth else None
     m = load_mapping(mapping)
     rec = load(log, m, reference=reference, gravity=gravity, drop_nan=drop_nan)
-    settings = DerivativeSettings(
-        window=sg_window if sg_window is not None else m.derivative.window,
-        order=sg_order if sg_order is not None else m.derivative.order,
-    )
+    settings = derivative_settings(m, sg_window, sg_order)
     problem = make_problem(rec, model=model, offsets=offsets, segment=segment,
                            derivative=settings)
     if method == "batch":

@@ -9,10 +9,11 @@ import click
 
 from ..errors import LoadidError
 from ..estimators.base import make_problem
-from ..frames import DerivativeSettings
 from ..io import load, load_mapping
 from ..observability import SCALINGS, analyze, check_excitation, excitation_series
 from ._common import (
+    derivative_options,
+    derivative_settings,
     dumps,
     emit,
     json_option,
@@ -90,11 +91,7 @@ def format_observability(d: dict[str, Any], source: str, series: dict[str, Any] 
               help="Exit with code 3 when O is below X.")
 @click.option("--require-sigma-min", type=float, default=None, metavar="X",
               help="Exit with code 3 when the smallest singular value is below X.")
-@click.option("--sg-window", type=_POSITIVE, default=None,
-              help="Savitzky–Golay window (s) for accelerations derived from the twist "
-                   "[default: mapping file, else 0.05].")
-@click.option("--sg-order", type=click.IntRange(1, 6), default=None,
-              help="Savitzky–Golay polynomial order [default: mapping file, else 3].")
+@derivative_options
 @click.option("--threshold", type=_POSITIVE, default=1.0, show_default=True,
               help="As for loadid estimate: a direction is unobservable when its standard "
                    "error exceeds this fraction of the parameter's physical scale.")
@@ -122,10 +119,7 @@ def observability(log, mapping, reference, gravity, drop_nan, model, offsets, se
         raise click.UsageError("--step and --series need --window")
     m = load_mapping(mapping)
     rec = load(log, m, reference=reference, gravity=gravity, drop_nan=drop_nan)
-    settings = DerivativeSettings(
-        window=sg_window if sg_window is not None else m.derivative.window,
-        order=sg_order if sg_order is not None else m.derivative.order,
-    )
+    settings = derivative_settings(m, sg_window, sg_order)
     problem = make_problem(rec, model=model, offsets=offsets, segment=segment,
                            derivative=settings)
     obs = analyze(problem, scaling=scaling, threshold=threshold)

@@ -11,10 +11,11 @@ import click
 
 from ..errors import DataFormatError
 from ..estimators.sequences import Tolerances, parse_sequence
-from ..frames import DerivativeSettings
 from ..io import load, load_mapping
 from ..report import ReportSettings, build_report, write_report
 from ._common import (
+    derivative_options,
+    derivative_settings,
     load_options,
     model_option,
     offsets_option,
@@ -119,10 +120,7 @@ class _Bar:
                    "--estimator off --nominal-error 0.2), for the tracking figure 2.6.")
 @click.option("--study", type=click.Choice(["excitation"]), default=None,
               help="Add the excitation-study table of the report (2.3.1).")
-@click.option("--sg-window", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Savitzky–Golay window (s) for accelerations derived from the twist.")
-@click.option("--sg-order", type=click.IntRange(1, 6), default=None,
-              help="Savitzky–Golay polynomial order.")
+@derivative_options
 @click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=1.0,
               show_default=True, help="Unobservability threshold, as for loadid estimate.")
 @click.option("--title", default=None, help="Title of the report.")
@@ -158,9 +156,7 @@ def report(log, mapping, reference, gravity, drop_nan, model, offsets, segment, 
             if baseline else None)
     settings = ReportSettings(
         model=model, offsets=offsets, segment=segment,
-        derivative=DerivativeSettings(
-            window=sg_window if sg_window is not None else m.derivative.window,
-            order=sg_order if sg_order is not None else m.derivative.order),
+        derivative=derivative_settings(m, sg_window, sg_order),
         threshold=threshold, sequences=tuple(sequences), forgetting=forgetting, memory=memory,
         tolerances=tolerances, every=every,
         window=window, study=study, title=title, pe_ratio=pe_ratio,

@@ -12,6 +12,8 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from .._fmt import format_value
+
 __all__ = ["render_html", "format_value"]
 
 _CSS = """
@@ -48,16 +50,6 @@ nav ol { columns: 2; font-size: .9rem; }
 
 def _e(x: Any) -> str:
     return html.escape(str(x), quote=True)
-
-
-def format_value(value: float | None, std: float | None = None) -> str:
-    """``1.2345 ± 0.0012`` with the digits that the standard error supports."""
-    if value is None or not math.isfinite(value):
-        return "unobservable"
-    if std is None or not math.isfinite(std) or std <= 0:
-        return f"{value:.6g}"
-    digits = max(0, min(10, 1 - int(math.floor(math.log10(std)))))
-    return f"{value:.{digits}f} ± {std:.2g}"
 
 
 def _g(x: Any, fmt: str = ".4g") -> str:
