@@ -14,6 +14,11 @@ __all__ = [
     "SyncError",
     "EstimationError",
     "NotExcitingError",
+    "ValidationFailed",
+    "OutputError",
+    "ConfigError",
+    "OptionError",
+    "PriorError",
 ]
 
 
@@ -43,3 +48,30 @@ class NotExcitingError(LoadidError):
     """A log failed an excitation gate such as ``--require-O`` (exit code 3)."""
 
     exit_code = 3
+
+
+class ValidationFailed(LoadidError):
+    """A held-out check failed a gate such as ``loadid validate --require-ratio`` (exit 3)."""
+
+    exit_code = 3
+
+
+class OutputError(LoadidError):
+    """An output cannot be written: it would replace an input, it is read-only, or the write
+    failed (missing permission, a parent that is a file, a full disk)."""
+
+
+class ConfigError(LoadidError):
+    """A setting is invalid: an unknown preset, reference sensor or option value, or a
+    scenario file that does not describe a run."""
+
+
+class OptionError(ConfigError, ValueError):
+    """An estimator's or a parser's setting is out of range (a threshold, a forgetting factor,
+    a reset rule, a sequence). Also a ``ValueError``, so that option parsers that catch
+    ``ValueError`` keep working."""
+
+
+class PriorError(DataFormatError):
+    """A ``--prior`` cannot be used: an unreadable or malformed URDF or TOML file, a URDF
+    without ``<inertial>``, a box side that is not positive, or a body that cannot exist."""

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .types import Recording
 
@@ -32,17 +31,19 @@ SLIP_TOLERANCE_M = 5e-3
 SLIP_TOLERANCE_RAD = np.deg2rad(1.0)
 
 
+# S(v) = Σ_k v_k E_k with the generators E_k of so(3): ``v @ _SO3_GENERATORS`` is S(v)
+# flattened, one matrix product (exact: every entry is ±v_k or 0) for one vector or a batch
+_SO3_GENERATORS = np.zeros((3, 3, 3))
+_SO3_GENERATORS[0, 1, 2], _SO3_GENERATORS[0, 2, 1] = -1.0, 1.0
+_SO3_GENERATORS[1, 0, 2], _SO3_GENERATORS[1, 2, 0] = 1.0, -1.0
+_SO3_GENERATORS[2, 0, 1], _SO3_GENERATORS[2, 1, 0] = -1.0, 1.0
+_SO3_GENERATORS = _SO3_GENERATORS.reshape(3, 9)
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrix ``S(v)`` with ``S(v) @ u == cross(v, u)``; works on (..., 3)."""
     v = np.asarray(v, dtype=float)
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1] = -v[..., 2]
-    out[..., 0, 2] = v[..., 1]
-    out[..., 1, 0] = v[..., 2]
-    out[..., 1, 2] = -v[..., 0]
-    out[..., 2, 0] = -v[..., 1]
-    out[..., 2, 1] = v[..., 0]
-    return out
+    return (v @ _SO3_GENERATORS).reshape(v.shape[:-1] + (3, 3))
 
 
 def wrench_transform(rotation: np.ndarray, position: np.ndarray) -> np.ndarray:
@@ -181,7 +182,9 @@ class DerivativeSettings:
     order: int = 3
 
     def samples(self, dt: float, n: int) -> int:
-        w = int(round(self.window / dt))
+        ratio = self.window / dt
+        # a window longer than the log (also 1e308 s, whose ratio overflows) is the whole log
+        w = n if not ratio < n else int(round(ratio))
         w = max(w, self.order + 2, 5)
         if w % 2 == 0:
             w += 1
@@ -269,10 +272,3 @@ def reference_kinematics(
         gravity=inv.apply(np.tile(np.asarray(recording.gravity, dtype=float), (acc.shape[0], 1))),
         derived=derived,
     )
-
-
-def rotation_from_quaternion_columns(
-    qw: np.ndarray, qx: np.ndarray, qy: np.ndarray, qz: np.ndarray
-) -> Rotation:
-    """Rotation from quaternion components given by name (scalar ``qw``)."""
-    return Rotation.from_quat(np.column_stack([qx, qy, qz, qw]))

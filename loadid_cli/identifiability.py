@@ -1,32 +1,53 @@
-"""Which parameters can the data determine? Physical scales and unobservable directions.
+"""Which parameters can the data determine? Physical scales, undetermined directions, and
+identifiability by marginal uncertainty.
 
-A direction of the parameter space is *unobservable* when the data determine it no better
-than the parameter's own physical scale: its standard error, computed from the noise level
-of the measurements, exceeds that scale. The scales come from the load itself (its weight as
-seen by the sensors) and from the grasp geometry, so the judgement is made against the noise
-and the physics, not against an arbitrary epsilon on the singular values.
+A direction of the parameter space is *undetermined* when the data hold no information on it:
+its standard error, computed from the noise level of the measurements, exceeds
+:data:`UNDETERMINED_STD` times the physical scale. Every other direction is kept, and a
+parameter is reported as a number when its own (marginal) standard error from the fit on the
+kept directions is at most a fraction ``threshold`` of its scale. The scales come from the load
+itself (its weight as seen by the sensors) and from the grasp geometry, so the judgement is
+made against the noise and the physics, not against an arbitrary epsilon on the singular
+values.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.linalg import eigh
+
+from .errors import ConfigError
+from .types import STANDARD_GRAVITY
 
 __all__ = [
     "GRAVITY_NORM",
     "PARTICIPATION_TOLERANCE",
+    "DEFAULT_THRESHOLD",
+    "UNDETERMINED_STD",
+    "judge_parameters",
     "physical_scales",
     "Combination",
     "Identifiability",
-    "analyze",
+    "judge_directions",
+    "rref",
     "format_combination",
     "evaluate_combinations",
 ]
 
-GRAVITY_NORM = 9.81
-#: A parameter is unobservable when more than this fraction of it (in scaled units) lies along
-#: an unobservable direction.
+#: |g| of :data:`~loadid_cli.types.STANDARD_GRAVITY`, for a recording without gravity.
+GRAVITY_NORM = float(np.linalg.norm(STANDARD_GRAVITY))
+#: Default ``threshold``: a parameter is reported as a number when its marginal standard error is
+#: at most this fraction of its parameter scale (a fifth: the data then tell the parameter's
+#: size to within ±20 % of a plausible magnitude at 1σ, and from zero at 5σ).
+DEFAULT_THRESHOLD = 0.2
+#: A direction whose standard error exceeds this many physical scales is undetermined: the data
+#: hold no information on it that a plausible magnitude would not outweigh 10⁴ to 1 (rank
+#: deficient at the noise level). Only such directions are judged by participation.
+UNDETERMINED_STD = 100.0
+#: A parameter is not a number when more than this fraction of it (in scaled units) lies along
+#: an undetermined direction.
 PARTICIPATION_TOLERANCE = 1e-2
 
 
@@ -64,7 +85,7 @@ def physical_scales(
         elif base.startswith("t_"):
             out[j] = mass * gravity * length
         else:
-            raise ValueError(f"no physical scale for parameter {name!r}")
+            raise ConfigError(f"no physical scale for parameter {name!r}")
     return out
 
 
@@ -135,7 +156,7 @@ def format_combination(weights: dict[str, float]) -> str:
 
 @dataclass(frozen=True)
 class Identifiability:
-    """The outcome of :func:`analyze`.
+    """The outcome of :func:`judge_directions`.
 
     Attributes
     ----------
@@ -144,19 +165,27 @@ class Identifiability:
     right_vectors : ndarray, shape (p, p)
         Columns are the right singular vectors (scaled coordinates), same order.
     scales : ndarray, shape (p,)
-        The physical scales used.
+        The physical scales of the solve (the column scaling).
     direction_std : ndarray, shape (p,)
         Standard error along each right singular vector, in units of the scales.
     threshold : float
-        A direction is unobservable when its ``direction_std`` exceeds this.
+        A parameter is reported as a number when its marginal standard error is at most this
+        fraction of its parameter scale.
     rank : int
-        Number of observable directions.
+        Number of kept directions: those the data constrain (``direction_std`` at most
+        :data:`UNDETERMINED_STD`); the solution and covariance live on them.
     observable : ndarray of bool, shape (p,)
-        Parameters that do not lie along any unobservable direction.
+        Parameters reported as numbers: no share in an undetermined direction and a marginal
+        standard error within ``threshold`` of their scale.
     null_space : ndarray, shape (p, p - rank)
-        Unobservable directions in physical parameter coordinates (unit columns).
+        Undetermined directions in physical parameter coordinates (unit columns).
     combinations : tuple of Combination
-        Determinable combinations of the unobservable parameters.
+        Determined combinations of the parameters that are not numbers on their own.
+    parameter_scales : ndarray, shape (p,)
+        The scales the marginal standard errors are judged against.
+    marginal_std : ndarray, shape (p,)
+        Marginal standard error of every parameter over its parameter scale (inf for a
+        parameter in an undetermined direction).
     """
 
     singular_values: np.ndarray
@@ -168,17 +197,19 @@ class Identifiability:
     observable: np.ndarray
     null_space: np.ndarray
     combinations: tuple[Combination, ...]
+    parameter_scales: np.ndarray | None = None
+    marginal_std: np.ndarray | None = None
 
     @property
     def kept(self) -> np.ndarray:
-        """Boolean mask over the singular values: the observable directions."""
+        """Boolean mask over the singular values: the kept directions."""
         mask = np.zeros(self.singular_values.size, dtype=bool)
         mask[: self.rank] = True
         return mask
 
 
-def _rref(a: np.ndarray, tol: float = 1e-10) -> np.ndarray:
-    """Reduced row echelon form with partial pivoting (small matrices)."""
+def rref(a: np.ndarray, tol: float = 1e-10) -> np.ndarray:
+    """Reduced row echelon form with partial pivoting (small matrices); zero rows dropped."""
     a = a.astype(float).copy()
     rows, cols = a.shape
     r = 0
@@ -197,14 +228,24 @@ def _rref(a: np.ndarray, tol: float = 1e-10) -> np.ndarray:
     return a[:r]
 
 
-def analyze(
+#: A term of a combination below this share of the largest (at the parameters' scales) is
+#: left out.
+_NEGLIGIBLE_TERM = 1e-4
+#: Singular values below this fraction of the largest are round-off when the basis of the
+#: determinable combinations is computed.
+_BASIS_RCOND = 1e-8
+
+
+def judge_directions(
     r_factor: np.ndarray,
     scales: np.ndarray,
     names: tuple[str, ...] | list[str],
     noise: float = 1.0,
-    threshold: float = 1.0,
+    threshold: float = DEFAULT_THRESHOLD,
+    *,
+    parameter_scales: np.ndarray | None = None,
 ) -> Identifiability:
-    """Find the unobservable directions of a whitened least-squares problem.
+    """Find what a whitened least-squares problem determines.
 
     Parameters
     ----------
@@ -212,29 +253,41 @@ def analyze(
         Any matrix with the same Gram matrix as the whitened regressor (its R factor, or the
         regressor itself): rows divided by the noise deviation of their channel.
     scales : ndarray, shape (p,)
-        Physical scales of the parameters (:func:`physical_scales`).
+        Physical scales of the parameters (:func:`physical_scales`): the column scaling.
     names : sequence of str
         Parameter names.
     noise : float
         Residual deviation in whitened units (1 when the whitening is exact; larger when
         the residuals are correlated in time or the weights were optimistic).
     threshold : float
-        Largest standard error, in units of the physical scale, of an observable direction.
+        Largest marginal standard error, as a fraction of the parameter scale, of a parameter
+        reported as a number (default :data:`DEFAULT_THRESHOLD`).
+    parameter_scales : ndarray, shape (p,), optional
+        The scales the marginal standard errors are judged against (default ``scales``).
 
     Notes
     -----
     With ``B = W Φ diag(s)`` = ``U Σ Vᵀ``, the estimate along the right singular vector
-    ``v_i`` has standard error ``noise / σ_i`` in units of the scales. The direction is
-    unobservable when ``noise / σ_i > threshold``: the data cannot tell its size from zero
-    within the parameter's plausible magnitude. This is the numerical observability test of
-    Menq and Borm (2.20–2.23) with "negligible σ" made precise against the noise.
+    ``v_i`` has standard error ``noise / σ_i`` in units of the scales (Menq and Borm,
+    2.20–2.23, with "negligible σ" made precise against the noise).
 
-    A parameter is reported unobservable when its weight in an unobservable direction exceeds
-    :data:`PARTICIPATION_TOLERANCE`; the combinations of such parameters that are orthogonal
-    to every unobservable direction are determinable and are returned in reduced row echelon
-    form (one leading parameter each).
+    1. A direction is *undetermined* when that error exceeds :data:`UNDETERMINED_STD` scales:
+       the data hold no information on it at all (rank deficient at the noise level). These
+       are the only directions judged by participation: a parameter with more than
+       :data:`PARTICIPATION_TOLERANCE` of its (scaled) weight along them is not a number.
+    2. Every other direction is kept: the solution and the covariance live on them.
+    3. A parameter is a number when, in addition, its *marginal* standard error from that
+       covariance is at most ``threshold`` times its parameter scale. A parameter whose
+       weakly determined direction it shares with others is judged by its own error, not by
+       the direction's.
+    4. The combinations of the remaining parameters that are orthogonal to every undetermined
+       direction and whose standard error is within ``threshold`` of their scale (the
+       generalised eigenvectors of the covariance against the scales) are determined; they
+       are returned in reduced row echelon form (one leading parameter each).
+
+    See :func:`judge_parameters` for step 3–4 with a covariance other than the classical
+    ``noise² (BᵀB)⁺`` (the batch-means sandwich).
     """
-    names = list(names)
     scales = np.asarray(scales, dtype=float)
     b = np.asarray(r_factor, dtype=float) * scales[None, :]
     p = b.shape[1]
@@ -245,38 +298,96 @@ def analyze(
     v = vt.T
     with np.errstate(divide="ignore"):
         dstd = np.where(sv > 0, noise / np.where(sv > 0, sv, 1.0), np.inf)
-    rank = int(np.sum(dstd <= threshold))
+    rank = int(np.sum(dstd <= UNDETERMINED_STD))
     null_scaled = v[:, rank:]
-    participation = np.linalg.norm(null_scaled, axis=1)
-    observable = participation <= PARTICIPATION_TOLERANCE
-    # unobservable directions in physical coordinates: θ = s ∘ z
     null_phys = scales[:, None] * null_scaled
     if null_phys.size:
         null_phys = null_phys / np.linalg.norm(null_phys, axis=0, keepdims=True)
-    combos: list[Combination] = []
-    j_idx = np.flatnonzero(~observable)
-    if j_idx.size and null_scaled.size:
-        # c (physical) is determinable iff c · n_phys = 0 for every null direction; in scaled
-        # coordinates (c̃ = c ∘ s) that is c̃ ⊥ null_scaled restricted to J.
-        nj = null_scaled[j_idx]
-        u, s, _ = np.linalg.svd(nj, full_matrices=True)
-        r = int(np.sum(s > 1e-8 * max(1.0, s.max(initial=0.0))))
-        basis_scaled = u[:, r:].T  # rows: c̃ restricted to J
-        if basis_scaled.size:
-            basis = basis_scaled / scales[j_idx][None, :]
-            for row in _rref(basis):
-                keep = np.abs(row) > 1e-9 * np.max(np.abs(row))
-                weights = {names[j_idx[k]]: float(row[k]) for k in np.flatnonzero(keep)}
-                if weights:
-                    combos.append(Combination(weights=weights))
-    return Identifiability(
-        singular_values=sv,
-        right_vectors=v,
-        scales=scales,
-        direction_std=dstd,
-        threshold=threshold,
-        rank=rank,
-        observable=observable,
-        null_space=null_phys,
-        combinations=tuple(combos),
+    base = Identifiability(
+        singular_values=sv, right_vectors=v, scales=scales, direction_std=dstd,
+        threshold=threshold, rank=rank, observable=np.zeros(p, dtype=bool),
+        null_space=null_phys, combinations=(),
+        parameter_scales=scales if parameter_scales is None else np.asarray(
+            parameter_scales, dtype=float),
     )
+    cov_kept = np.diag(dstd[:rank] ** 2)  # classical: noise² Σ⁻² in V coordinates
+    return judge_parameters(base, cov_kept, names)
+
+
+def judge_parameters(ident: Identifiability, cov_kept: np.ndarray,
+                     names: tuple[str, ...] | list[str]) -> Identifiability:
+    """Steps 3–4 of :func:`judge_directions` with a given covariance of the kept directions.
+
+    Parameters
+    ----------
+    ident : Identifiability
+    cov_kept : ndarray, shape (rank, rank)
+        Covariance of the solution in the coordinates of the kept right singular vectors,
+        in units of the scales (e.g. the batch-means sandwich).
+    names : sequence of str
+
+    Returns
+    -------
+    Identifiability
+        ``ident`` with ``observable``, ``combinations`` and ``marginal_std`` set.
+    """
+    names = list(names)
+    k = ident.rank
+    v = ident.right_vectors
+    s, ps = ident.scales, ident.parameter_scales
+    vk = v[:, :k]
+    cov_z = vk @ cov_kept[:k, :k] @ vk.T  # scaled coordinates, p × p
+    participation = np.linalg.norm(v[:, k:], axis=1)
+    determined_dir = participation <= PARTICIPATION_TOLERANCE
+    with np.errstate(invalid="ignore"):
+        marginal = np.sqrt(np.maximum(np.diag(cov_z), 0.0)) * s / ps
+    marginal = np.where(determined_dir, marginal, np.inf)
+    observable = determined_dir & (marginal <= ident.threshold)
+    combos = _determined_combinations(ident, cov_z, ~observable, names)
+    return replace(ident, observable=observable, combinations=combos, marginal_std=marginal)
+
+
+def _determined_combinations(ident: Identifiability, cov_z: np.ndarray, hidden: np.ndarray,
+                             names: list[str]) -> tuple[Combination, ...]:
+    """Combinations of the ``hidden`` parameters that the data determine (see step 4)."""
+    j_idx = np.flatnonzero(hidden)
+    if not j_idx.size:
+        return ()
+    s, ps = ident.scales, ident.parameter_scales
+    nj = ident.right_vectors[j_idx, ident.rank:]
+    # c̃ (scaled coordinates, on J) is independent of the undetermined directions iff
+    # c̃ ⊥ every null direction restricted to J
+    if nj.size:
+        u, sing, _ = np.linalg.svd(nj, full_matrices=True)
+        r = int(np.sum(sing > _BASIS_RCOND * max(1.0, sing.max(initial=0.0))))
+        q = u[:, r:]
+    else:
+        q = np.eye(j_idx.size)
+    if q.shape[1] == 0:
+        return ()
+    # among those, the ones with std ≤ threshold × scale: c̃ᵀ C c̃ ≤ t² c̃ᵀ D² c̃
+    d2 = np.diag((ps[j_idx] / s[j_idx]) ** 2)
+    m = q.T @ cov_z[np.ix_(j_idx, j_idx)] @ q
+    n = q.T @ d2 @ q
+    w, y = eigh(0.5 * (m + m.T), 0.5 * (n + n.T))
+    keep = w <= ident.threshold**2
+    if not np.any(keep):
+        return ()
+    basis = (q @ y[:, keep]).T / s[j_idx][None, :]  # rows: physical c on J
+    rows = rref(basis)
+    if rows.shape[0] == 1:
+        # one combination: led by its largest term at the parameters' scales (readable)
+        lead = int(np.argmax(np.abs(rows[0]) * ps[j_idx]))
+        rows = rows / rows[0, lead]
+        order = [lead] + [i for i in range(j_idx.size) if i != lead]
+        rows, j_idx = rows[:, order], j_idx[order]
+    combos = []
+    for row in rows:
+        # terms below 1e-4 of the largest at their parameter scale change the combination by
+        # far less than its standard error: left out, so that the expression stays readable
+        size = np.abs(row) * ps[j_idx]
+        big = size > _NEGLIGIBLE_TERM * np.max(size)
+        weights = {names[j_idx[i]]: float(row[i]) for i in np.flatnonzero(big)}
+        if weights:
+            combos.append(Combination(weights=weights))
+    return tuple(combos)

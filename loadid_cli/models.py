@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import OptionError
 from .frames import GraspGeometry, ReferenceKinematics, grasp_geometry
 from .types import OFFSET_AXES, PARAMETER_NAMES, Recording, offset_names
 
@@ -24,10 +25,79 @@ __all__ = [
     "LinearModel",
     "build_model",
     "default_model_kind",
+    "INERTIA_INDEX",
+    "parallel_axis_shift",
+    "inertia_about_com",
+    "inertia_about_origin",
+    "inertia_matrix",
+    "inertia_vector",
+    "inertial_vector",
 ]
+
+#: ``(i, j)`` of the six inertia parameters ``I_xx, I_xy, I_xz, I_yy, I_yz, I_zz`` in θ[4:10].
+INERTIA_INDEX: tuple[tuple[int, int], ...] = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 MODEL_KINDS = ("single", "stacked", "net")
 _WRENCH_AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
+
+
+def parallel_axis_shift(mass: float, com: np.ndarray) -> np.ndarray:
+    """``m (cᵀc I₃ − c cᵀ)``: what the parallel-axis theorem (2.2) adds to ``I_c`` at the origin.
+
+    Parameters
+    ----------
+    mass : float
+    com : ndarray, shape (..., 3)
+        Centre of mass from the origin (m); a batch of them gives a batch of shifts.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+    """
+    c = np.asarray(com, dtype=float)
+    cc = np.einsum("...i,...i->...", c, c)[..., None, None]
+    return np.asarray(mass, dtype=float)[..., None, None] * (
+        cc * np.eye(3) - c[..., :, None] * c[..., None, :])
+
+
+def inertia_about_origin(mass: float, com: np.ndarray, inertia_com: np.ndarray) -> np.ndarray:
+    """The inertia about the origin from the inertia about the centre of mass.
+
+    Notes
+    -----
+    Parallel-axis theorem (2.2): ``I_o = I_c + m (cᵀc I₃ − c cᵀ)``.
+    """
+    return np.asarray(inertia_com, dtype=float) + parallel_axis_shift(mass, com)
+
+
+def inertia_about_com(mass: float, com: np.ndarray, inertia_origin: np.ndarray) -> np.ndarray:
+    """The inertia about the centre of mass from the inertia about the origin.
+
+    Notes
+    -----
+    Parallel-axis theorem (2.2): ``I_c = I_o − m (cᵀc I₃ − c cᵀ)``; with the first moments
+    ``h = m c`` this is ``I_o − (hᵀh I₃ − h hᵀ)/m``.
+    """
+    return np.asarray(inertia_origin, dtype=float) - parallel_axis_shift(mass, com)
+
+
+def inertia_matrix(six: np.ndarray) -> np.ndarray:
+    """The symmetric 3×3 inertia from ``(I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)`` (θ[4:10])."""
+    ixx, ixy, ixz, iyy, iyz, izz = np.asarray(six, dtype=float)
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def inertia_vector(inertia: np.ndarray) -> np.ndarray:
+    """``(I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)`` of a 3×3 inertia (upper triangle)."""
+    a = np.asarray(inertia, dtype=float)
+    return np.array([a[i, j] for i, j in INERTIA_INDEX])
+
+
+def inertial_vector(mass: float, com: np.ndarray, inertia_com: np.ndarray) -> np.ndarray:
+    """The ten inertial parameters θ = (m, m c, I_o) of a body given about its centre of mass."""
+    c = np.asarray(com, dtype=float)
+    io = inertia_about_origin(mass, c, inertia_com)
+    return np.concatenate([[float(mass)], float(mass) * c, inertia_vector(io)])
 
 
 def regressor(
@@ -237,7 +307,7 @@ def build_model(
     n = len(recording.sensors)
     kind = kind or default_model_kind(n)
     if kind not in MODEL_KINDS:
-        raise ValueError(f"model must be one of {MODEL_KINDS}, not {kind!r}")
+        raise OptionError(f"model must be one of {MODEL_KINDS}, not {kind!r}")
     grasp = grasp or grasp_geometry(recording)
     sensors = grasp.names if kind != "single" else grasp.names[:1]
     if kind == "single":

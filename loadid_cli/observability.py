@@ -22,12 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from .errors import EstimationError, NotExcitingError
-from .estimators.base import Problem, make_problem
+from .errors import EstimationError, NotExcitingError, OptionError
+from .estimators.base import Estimate, Problem
 from .estimators.batch import BatchLeastSquares
-from .frames import DerivativeSettings
-from .identifiability import Combination, format_combination
-from .types import Recording
+from .estimators.core import check_enough_data
+from .identifiability import DEFAULT_THRESHOLD, Combination, format_combination, rref
 
 __all__ = [
     "SCALINGS",
@@ -39,7 +38,6 @@ __all__ = [
     "r_factor",
     "singular_analysis",
     "analyze",
-    "analyze_recording",
     "excitation_series",
     "check_excitation",
 ]
@@ -125,7 +123,7 @@ def column_scale(r: np.ndarray, n_samples: int, scaling: str) -> np.ndarray:
     are left as they are.
     """
     if scaling not in SCALINGS:
-        raise ValueError(f"scaling must be one of {SCALINGS}, not {scaling!r}")
+        raise OptionError(f"scaling must be one of {SCALINGS}, not {scaling!r}")
     p = r.shape[1]
     if scaling == "raw":
         return np.ones(p)
@@ -214,32 +212,12 @@ def _null_directions(names: tuple[str, ...], unobservable: tuple[str, ...],
     else:
         basis = np.eye(len(j))
     out = []
-    for row in _rref(basis):
+    for row in rref(basis):
         row = row / np.linalg.norm(row)
         lead = row[np.flatnonzero(np.abs(row) > 1e-9)[0]]
         row = row * np.sign(lead)
         out.append({j[k]: float(row[k]) for k in np.flatnonzero(np.abs(row) > 1e-6)})
     return out
-
-
-def _rref(a: np.ndarray, tol: float = 1e-10) -> np.ndarray:
-    """Reduced row echelon form with partial pivoting (small matrices)."""
-    a = np.array(a, dtype=float)
-    rows, cols = a.shape
-    r = 0
-    for col in range(cols):
-        if r >= rows:
-            break
-        piv = r + int(np.argmax(np.abs(a[r:, col])))
-        if abs(a[piv, col]) < tol:
-            continue
-        a[[r, piv]] = a[[piv, r]]
-        a[r] /= a[r, col]
-        for i in range(rows):
-            if i != r:
-                a[i] -= a[i, col] * a[r]
-        r += 1
-    return a[:r]
 
 
 @dataclass(frozen=True)
@@ -365,7 +343,8 @@ class Observability:
 
 
 def analyze(problem: Problem, *, scaling: str = "raw", judge_noise: bool = True,
-            threshold: float = 1.0, chunk_size: int = _CHUNK) -> Observability:
+            threshold: float = DEFAULT_THRESHOLD, chunk_size: int = _CHUNK,
+            estimate: Estimate | None = None) -> Observability:
     """SVD, rank, observability index and unobservable parameters of a problem.
 
     Parameters
@@ -377,13 +356,17 @@ def analyze(problem: Problem, *, scaling: str = "raw", judge_noise: bool = True,
         columns equilibrated (RMS 1 per sample), which gives a unit-independent condition
         number and an index ``O ≤ 1``.
     judge_noise : bool
-        Find the unobservable parameters against the noise (runs the batch estimator);
-        False skips it (a noise-free study needs only the σ's).
+        Find the unobservable parameters against the noise (from ``estimate``, or from one
+        batch fit when none is given); False skips it (a noise-free study needs only the
+        σ's).
     threshold : float
         The estimator's threshold: largest standard error, in units of the physical scale,
         of an observable direction (``loadid estimate --threshold``).
     chunk_size : int
         Samples per chunk of the tall-skinny QR.
+    estimate : Estimate, optional
+        The batch fit of ``problem`` (with ``threshold``) when the caller has it: its
+        unobservable parameters are used instead of fitting again.
 
     Returns
     -------
@@ -404,7 +387,7 @@ def analyze(problem: Problem, *, scaling: str = "raw", judge_noise: bool = True,
     units of the parameters (kg, kg·m, kg·m², N, N·m) and change with them.
 
     "Unobservable" is not read off the σ's of either scaling: it is decided by
-    :func:`loadid_cli.identifiability.analyze` through
+    :func:`loadid_cli.identifiability.judge_directions` through
     :class:`~loadid_cli.estimators.batch.BatchLeastSquares`, i.e. a direction is
     unobservable when its standard error, from the measured noise, exceeds the parameter's
     physical scale. This is what ``loadid estimate`` reports.
@@ -414,20 +397,13 @@ def analyze(problem: Problem, *, scaling: str = "raw", judge_noise: bool = True,
     .. [1] C.-H. Menq, J.-H. Borm, "Estimation and observability measure of parameter errors
        in a robot kinematic model", 1991.
     """
-    model = problem.model
-    p = model.n_parameters
-    n = problem.n_samples
-    if n * model.n_outputs < p:
-        raise EstimationError(
-            f"{problem.recording.source}: {n} sample(s) give {n * model.n_outputs} equations "
-            f"for {p} parameters; expected at least {int(np.ceil(p / model.n_outputs))} samples"
-        )
+    check_enough_data(problem)
     r, rows = r_factor(problem, chunk_size=chunk_size)
-    return _from_r(problem, r, rows, scaling, judge_noise, threshold)
+    return _from_r(problem, r, rows, scaling, judge_noise, threshold, estimate)
 
 
 def _from_r(problem: Problem, r: np.ndarray, rows: int, scaling: str, judge_noise: bool,
-            threshold: float) -> Observability:
+            threshold: float, estimate: Estimate | None = None) -> Observability:
     model = problem.model
     n = problem.n_samples
     sv, vt, d, rank, tol = singular_analysis(r, n, scaling, rows)
@@ -437,13 +413,17 @@ def _from_r(problem: Problem, r: np.ndarray, rows: int, scaling: str, judge_nois
     combos: tuple[Combination, ...] = ()
     warnings = tuple(problem.warnings)
     if judge_noise:
-        est = BatchLeastSquares(threshold=threshold).fit(problem)
+        est = (estimate if estimate is not None
+               else BatchLeastSquares(threshold=threshold).fit(problem))
         unobs = est.unobservable
         combos = est.combinations
         dirs = tuple(_null_directions(model.parameter_names, unobs, combos))
         warnings = tuple(est.warnings)
-        # a direction lost in the noise is as good as structurally absent: O = 0
-        rank = min(rank, model.n_parameters - len(dirs))
+        # a direction the noise leaves undetermined is as good as structurally absent:
+        # O = 0; a weakly determined one (its parameters null by their marginal errors) is
+        # kept by the estimator and counts
+        kept = est.details.rank if est.details is not None else model.n_parameters - len(dirs)
+        rank = min(rank, kept)
     t = problem.t
     return Observability(
         model=model.kind, reference=model.reference, offsets=model.offsets, scaling=scaling,
@@ -453,27 +433,6 @@ def _from_r(problem: Problem, r: np.ndarray, rows: int, scaling: str, judge_nois
         identifiable_combinations=combos,
         t_span=(float(t[0]), float(t[-1])), warnings=warnings,
     )
-
-
-def analyze_recording(
-    recording: Recording,
-    *,
-    model: str | None = None,
-    offsets: bool = True,
-    segment: tuple[float, float] | None = None,
-    derivative: DerivativeSettings | None = None,
-    scaling: str = "raw",
-    judge_noise: bool = True,
-    threshold: float = 1.0,
-) -> Observability:
-    """:func:`analyze` of the problem that ``loadid estimate`` would solve for ``recording``.
-
-    Parameters are those of :func:`~loadid_cli.estimators.base.make_problem` and
-    :func:`analyze`.
-    """
-    problem = make_problem(recording, model=model, offsets=offsets, segment=segment,
-                           derivative=derivative)
-    return analyze(problem, scaling=scaling, judge_noise=judge_noise, threshold=threshold)
 
 
 @dataclass(frozen=True)
@@ -579,6 +538,11 @@ def excitation_series(
         raise EstimationError(f"--step must be a positive number of seconds, not {step}")
     t = problem.t
     span = t[-1] - t[0]
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    if step < dt:  # also keeps the number of windows (span / step) bounded
+        raise EstimationError(
+            f"{problem.recording.source}: --step {step:g} s is shorter than the sample period "
+            f"({dt:g} s)")
     n_steps = max(1, int(round(window / step)))
     if n_steps * step > span + 1e-12 * max(1.0, abs(span)):
         raise EstimationError(

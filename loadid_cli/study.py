@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .errors import OptionError
 from .estimators.base import make_problem
 from .observability import SCALINGS, Observability, analyze
 from .simulate.prescribed import (
@@ -242,7 +243,7 @@ def simulate_case(
     elif linear == "sinusoidal":
         lin = preset.linear
     else:
-        raise ValueError(f"linear must be none, constant or sinusoidal, not {linear!r}")
+        raise OptionError(f"linear must be none, constant or sinusoidal, not {linear!r}")
     motion = PrescribedMotion(angular=angular, angular_axes=axes, linear=lin)
     return simulate_prescribed(
         preset.load, preset.grasp, motion,
@@ -253,7 +254,7 @@ def simulate_case(
     )
 
 
-def excitation_study(
+def excitation_study(  # noqa: PLR0913 - keyword-only, one per dimension of the study grid
     preset: str | StudyPreset = "thesis-sim",
     *,
     axes: tuple[str, ...] = ("world", "body"),
@@ -294,11 +295,11 @@ def excitation_study(
     """
     if isinstance(preset, str):
         if preset not in PRESETS:
-            raise ValueError(f"unknown preset {preset!r}; expected one of {sorted(PRESETS)}")
+            raise OptionError(f"unknown preset {preset!r}; expected one of {sorted(PRESETS)}")
         preset = PRESETS[preset]
     for s in scalings:
         if s not in SCALINGS:
-            raise ValueError(f"scaling must be one of {SCALINGS}, not {s!r}")
+            raise OptionError(f"scaling must be one of {SCALINGS}, not {s!r}")
     cells = []
     for ax in axes:
         for motion in motions:

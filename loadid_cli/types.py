@@ -13,10 +13,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .errors import OptionError
+
 __all__ = [
     "PARAMETER_NAMES",
     "OFFSET_AXES",
     "STANDARD_GRAVITY",
+    "GRAVITY_LIMIT",
     "SensorStream",
     "Recording",
     "offset_names",
@@ -28,7 +31,12 @@ PARAMETER_NAMES: tuple[str, ...] = (
 )
 #: Offset component names, as in ``<sensor>/f_x``.
 OFFSET_AXES: tuple[str, ...] = ("f_x", "f_y", "f_z", "t_x", "t_y", "t_z")
+#: Gravity in the world frame when a log does not give it (m/s²): 9.81 down the world z axis.
+#: Every reader and the simulator take their default from here.
 STANDARD_GRAVITY = np.array([0.0, 0.0, -9.81])
+#: Largest accepted norm of a given gravity (m/s²), from an option or a mapping file: far above
+#: any planet's (Jupiter: 24.8), far below the values whose squares overflow in the regressor.
+GRAVITY_LIMIT = 1e3
 
 
 def offset_names(sensor: str) -> tuple[str, ...]:
@@ -126,7 +134,8 @@ class Recording:
     def __post_init__(self) -> None:
         names = [s.name for s in self.sensors]
         if self.reference not in names:
-            raise ValueError(f"reference {self.reference!r} is not one of the sensors {names}")
+            raise OptionError(f"reference sensor {self.reference!r} is not one of the sensors "
+                              f"{names}")
 
     @property
     def n_samples(self) -> int:
@@ -162,7 +171,11 @@ class Recording:
         )
 
     def with_reference(self, name: str) -> Recording:
-        return replace(self, reference=name)
+        """The same recording with the sensor ``name`` as the reference {1}.
 
-    def with_warnings(self, *more: str) -> Recording:
-        return replace(self, warnings=self.warnings + tuple(more))
+        Raises
+        ------
+        OptionError
+            When ``name`` is not one of the sensors.
+        """
+        return replace(self, reference=name)

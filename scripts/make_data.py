@@ -3,9 +3,10 @@ that ``docs/simulate.md`` quotes.
 
 Usage::
 
-    python scripts/make_data.py            # data/thesis-sim.* and data/thesis-experiment.*
-    python scripts/make_data.py --compare  # also the figure 2.6 comparison (estimator on/off)
-    python scripts/make_data.py --check    # only estimate the bundled logs against the truth
+    python scripts/make_data.py              # data/thesis-sim.* and data/thesis-experiment.*
+    python scripts/make_data.py --compare    # also the figure 2.6 comparison (estimator on/off)
+    python scripts/make_data.py --check      # only estimate the bundled logs against the truth
+    python scripts/make_data.py --truth-only # only rewrite the *.truth.json (no simulation)
 
 The logs are the built-in presets with their own seeds. thesis-sim is logged at 100 Hz (the
 preset logs at 200 Hz) so that the Quick-start example stays under 5 MB; thesis-experiment at
@@ -17,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +25,7 @@ import numpy as np
 from loadid_cli.estimators.base import make_problem
 from loadid_cli.estimators.batch import BatchLeastSquares
 from loadid_cli.io import read_csv
-from loadid_cli.simulate.engine import simulate
+from loadid_cli.simulate.engine import simulate, truth
 from loadid_cli.simulate.output import write_log, write_truth
 from loadid_cli.simulate.scenario import load_scenario
 
@@ -43,6 +43,12 @@ def _summary(name: str, result, seconds: tuple[float, float]) -> str:
             f"RMS omega error {result.tracking_rms_norm:.4g} rad/s (x {rms[0]:.3g}, "
             f"y {rms[1]:.3g}, z {rms[2]:.3g}); drift {result.max_position_drift:.2e} m, "
             f"{result.max_angle_drift:.2e} rad; internal wrench RMS {result.internal_rms:.3g}")
+
+
+def _scenario(name: str):
+    """The preset at the bundled file's log rate (an override, so that the truth file's
+    ``scenario`` states the rate of the log it describes)."""
+    return load_scenario(name, output_rate=BUNDLED_RATES.get(name))
 
 
 def _check(path: Path, truth: dict, segment: tuple[float, float] | None = None) -> str:
@@ -66,17 +72,22 @@ def main() -> None:
                         help="also run thesis-sim with fixed 20 %%-off parameters (figure 2.6)")
     parser.add_argument("--check", action="store_true",
                         help="only estimate the existing logs in --out against their truth")
+    parser.add_argument("--truth-only", action="store_true",
+                        help="only rewrite the truth files (the logs are left as they are)")
     args = parser.parse_args()
+    if args.truth_only:
+        for name in ("thesis-sim", "thesis-experiment"):
+            write_truth(truth(_scenario(name)), args.out / f"{name}.truth.json")
+            print(f"  {args.out / f'{name}.truth.json'}")
+        return
     if args.check:
         for name in ("thesis-sim", "thesis-experiment"):
-            truth = json.loads((args.out / f"{name}.truth.json").read_text())
-            start = float(truth["scenario"].get("motion", {}).get("start", 0.0))
-            print(_check(args.out / f"{name}.csv", truth, (start, np.inf) if start else None))
+            known = json.loads((args.out / f"{name}.truth.json").read_text())
+            start = float(known["scenario"].get("motion", {}).get("start", 0.0))
+            print(_check(args.out / f"{name}.csv", known, (start, np.inf) if start else None))
         return
     for name in ("thesis-sim", "thesis-experiment"):
-        sc = load_scenario(name)
-        if name in BUNDLED_RATES:
-            sc = replace(sc, output=replace(sc.output, rate=BUNDLED_RATES[name]))
+        sc = _scenario(name)
         t0, c0 = time.perf_counter(), time.process_time()
         result = simulate(sc)
         seconds = (time.process_time() - c0, time.perf_counter() - t0)
@@ -86,9 +97,9 @@ def main() -> None:
         print(_summary(name, result, seconds))
         print(f"  {log}: {log.stat().st_size / 1e6:.2f} MB")
         if name == "thesis-sim":
-            print(_check(log, result.truth))
+            print(_check(log, result.truth.to_dict()))
         else:
-            print(_check(log, result.truth, (sc.motion.start, np.inf)))
+            print(_check(log, result.truth.to_dict(), (sc.motion.start, np.inf)))
         if args.compare and name == "thesis-sim":
             t0, c0 = time.perf_counter(), time.process_time()
             fixed = simulate(load_scenario(name, estimator=False, nominal_error=0.2))

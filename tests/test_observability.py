@@ -107,8 +107,10 @@ def test_o_does_not_depend_on_sample_order(rng):
     assert a.O == pytest.approx(b.O, rel=1e-12)
 
 
+# units over at most eight decades: numerical_rank's raw test assumes at most about ten (its
+# notes); ±6 decades found a 12-decade example whose raw rank is honestly lost to round-off
 @settings(max_examples=25, deadline=None)
-@given(st.lists(st.floats(min_value=-6, max_value=6), min_size=16, max_size=16))
+@given(st.lists(st.floats(min_value=-4, max_value=4), min_size=16, max_size=16))
 def test_normalized_condition_number_is_unit_free(log_scales):
     # A change of units multiplies a column (kg → g divides the mass column by 1000).
     problem = make_problem(_sim(duration=1.0, rate=20.0), model="net")

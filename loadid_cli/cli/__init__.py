@@ -22,13 +22,18 @@ __all__ = ["main", "COMMANDS"]
 
 #: command name → (module, attribute, one-line summary)
 COMMANDS: dict[str, tuple[str, str, str]] = {
+    "batch": ("batch", "batch", "Estimate many logs at once and write a fleet view."),
+    "compensate": ("compensate", "compensate", "Remove the payload: the external wrench."),
     "estimate": ("estimate", "estimate", "Estimate the payload and the sensor offsets."),
+    "excite": ("excite", "excite",
+               "Design the excitation motion that makes every parameter observable."),
     "inspect": ("inspect", "inspect", "List the streams, rates, gaps and arms of a log."),
     "observability": ("observability", "observability",
                       "Singular values, observability index O, persistent excitation."),
     "report": ("report", "report", "Write an HTML experiment report with figures."),
     "simulate": ("simulate", "simulate", "Simulate arms holding a load under adaptive control."),
     "study": ("study", "study", "Studies of the report (the excitation table)."),
+    "validate": ("validate", "validate", "Check an estimate on a held-out log."),
 }
 
 

@@ -3,26 +3,37 @@
 from __future__ import annotations
 
 import functools
+import json
 import math
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import click
 import numpy as np
 
-from .._atomic import write_text_atomic
+from .._atomic import check_output, check_outputs, write_text_atomic
 from .._json import dumps, to_jsonable
-from ..errors import LoadidError
+from ..errors import DataFormatError, LoadidError
 from ..frames import DerivativeSettings
 from ..io.mapping import Mapping
+from ..types import GRAVITY_LIMIT
 
 __all__ = [
     "run_guarded",
+    "one_line",
+    "FiniteFloat",
+    "FINITE",
+    "POSITIVE",
     "SegmentType",
+    "SequenceType",
     "GravityType",
+    "read_truth",
+    "check_output",
+    "check_outputs",
+    "echo_warnings",
     "map_option",
     "model_option",
     "offsets_option",
@@ -42,6 +53,14 @@ __all__ = [
 ]
 
 
+def one_line(text: str) -> str:
+    """``text`` on one line: line breaks and other control characters (which a damaged file
+    can put into a topic or column name) written as escapes (``\\n``, ``\\x00``)."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def run_guarded(func: Callable[..., Any]) -> Callable[..., Any]:
     """Decorator: turn library errors into one line and an exit code, never a traceback."""
 
@@ -50,7 +69,7 @@ def run_guarded(func: Callable[..., Any]) -> Callable[..., Any]:
         try:
             return func(*args, **kwargs)
         except LoadidError as err:
-            click.echo(f"error: {err}", err=True)
+            click.echo(f"error: {one_line(str(err))}", err=True)
             sys.exit(err.exit_code)
         except (click.exceptions.Exit, click.ClickException, click.Abort):
             raise
@@ -61,13 +80,97 @@ def run_guarded(func: Callable[..., Any]) -> Callable[..., Any]:
             if os.environ.get("LOADID_DEBUG"):
                 raise
             click.echo(
-                f"internal error: {type(err).__name__}: {err} "
+                f"internal error: {type(err).__name__}: {one_line(str(err))} "
                 "(set LOADID_DEBUG=1 for a traceback, and please report it)",
                 err=True,
             )
             sys.exit(1)
 
     return wrapper
+
+
+class FiniteFloat(click.FloatRange):
+    """A finite float (``nan``, ``inf`` and overflowing literals refused), optionally in a range.
+
+    :class:`click.FloatRange` lets NaN through (every comparison with NaN is false) and inf
+    through an open-ended range; every float option of the CLI uses this type instead.
+    """
+
+    name = "float"
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> float:
+        try:
+            rv = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number.", param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return super().convert(rv, param, ctx)
+
+    def _describe_range(self) -> str:
+        if self.min is None and self.max is None:
+            return ""
+        return super()._describe_range()
+
+
+#: any finite float; and a finite float > 0
+FINITE = FiniteFloat()
+POSITIVE = FiniteFloat(min=0, min_open=True)
+
+
+class SequenceType(click.ParamType):
+    """``NAME=START:END`` in seconds, either end may be empty (``dynamic=50:``): a
+    :class:`~loadid_cli.estimators.sequences.Sequence`."""
+
+    name = "NAME=A:B"
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> Any:
+        # imported here: ``inspect`` and ``simulate`` need no estimator
+        from ..estimators.sequences import Sequence, parse_sequence
+
+        if isinstance(value, Sequence):
+            return value
+        try:
+            return parse_sequence(str(value))
+        except ValueError as err:
+            self.fail(str(err), param, ctx)
+
+
+def read_truth(path: str | os.PathLike[str], required: Iterable[str] = ()) -> dict[str, Any]:
+    """The true parameters of a ``--truth`` file (keys of ``loadid estimate --json``).
+
+    The dictionary gets the key ``_source`` (the path). ``required`` names keys that the
+    caller needs (the report needs ``mass``).
+
+    Raises
+    ------
+    DataFormatError
+        When the file cannot be read, is not a JSON object, or lacks a required key.
+    """
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as err:
+        reason = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+        raise DataFormatError(f"{path}: cannot read the truth file ({reason})") from err
+    except json.JSONDecodeError as err:
+        raise DataFormatError(f"{path}: not JSON (line {err.lineno}: {err.msg}); expected the "
+                              "true parameters with the keys of loadid estimate --json") from err
+    if not isinstance(data, dict):
+        raise DataFormatError(f"{path}: expected a JSON object with the keys of loadid "
+                              "estimate --json (mass, com, inertia_com, offsets)")
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise DataFormatError(f"{path}: key {missing[0]!r} missing; expected the true "
+                              "parameters with the keys of loadid estimate --json (mass, com, "
+                              "inertia_com, offsets)")
+    data["_source"] = str(path)
+    return data
+
+
+def echo_warnings(warnings: Iterable[str]) -> None:
+    """Every warning on stderr, one line each, in every mode (also under ``--json``)."""
+    for w in warnings:
+        click.echo(f"warning: {one_line(str(w))}", err=True)
 
 
 class SegmentType(click.ParamType):
@@ -93,7 +196,8 @@ class SegmentType(click.ParamType):
 
 
 class GravityType(click.ParamType):
-    """Three numbers ``gx,gy,gz`` in m/s², world frame."""
+    """Three numbers ``gx,gy,gz`` in m/s², world frame, of norm at most
+    :data:`GRAVITY_LIMIT`."""
 
     name = "GX,GY,GZ"
 
@@ -106,6 +210,8 @@ class GravityType(click.ParamType):
             parts = []
         if len(parts) != 3 or not all(math.isfinite(x) for x in parts):
             self.fail(f"{value!r} is not three numbers gx,gy,gz in m/s²", param, ctx)
+        if math.hypot(*parts) > GRAVITY_LIMIT:
+            self.fail(f"{value!r}: a gravity of more than {GRAVITY_LIMIT:g} m/s²", param, ctx)
         return np.array(parts)
 
 
@@ -150,7 +256,7 @@ output_option = click.option(
 
 
 sg_window_option = click.option(
-    "--sg-window", type=click.FloatRange(min=0, min_open=True), default=None,
+    "--sg-window", type=POSITIVE, default=None,
     help="Savitzky–Golay window (s) for accelerations derived from the twist "
          "[default: mapping file, else 0.05].",
 )

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .._fmt import format_value
+from .._fmt import format_value, output_unit
 
 __all__ = ["format_estimate", "format_value"]
 
@@ -45,8 +45,9 @@ def format_estimate(d: dict[str, Any], source: str) -> str:
         s = ics[i][j] if ics is not None else None
         lines.append(f"  {'inertia_com ' + lab:<22}{format_value(v, s):>28}  kg·m²")
     if d.get("principal_moments") is not None:
-        pm = ", ".join(f"{x:.4g}" for x in d["principal_moments"])
-        lines.append(f"  {'principal moments':<22}{pm:>28}  kg·m²")
+        pms = std.get("principal_moments") or [None] * 3
+        for k, (x, s) in enumerate(zip(d["principal_moments"], pms, strict=True)):
+            lines.append(f"  {f'principal moment {k + 1}':<22}{format_value(x, s):>28}  kg·m²")
     for owner, vals in d["offsets"].items():
         stds = std["offsets"][owner]
         for k, axis in enumerate(("f_x", "f_y", "f_z", "t_x", "t_y", "t_z")):
@@ -64,7 +65,8 @@ def format_estimate(d: dict[str, Any], source: str) -> str:
             lines.append(f"    determinable: {c['expression']} = "
                          f"{format_value(c['value'], c['std'])}")
     rms = d["residual_rms"]
-    lines.append("  residual RMS: " + ", ".join(f"{k} {v:.3g}" for k, v in rms.items()))
+    lines.append("  residual RMS: " + ", ".join(f"{k} {v:.3g} {output_unit(k)}".rstrip()
+                                                for k, v in rms.items()))
     cons = d["physical_consistency"]
     state = {True: "yes", False: "NO", None: "unknown (unobservable parameters)"}[cons["ok"]]
     lines.append(f"  physically consistent: {state}")

@@ -2,54 +2,57 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import click
 
-from ..errors import DataFormatError
 from ..estimators.base import make_problem
 from ..estimators.batch import BatchLeastSquares
 from ..estimators.detect import ChiSquareDetector
 from ..estimators.gradient import GradientEstimator
 from ..estimators.recursive import RecursiveLeastSquares, ResetPolicy
-from ..estimators.sequences import Tolerances, identify, identify_sequences, parse_sequence
+from ..estimators.sequences import Tolerances, identify, identify_sequences
+from ..identifiability import DEFAULT_THRESHOLD
 from ..io import load, load_mapping
+from ..validate import holdout_validation, split_problem
 from ._common import (
+    POSITIVE,
+    FiniteFloat,
+    SequenceType,
+    check_outputs,
     derivative_options,
     derivative_settings,
     dumps,
+    echo_warnings,
     emit,
     json_option,
     load_options,
     model_option,
     offsets_option,
     output_option,
+    read_truth,
     run_guarded,
     segment_option,
     write_text_atomic,
 )
+from ._consistent import consistent_options, consistent_result, consistent_text, prior_input
 from ._format import format_estimate, format_value
+from .validate import format_holdout
 
 __all__ = ["estimate"]
 
 METHODS = ("batch", "rls", "gradient")
+#: RLS evaluates θ and P at the end of blocks of about this length (s): the default --every,
+#: short enough for the reset tests to react within 10 ms, long enough that a block is one
+#: Gram matrix of many samples.
+_BLOCK_S = 0.01
 
 
-class _SequenceType(click.ParamType):
-    """``NAME=START:END`` in seconds; either end may be empty."""
-
-    name = "NAME=A:B"
-
-    def convert(self, value: Any, param: Any, ctx: Any):
-        if not isinstance(value, str):
-            return value
-        try:
-            return parse_sequence(value)
-        except ValueError as err:
-            self.fail(str(err), param, ctx)
+def _block_for(every: float) -> float:
+    """The block length: ``every`` divided into whole blocks of about :data:`_BLOCK_S`."""
+    return every / max(1, round(every / _BLOCK_S))
 
 
 class _ResetType(click.ParamType):
@@ -76,8 +79,13 @@ class _ToleranceType(click.ParamType):
             self.fail(str(err), param, ctx)
 
 
+#: bound on the magnitude of an initial parameter: far beyond any payload (kg, kg·m, kg·m², N,
+#: N·m), and far below the 1e154 whose square overflows in the replay's information sums
+THETA0_LIMIT = 1e9
+
+
 class _Theta0Type(click.ParamType):
-    """``m=3,mc_x=-1.5`` → dict of floats."""
+    """``m=3,mc_x=-1.5`` → dict of finite floats of magnitude at most :data:`THETA0_LIMIT`."""
 
     name = "NAME=V,..."
 
@@ -93,19 +101,11 @@ class _Theta0Type(click.ParamType):
                 out[key.strip()] = float(val)
             except ValueError:
                 self.fail(f"{part!r} is not NAME=VALUE (e.g. m=3,mc_x=-1.5)", param, ctx)
+            v = out[key.strip()]
+            if not (math.isfinite(v) and abs(v) <= THETA0_LIMIT):
+                self.fail(f"{part!r}: the value must be a finite number of magnitude at most "
+                          f"{THETA0_LIMIT:g}", param, ctx)
         return out
-
-
-def _read_truth(path: str) -> dict[str, Any]:
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as err:
-        raise DataFormatError(f"{path}: cannot read the truth file ({err})") from err
-    except json.JSONDecodeError as err:
-        raise DataFormatError(f"{path}: not JSON (line {err.lineno}: {err.msg})") from err
-    if not isinstance(data, dict):
-        raise DataFormatError(f"{path}: expected a JSON object with the keys of --json")
-    return data
 
 
 def _sequence_path(path: str, name: str) -> Path:
@@ -194,44 +194,47 @@ def _span(span) -> str:
 @model_option
 @offsets_option
 @segment_option
+@click.option("--poses/--no-poses", default=None,
+              help="The log is a static pose set: average the samples of each held pose into "
+                   "one [default: recognised by itself].")
 @derivative_options
-@click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=1.0,
+@click.option("--threshold", type=POSITIVE, default=DEFAULT_THRESHOLD,
               show_default=True,
-              help="A direction is unobservable when its standard error exceeds this "
-                   "fraction of the parameter's physical scale.")
+              help="A parameter is reported (not null) when its standard error is at most "
+                   "this fraction of its physical scale.")
 @click.option("--method", type=click.Choice(METHODS), default="batch", show_default=True,
               help="batch: least squares over the samples; rls: recursive least squares "
                    "(2.14) replayed sample by sample; gradient: the gradient estimator, a "
                    "baseline.")
-@click.option("--lambda", "lam", type=click.FloatRange(0, 1, min_open=True), default=None,
+@click.option("--lambda", "lam", type=FiniteFloat(0, 1, min_open=True), default=None,
               help="RLS forgetting factor per sample, 0 < λ ≤ 1 (2.15) [default 1]. Its "
                    "memory depends on the rate: at 1 kHz λ = 0.99 remembers only 0.1 s, too "
                    "short to identify 22 parameters in noise; prefer --memory.")
-@click.option("--memory", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--memory", type=POSITIVE, default=None,
               metavar="SECONDS",
               help="RLS forgetting as a time constant: λ = exp(−Δt/τ) at every sample.")
 @click.option("--reset", type=_ResetType(), default=None,
               help="RLS covariance resetting: trace:V when tr P̃ < V, eig:V when its smallest "
                    "eigenvalue < V (P̃: covariance in units of the parameter scales), or "
                    "detect: when a χ² test on the residuals finds a change of the payload.")
-@click.option("--false-alarm", type=click.FloatRange(0, 0.5, min_open=True, max_open=True),
+@click.option("--false-alarm", type=FiniteFloat(0, 0.5, min_open=True, max_open=True),
               default=1e-6, show_default=True,
               help="--reset detect: false-alarm probability of one 10 ms block test.")
-@click.option("--p0", type=click.FloatRange(min=0, min_open=True), default=1e6,
+@click.option("--p0", type=POSITIVE, default=1e6,
               show_default=True,
               help="RLS initial (and reset) covariance, in units of the parameter scales "
                    "squared (large: diffuse start).")
 @click.option("--theta0", type=_Theta0Type(), default=None,
               help="RLS/gradient initial estimate, e.g. m=3,mc_x=-1.5 (others 0).")
-@click.option("--gain", type=click.FloatRange(0, 2, min_open=True, max_open=True),
+@click.option("--gain", type=FiniteFloat(0, 2, min_open=True, max_open=True),
               default=0.5, show_default=True, help="Gradient estimator step μ.")
 @click.option("--trajectory", type=click.Path(dir_okay=False), default=None,
               metavar="FILE.csv",
               help="rls/gradient: write the estimate over time (t, every parameter, "
                    "<name>_std, resets); sequences go to FILE.<name>.csv.")
-@click.option("--every", type=click.FloatRange(min=0, min_open=True), default=0.01,
+@click.option("--every", type=POSITIVE, default=0.01,
               show_default=True, metavar="SECONDS", help="Trajectory step.")
-@click.option("--sequence", "sequences", type=_SequenceType(), multiple=True,
+@click.option("--sequence", "sequences", type=SequenceType(), multiple=True,
               help="Also identify NAME=A:B (seconds, either end may be empty) on its own, "
                    "e.g. --sequence static=0:50 --sequence dynamic=50: (repeatable).")
 @click.option("--truth", type=click.Path(exists=True, dir_okay=False), default=None,
@@ -240,12 +243,19 @@ def _span(span) -> str:
 @click.option("--tolerance", type=_ToleranceType(), default=None,
               help="Convergence tolerances, e.g. mass=0.01,com=0.005,inertia=0.05,offset=0.05 "
                    "(mass and inertia relative, com in m and offsets absolute).")
+@click.option("--holdout", type=FiniteFloat(0, 1, min_open=True, max_open=True), default=None,
+              metavar="F",
+              help="Fit on all but a fraction F of the log (5 contiguous blocks) and report "
+                   "the residual/noise ratios on the held-out blocks (see loadid validate).")
+@consistent_options
 @json_option
 @output_option
 @run_guarded
-def estimate(log, mapping, reference, gravity, drop_nan, model, offsets, segment, sg_window,
-             sg_order, threshold, method, lam, memory, reset, false_alarm, p0, theta0, gain,
-             trajectory, every, sequences, truth, tolerance, as_json, output):
+def estimate(  # noqa: PLR0913 - click passes one parameter per option
+    log, mapping, reference, gravity, drop_nan, model, offsets, segment, poses, sg_window,
+    sg_order, threshold, method, lam, memory, reset, false_alarm, p0, theta0, gain,
+    trajectory, every, sequences, truth, tolerance, holdout, consistent, prior, as_json,
+    output):
     """Estimate the payload's inertial parameters and the sensor offsets from LOG.
 
     LOG is a CSV log in the canonical format (see the README), an MCAP file or a folder of
@@ -263,6 +273,7 @@ def estimate(log, mapping, reference, gravity, drop_nan, model, offsets, segment
       loadid estimate run.mcap --map robot.toml --reference left
       loadid estimate run.csv --method rls --memory 2 --reset detect --trajectory traj.csv
       loadid estimate run.csv --sequence static=0:50 --sequence dynamic=50:
+      loadid estimate run.csv --consistent --prior box:0.12,0.84,0.10
     """
     recursive_only = {"--lambda": lam is not None, "--memory": memory is not None,
                       "--reset": reset is not None}
@@ -274,31 +285,43 @@ def estimate(log, mapping, reference, gravity, drop_nan, model, offsets, segment
         raise click.UsageError("--trajectory and --truth need --method rls or gradient")
     if lam is not None and memory is not None:
         raise click.UsageError("give --lambda or --memory, not both")
-    truth_data = _read_truth(truth) if truth else None
+    check_outputs(
+        [output, trajectory,
+         *(_sequence_path(trajectory, s.name) for s in sequences if trajectory)],
+        inputs=[log, mapping, truth, *prior_input(prior)],
+    )
+    truth_data = read_truth(truth) if truth else None
     m = load_mapping(mapping)
     rec = load(log, m, reference=reference, gravity=gravity, drop_nan=drop_nan)
     settings = derivative_settings(m, sg_window, sg_order)
-    problem = make_problem(rec, model=model, offsets=offsets, segment=segment,
+    problem = make_problem(rec, model=model, offsets=offsets, segment=segment, poses=poses,
                            derivative=settings)
     if method == "batch":
         estimator = BatchLeastSquares(threshold=threshold)
     elif method == "rls":
         estimator = RecursiveLeastSquares(
             forgetting=1.0 if lam is None else lam, memory=memory, reset=reset, p0=p0,
-            theta0=theta0, every=every, block=every / max(1, round(every / 0.01)),
+            theta0=theta0, every=every, block=_block_for(every),
             threshold=threshold,
             detector=ChiSquareDetector(false_alarm=false_alarm),
         )
     else:
         estimator = GradientEstimator(gain=gain, theta0=theta0, every=every,
                                       threshold=threshold)
+    held = None
+    if holdout is not None:
+        problem, held = split_problem(problem, holdout, derivative=settings)
     kwargs = {"truth": truth_data, "truth_source": truth, "tolerances": tolerance}
     main_result = identify(problem, estimator, **kwargs)
     seq_results = identify_sequences(problem, estimator, list(sequences), **kwargs)
 
     result = main_result.to_dict()
+    result.update(consistent_result(main_result.estimate, problem, consistent, prior))
     if sequences:
         result["sequences"] = {n: r.to_dict(span=True) for n, r in seq_results.items()}
+    if held is not None:
+        result["holdout"] = holdout_validation(problem, main_result.estimate, held,
+                                               fraction=holdout, derivative=settings).to_dict()
     if trajectory and main_result.trajectory is not None:
         write_text_atomic(trajectory, main_result.trajectory.to_csv())
         for n, r in seq_results.items():
@@ -309,11 +332,12 @@ def estimate(log, mapping, reference, gravity, drop_nan, model, offsets, segment
     else:
         body = {k: v for k, v in result.items() if k not in ("convergence", "sequences")}
         parts = [format_estimate(body, str(log)), *_format_resets(result),
-                 *_format_convergence(result)]
+                 *_format_convergence(result),
+                 *consistent_text(result)]
         if sequences:
             parts.append(_side_by_side(result["sequences"]))
+        if held is not None:
+            parts.append(format_holdout(result["holdout"]))
         text = "\n".join(parts)
     emit(text, output)
-    if not as_json or output:
-        for w in result["warnings"]:
-            click.echo(f"warning: {w}", err=True)
+    echo_warnings(result["warnings"])

@@ -7,14 +7,18 @@ from typing import Any
 
 import click
 
-from ..errors import LoadidError
 from ..estimators.base import make_problem
+from ..identifiability import DEFAULT_THRESHOLD
 from ..io import load, load_mapping
 from ..observability import SCALINGS, analyze, check_excitation, excitation_series
 from ._common import (
+    FINITE,
+    POSITIVE,
+    check_outputs,
     derivative_options,
     derivative_settings,
     dumps,
+    echo_warnings,
     emit,
     json_option,
     load_options,
@@ -28,7 +32,7 @@ from ._common import (
 
 __all__ = ["observability"]
 
-_POSITIVE = click.FloatRange(min=0, min_open=True)
+_POSITIVE = POSITIVE
 
 
 def _fmt(x: float) -> str:
@@ -78,6 +82,9 @@ def format_observability(d: dict[str, Any], source: str, series: dict[str, Any] 
 @model_option
 @offsets_option
 @segment_option
+@click.option("--poses/--no-poses", default=None,
+              help="The log is a static pose set: average the samples of each held pose into "
+                   "one [default: recognised by itself].")
 @click.option("--scaling", type=click.Choice(SCALINGS), default="raw", show_default=True,
               help="raw: SI units, as in the report; normalized: columns equilibrated "
                    "(unit-independent O and condition number).")
@@ -87,20 +94,21 @@ def format_observability(d: dict[str, Any], source: str, series: dict[str, Any] 
               help="Shift between windows (s) [default: T/2].")
 @click.option("--series", type=click.Path(dir_okay=False), default=None, metavar="FILE.csv",
               help="Write the window series (t_start, t_end, lambda_min, O, ...) to FILE.csv.")
-@click.option("--require-O", "require_o", type=float, default=None, metavar="X",
+@click.option("--require-O", "require_o", type=FINITE, default=None, metavar="X",
               help="Exit with code 3 when O is below X.")
-@click.option("--require-sigma-min", type=float, default=None, metavar="X",
+@click.option("--require-sigma-min", type=FINITE, default=None, metavar="X",
               help="Exit with code 3 when the smallest singular value is below X.")
 @derivative_options
-@click.option("--threshold", type=_POSITIVE, default=1.0, show_default=True,
-              help="As for loadid estimate: a direction is unobservable when its standard "
-                   "error exceeds this fraction of the parameter's physical scale.")
+@click.option("--threshold", type=_POSITIVE, default=DEFAULT_THRESHOLD, show_default=True,
+              help="As for loadid estimate: a parameter is reported when its standard "
+                   "error is at most this fraction of its physical scale.")
 @json_option
 @output_option
 @run_guarded
-def observability(log, mapping, reference, gravity, drop_nan, model, offsets, segment,
-                  scaling, window, step, series, require_o, require_sigma_min, sg_window,
-                  sg_order, threshold, as_json, output):
+def observability(  # noqa: PLR0913 - click passes one parameter per option
+    log, mapping, reference, gravity, drop_nan, model, offsets, segment, poses,
+    scaling, window, step, series, require_o, require_sigma_min, sg_window,
+    sg_order, threshold, as_json, output):
     """Singular values, observability index O and unobservable parameters of LOG.
 
     O = (σ₁⋯σ_L)^(1/L)/√M of the stacked regressor (report, 2.23); it is 0 when some
@@ -117,10 +125,11 @@ def observability(log, mapping, reference, gravity, drop_nan, model, offsets, se
     """
     if (step is not None or series is not None) and window is None:
         raise click.UsageError("--step and --series need --window")
+    check_outputs([output, series], inputs=[log, mapping])
     m = load_mapping(mapping)
     rec = load(log, m, reference=reference, gravity=gravity, drop_nan=drop_nan)
     settings = derivative_settings(m, sg_window, sg_order)
-    problem = make_problem(rec, model=model, offsets=offsets, segment=segment,
+    problem = make_problem(rec, model=model, offsets=offsets, segment=segment, poses=poses,
                            derivative=settings)
     obs = analyze(problem, scaling=scaling, threshold=threshold)
     result = obs.to_dict()
@@ -130,16 +139,11 @@ def observability(log, mapping, reference, gravity, drop_nan, model, offsets, se
                                column_scale_=obs.column_scale)
         ser = es.to_dict()
         if series is not None:
-            try:
-                write_text_atomic(series, es.to_csv())
-            except OSError as err:
-                raise LoadidError(f"{series}: cannot write the series: {err}") from err
+            write_text_atomic(series, es.to_csv())
         result["excitation_series"] = ser
     text = dumps(result) if as_json else format_observability(result, str(log), ser)
     emit(text, output)
-    if not as_json or output:
-        for w in result["warnings"]:
-            click.echo(f"warning: {w}", err=True)
+    echo_warnings(result["warnings"])
     check_excitation(obs, require_O=require_o, require_sigma_min=require_sigma_min,
                      source=str(log))
 

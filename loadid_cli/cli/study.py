@@ -6,7 +6,16 @@ import click
 
 from ..observability import SCALINGS
 from ..study import PRESETS, excitation_study
-from ._common import dumps, emit, json_option, output_option, run_guarded
+from ._common import (
+    POSITIVE,
+    FiniteFloat,
+    check_outputs,
+    dumps,
+    emit,
+    json_option,
+    output_option,
+    run_guarded,
+)
 
 __all__ = ["study"]
 
@@ -32,17 +41,18 @@ def study() -> None:
 @click.option("--linear", type=click.Choice(["none", "constant", "sinusoidal", "all"]),
               default="none", show_default=True,
               help="Also run the cases with this linear motion of the centre of mass.")
-@click.option("--leak", type=click.FloatRange(min=0), default=0.0, show_default=True,
+@click.option("--leak", type=FiniteFloat(min=0), default=0.0, show_default=True,
               help="Fraction of each sinusoid left on the 'null' axes (tracking error).")
-@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--duration", type=POSITIVE, default=None,
               help="Log length (s) [default: the preset's].")
-@click.option("--rate", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--rate", type=POSITIVE, default=None,
               help="Sampling rate (Hz) [default: the preset's].")
 @click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
 @json_option
 @output_option
 @run_guarded
-def excitation(preset, axes, scaling, linear, leak, duration, rate, seed, as_json, output):
+def excitation(  # noqa: PLR0913 - click passes one parameter per option
+    preset, axes, scaling, linear, leak, duration, rate, seed, as_json, output):
     """The excitation table of the report (§2.3.1): O for four cases of angular excitation.
 
     The cases are sinusoids on ω_x, ω_y, ω_z; on ω_y, ω_z; on ω_z; none. Each is simulated
@@ -54,6 +64,7 @@ def excitation(preset, axes, scaling, linear, leak, duration, rate, seed, as_jso
       loadid study excitation
       loadid study excitation --axes world --linear all --json -o study.json
     """
+    check_outputs([output])
     result = excitation_study(
         preset,
         axes=("world", "body") if axes == "both" else (axes,),

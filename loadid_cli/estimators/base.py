@@ -7,16 +7,18 @@ estimator.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..errors import EstimationError
+from .._json import to_jsonable
+from ..errors import EstimationError, OptionError
 from ..frames import DerivativeSettings, ReferenceKinematics, reference_kinematics
 from ..identifiability import Combination
-from ..models import LinearModel, build_model
+from ..models import LinearModel, build_model, inertia_about_com, inertia_matrix
 from ..types import Recording
+from .poses import PoseSet, average_poses, find_poses
 
 __all__ = [
     "Problem",
@@ -25,6 +27,14 @@ __all__ = [
     "Estimate",
     "inertial_quantities",
     "physical_consistency",
+    "PhysicalConsistency",
+    "ConsistencyChecks",
+    "FitDetails",
+    "BatchDetails",
+    "RecursiveDetails",
+    "GradientDetails",
+    "ResetEvent",
+    "estimate_to_json",
     "check_common_options",
 ]
 
@@ -46,6 +56,9 @@ class Problem:
         The requested ``(start, end)`` in seconds.
     warnings : tuple of str
         The recording's warnings and the slip check's.
+    poses : PoseSet, optional
+        The held poses when the recording is a static pose set (then ``recording`` has one
+        sample per pose, averaged).
     """
 
     recording: Recording
@@ -54,6 +67,7 @@ class Problem:
     index: np.ndarray
     segment: tuple[float, float] = (-np.inf, np.inf)
     warnings: tuple[str, ...] = ()
+    poses: PoseSet | None = None
 
     @property
     def n_samples(self) -> int:
@@ -73,7 +87,7 @@ class Problem:
         t = self.recording.t[self.index]
         keep = self.index[(t >= start) & (t < end)]
         return Problem(self.recording, self.model, self.kinematics, keep, (start, end),
-                       self.warnings)
+                       self.warnings, self.poses)
 
 
 def make_problem(
@@ -83,19 +97,37 @@ def make_problem(
     offsets: bool = True,
     segment: tuple[float, float] | None = None,
     derivative: DerivativeSettings | None = None,
+    poses: bool | None = None,
 ) -> Problem:
     """Build the :class:`Problem` of identifying ``recording`` with ``model``.
+
+    Parameters
+    ----------
+    recording : Recording
+    model : {'single', 'stacked', 'net'}, optional
+    offsets : bool
+    segment : tuple of float, optional
+        ``(start, end)`` in seconds.
+    derivative : DerivativeSettings, optional
+    poses : bool, optional
+        Static pose-set handling (:mod:`loadid_cli.estimators.poses`): None recognises a
+        pose-set log by itself, True says the log is one (``--poses``), False fits every
+        sample. The samples of each held pose (within the segment) are averaged into one.
 
     Raises
     ------
     EstimationError
-        When the segment holds no sample or the model is unknown for this recording.
+        When the segment holds no sample or the model is unknown for this recording, or
+        ``poses=True`` and the log holds too few held poses.
     """
     try:
         lin = build_model(recording, model, offsets=offsets)
     except ValueError as err:
         raise EstimationError(f"{recording.source}: {err}") from err
     need = max(3, int(np.ceil(lin.n_parameters / lin.n_outputs)))
+    pose_set = None
+    if poses is not False:
+        recording, segment, pose_set = _pose_recording(recording, segment, need, poses)
     if recording.n_samples < need:
         raise EstimationError(
             f"{recording.source}: {recording.n_samples} sample(s) for {lin.n_parameters} "
@@ -113,7 +145,34 @@ def make_problem(
     warns = list(recording.warnings)
     if lin.kind != "single":
         warns.extend(lin.grasp.slips())
-    return Problem(recording, lin, kin, index, (start, end), tuple(warns))
+    if pose_set is not None:
+        warns.append(
+            f"static pose set: {pose_set.n_poses} held poses (of {pose_set.counts.min()} to "
+            f"{pose_set.counts.max()} samples); each pose is averaged into one sample "
+            "(--no-poses fits every sample)")
+    return Problem(recording, lin, kin, index, (start, end), tuple(warns), pose_set)
+
+
+def _pose_recording(recording: Recording, segment: tuple[float, float] | None, need: int,
+                    poses: bool | None
+                    ) -> tuple[Recording, tuple[float, float] | None, PoseSet | None]:
+    """The recording with its held poses averaged, when it is a pose set (see make_problem)."""
+    sub = recording
+    if segment is not None:
+        mask = (recording.t >= segment[0]) & (recording.t < segment[1])
+        if not np.any(mask):
+            return recording, segment, None  # the empty segment is reported by the caller
+        sub = recording.take(np.flatnonzero(mask))
+    found = find_poses(sub, force=bool(poses))
+    if found is not None and found.n_poses >= need:
+        return average_poses(sub, found), segment, found
+    if poses:
+        n_found = 0 if found is None else found.n_poses
+        raise EstimationError(
+            f"{recording.source}: --poses: {n_found} held pose(s) found; expected at least "
+            f"{need} (a pose is a stretch of samples with no twist and no change of pose)"
+        )
+    return recording, segment, None
 
 
 def check_common_options(threshold: float, chunk_size: int, weighting: str) -> None:
@@ -121,27 +180,25 @@ def check_common_options(threshold: float, chunk_size: int, weighting: str) -> N
 
     Raises
     ------
-    ValueError
+    OptionError
         ``threshold`` not positive, ``chunk_size`` below 1, or an unknown ``weighting``.
     """
     if not (np.isfinite(threshold) and threshold > 0):
-        raise ValueError("threshold must be a positive number")
+        raise OptionError("threshold must be a positive number")
     if chunk_size < 1:
-        raise ValueError("chunk_size must be at least 1")
+        raise OptionError("chunk_size must be at least 1")
     if weighting not in ("noise", "none"):
-        raise ValueError("weighting must be 'noise' or 'none'")
+        raise OptionError("weighting must be 'noise' or 'none'")
 
 
+@runtime_checkable
 class Estimator(Protocol):
-    """The protocol of every estimator."""
+    """The protocol of every estimator: settings checked at construction, then ``fit``.
+
+    ``fit`` returns an :class:`Estimate` and does not change the estimator.
+    """
 
     def fit(self, problem: Problem) -> Estimate: ...
-
-
-def _nan_propagate(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    out = values.astype(float).copy()
-    out[~mask] = np.nan
-    return out
 
 
 def inertial_quantities(theta10: np.ndarray) -> dict[str, np.ndarray]:
@@ -164,22 +221,34 @@ def inertial_quantities(theta10: np.ndarray) -> dict[str, np.ndarray]:
     ``I_c = I_o − m (cᵀc I₃ − c cᵀ) = I_o − ((mc)ᵀ(mc) I₃ − (mc)(mc)ᵀ)/m``.
     """
     m = theta10[0]
-    mc = theta10[1:4]
-    ixx, ixy, ixz, iyy, iyz, izz = theta10[4:10]
-    io = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    io = inertia_matrix(theta10[4:10])
     with np.errstate(divide="ignore", invalid="ignore"):
-        com = mc / m
-        ic = io - (np.dot(mc, mc) * np.eye(3) - np.outer(mc, mc)) / m
+        com = theta10[1:4] / m
+        ic = inertia_about_com(m, com, io)
     return {"mass": np.array(m), "com": com, "inertia_origin": io, "inertia_com": ic}
+
+
+def _principal_moments(inertia_com: np.ndarray) -> np.ndarray:
+    """Eigenvalues of the inertia about the centre of mass, ascending (NaN when unknown)."""
+    if not np.all(np.isfinite(inertia_com)):
+        return np.full(3, np.nan)
+    return np.linalg.eigvalsh(0.5 * (inertia_com + inertia_com.T))
 
 
 def _flatten_quantities(q: dict[str, np.ndarray]) -> np.ndarray:
     return np.concatenate([np.atleast_1d(q[k]).ravel() for k in
-                           ("mass", "com", "inertia_origin", "inertia_com")])
+                           ("mass", "com", "inertia_origin", "inertia_com")]
+                          + [_principal_moments(q["inertia_com"])])
 
 
 def _quantity_std(theta10: np.ndarray, cov10: np.ndarray) -> dict[str, np.ndarray]:
-    """First-order (delta method) standard errors of :func:`inertial_quantities`."""
+    """First-order (delta method) standard errors of :func:`inertial_quantities`.
+
+    Also of the principal moments (the eigenvalues of the inertia about the centre of mass,
+    ascending): ``∂λ_k = v_kᵀ ∂I_c v_k`` for distinct moments. Where moments coincide (a
+    sphere, a cube) the sorted eigenvalues are not differentiable and their error is only a
+    first-order indication.
+    """
     base = _flatten_quantities(inertial_quantities(theta10))
     jac = np.zeros((base.size, 10))
     finite = np.isfinite(theta10)
@@ -200,17 +269,59 @@ def _quantity_std(theta10: np.ndarray, cov10: np.ndarray) -> dict[str, np.ndarra
         "com": std[1:4],
         "inertia_origin": std[4:13].reshape(3, 3),
         "inertia_com": std[13:22].reshape(3, 3),
+        "principal_moments": std[22:25],
     }
 
 
-def physical_consistency(mass: float, inertia_com: np.ndarray) -> dict[str, Any]:
+@dataclass(frozen=True)
+class ConsistencyChecks:
+    """The three checks of :func:`physical_consistency`; None when unknown."""
+
+    mass_positive: bool | None = None
+    inertia_positive_definite: bool | None = None
+    triangle_inequalities: bool | None = None
+
+    def to_dict(self) -> dict[str, bool | None]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class PhysicalConsistency:
+    """Whether a rigid body with the estimated parameters can exist.
+
+    Attributes
+    ----------
+    ok : bool or None
+        False when a known check fails; None when a check is unknown (unobservable
+        parameters) and none fails.
+    checks : ConsistencyChecks
+    principal_moments : ndarray, shape (3,) or None
+        Ascending eigenvalues of the inertia about the centre of mass.
+    principal_axes : ndarray, shape (3, 3) or None
+        Matching eigenvectors (columns).
+    """
+
+    ok: bool | None
+    checks: ConsistencyChecks
+    principal_moments: np.ndarray | None = None
+    principal_axes: np.ndarray | None = None
+
+    @property
+    def failed(self) -> tuple[str, ...]:
+        """Names of the checks that fail."""
+        return tuple(k for k, v in self.checks.to_dict().items() if v is False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """``ok`` and ``checks``, as in ``physical_consistency`` of ``--json``."""
+        return {"ok": self.ok, "checks": self.checks.to_dict()}
+
+
+def physical_consistency(mass: float, inertia_com: np.ndarray) -> PhysicalConsistency:
     """Check that a rigid body with these parameters can exist.
 
     Returns
     -------
-    dict
-        ``ok`` (bool or None when unknown), ``checks`` (name → bool or None),
-        ``principal_moments`` (ascending) and ``principal_axes`` (columns), or None.
+    PhysicalConsistency
 
     Notes
     -----
@@ -218,23 +329,145 @@ def physical_consistency(mass: float, inertia_com: np.ndarray) -> dict[str, Any]
     principal moments that satisfy the triangle inequalities ``I₁ + I₂ ≥ I₃`` (each moment is
     at most the sum of the other two), since ``I₁ = ∫(y² + z²) dm`` etc.
     """
-    checks: dict[str, bool | None] = {"mass_positive": None, "inertia_positive_definite": None,
-                                      "triangle_inequalities": None}
+    mass_ok = bool(mass > 0) if np.isfinite(mass) else None
+    pd_ok = tri_ok = None
     moments = axes = None
-    if np.isfinite(mass):
-        checks["mass_positive"] = bool(mass > 0)
     if np.all(np.isfinite(inertia_com)):
         sym = 0.5 * (inertia_com + inertia_com.T)
         w, v = np.linalg.eigh(sym)
         moments, axes = w, v
-        checks["inertia_positive_definite"] = bool(w[0] > 0)
+        pd_ok = bool(w[0] > 0)
+        # relative round-off allowance of the eigenvalues
         tol = 1e-9 * max(abs(w).max(), 1e-12)
-        checks["triangle_inequalities"] = bool(w[0] + w[1] >= w[2] - tol)
-    known = [c for c in checks.values() if c is not None]
-    ok = None if len(known) < len(checks) else all(known)
+        tri_ok = bool(w[0] + w[1] >= w[2] - tol)
+    checks = ConsistencyChecks(mass_ok, pd_ok, tri_ok)
+    values = list(checks.to_dict().values())
+    known = [c for c in values if c is not None]
+    ok = None if len(known) < len(values) else all(known)
     if known and not all(known):
         ok = False
-    return {"ok": ok, "checks": checks, "principal_moments": moments, "principal_axes": axes}
+    return PhysicalConsistency(ok, checks, moments, axes)
+
+
+@dataclass(frozen=True)
+class ResetEvent:
+    """One covariance reset: when (end of the block that triggered it), why, and how much."""
+
+    t: float
+    reason: str
+    statistic: float
+
+    def to_dict(self) -> dict:
+        return {"t": self.t, "reason": self.reason, "statistic": self.statistic}
+
+
+@dataclass(frozen=True, kw_only=True)
+class FitDetails:
+    """Extras of a fit that every estimator reports.
+
+    A field left at None was not computed for this fit and is left out of the JSON object
+    (except those named in ``_ALWAYS``, which are null there).
+
+    Attributes
+    ----------
+    weighting : str
+        ``noise`` or ``none``.
+    rank : int
+        Number of observable directions.
+    covariance : str
+        How the covariance was computed.
+    residual_correlation_lag : int, optional
+        First lag at which the residuals' autocorrelation falls below 0.05.
+    variance_inflation : float, optional
+        Long-run variance factor applied to the classical covariance.
+    accelerations : str, optional
+        Set when the accelerations were derived from the twist.
+    internal_wrench_rms, internal_wrench_noise : float, optional
+        Stacked model: varying internal wrench above the noise, and its noise level.
+    """
+
+    _ALWAYS: ClassVar[frozenset[str]] = frozenset()
+
+    weighting: str
+    rank: int
+    covariance: str
+    residual_correlation_lag: int | None = None
+    variance_inflation: float | None = None
+    accelerations: str | None = None
+    internal_wrench_rms: float | None = None
+    internal_wrench_noise: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``details`` object of ``--json``."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None and f.name not in self._ALWAYS:
+                continue
+            if isinstance(v, tuple):
+                v = [x.to_dict() if isinstance(x, ResetEvent) else x for x in v]
+            out[f.name] = v
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class BatchDetails(FitDetails):
+    """Extras of :class:`~loadid_cli.estimators.batch.BatchLeastSquares`.
+
+    Attributes
+    ----------
+    threshold : float
+    solver : str
+        ``gram`` or ``qr`` (the path that produced the solution).
+    effective_noise : float
+        Residual level in whitened units after the covariance correction.
+    condition_number : float
+        Of the observable part of the scaled, whitened regressor.
+    refinement_step : float, optional
+        Largest step of the iterative refinement (Gram path), in units of the scales.
+    blocks, block_samples : int, optional
+        Batch-means sandwich: number of blocks and samples per block.
+    stacked_vs_net_max_z : float, optional
+        Stacked model: largest difference to the net model's estimate in standard errors.
+    reweighted : int, optional
+        Number of refits with weights from the residuals (see
+        :func:`~loadid_cli.estimators.core.residual_weights`).
+    """
+
+    threshold: float
+    solver: str
+    effective_noise: float
+    condition_number: float
+    refinement_step: float | None = None
+    blocks: int | None = None
+    block_samples: int | None = None
+    stacked_vs_net_max_z: float | None = None
+    reweighted: int | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class RecursiveDetails(FitDetails):
+    """Extras of :class:`~loadid_cli.estimators.recursive.RecursiveLeastSquares`."""
+
+    _ALWAYS: ClassVar[frozenset[str]] = frozenset({"memory", "effective_memory_s"})
+
+    forgetting: float
+    memory: float | None = None
+    effective_memory_s: float | None = None
+    p0: float
+    reset: str
+    resets: tuple[ResetEvent, ...] = ()
+    n_resets: int = 0
+    block_samples: int
+    residual_level: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class GradientDetails(FitDetails):
+    """Extras of :class:`~loadid_cli.estimators.gradient.GradientEstimator`."""
+
+    gain: float
+    residual_level: float
 
 
 @dataclass(frozen=True)
@@ -260,8 +493,25 @@ class Estimate:
     singular_values : ndarray
         Of the whitened, physically scaled regressor.
     warnings : tuple of str
-    details : dict
+    details : FitDetails
         Method-specific extras (variance inflation, block size, resets, internal wrench …).
+    theta_free : ndarray, shape (p,), optional
+        The unconstrained least-squares solution with every component a number: on the
+        observable subspace it equals ``theta``; along the directions the data cannot
+        determine it is the minimum-norm choice in physically scaled coordinates (zero
+        component along every dropped right singular vector of ``W Φ S``). For a recursive
+        estimator it is the final state θ of the recursion (the prior fills the
+        undetermined directions). The starting point of a constrained fit.
+    information : ndarray, shape (p, p), optional
+        Information matrix ``J`` in physical units, consistent with the covariance including
+        the variance inflation (or the batch-means sandwich). Batch: with ``C`` the covariance
+        before the unobservable entries are masked and ``S`` the physical scales,
+        ``C J C = C`` and ``J C J = J`` (reflexive generalised inverses), and
+        ``S J S = pinv(S⁻¹ C S⁻¹)``: the pseudo-inverse on the observable subspace in scaled
+        coordinates; ``J`` is zero along the dropped directions, and ``J = C⁻¹`` at full
+        rank. Recursive estimators: ``A / s²``, the whitened information of the replay (the
+        prior's share included) over the inflated residual variance. A constrained fit or a
+        prior minimises ``(θ − θ_free)ᵀ J (θ − θ_free)``.
     """
 
     method: str
@@ -276,7 +526,9 @@ class Estimate:
     noise_std: np.ndarray
     singular_values: np.ndarray
     warnings: tuple[str, ...] = ()
-    details: dict[str, Any] = field(default_factory=dict)
+    details: FitDetails | None = None
+    theta_free: np.ndarray | None = None
+    information: np.ndarray | None = None
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -295,7 +547,14 @@ class Estimate:
         return float(self.theta[self.parameter_names.index(name)])
 
     def quantities(self) -> dict[str, Any]:
-        """Mass, com, inertias with their standard errors, and the consistency check."""
+        """Mass, com, inertias with their standard errors, and the consistency check.
+
+        Returns
+        -------
+        dict
+            ``values`` and ``std`` (of :func:`inertial_quantities`) and ``consistency``
+            (a :class:`PhysicalConsistency`).
+        """
         th = self.theta[:10]
         q = inertial_quantities(th)
         s = _quantity_std(th, self.covariance[:10, :10])
@@ -316,45 +575,58 @@ class Estimate:
     def all_warnings(self) -> list[str]:
         out = list(self.warnings)
         cons = self.quantities()["consistency"]
-        if cons["ok"] is False:
-            failed = [k for k, v in cons["checks"].items() if v is False]
-            out.append("estimate is not physically consistent: failed " + ", ".join(failed))
+        if cons.ok is False:
+            out.append("estimate is not physically consistent: failed " + ", ".join(cons.failed))
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON object of ``loadid estimate --json``."""
-        qd = self.quantities()
-        q, s, cons = qd["values"], qd["std"], qd["consistency"]
-        std = np.where(self.observable, self.std, np.nan)
-        offs, offs_std = self.offsets()
-        return {
-            "method": self.method,
-            "model": self.model.kind,
-            "reference": self.model.reference,
-            "sensors": list(self.model.sensors),
-            "n_samples": self.n_samples,
-            "t_span": list(self.t_span),
-            "mass": q["mass"],
-            "com": q["com"],
-            "inertia_com": q["inertia_com"],
-            "inertia_origin": q["inertia_origin"],
-            "principal_moments": cons["principal_moments"],
-            "principal_axes": cons["principal_axes"],
-            "offsets": offs,
-            "std": {
-                "mass": s["mass"],
-                "com": s["com"],
-                "inertia_com": s["inertia_com"],
-                "inertia_origin": s["inertia_origin"],
-                "offsets": offs_std,
-            },
-            "theta": dict(zip(self.parameter_names, self.theta, strict=True)),
-            "theta_std": dict(zip(self.parameter_names, std, strict=True)),
-            "unobservable": list(self.unobservable),
-            "identifiable_combinations": [c.to_dict() for c in self.combinations],
-            "physical_consistency": {"ok": cons["ok"], "checks": cons["checks"]},
-            "residual_rms": dict(zip(self.model.output_names, self.residual_rms, strict=True)),
-            "noise_std": dict(zip(self.model.output_names, self.noise_std, strict=True)),
-            "details": self.details,
-            "warnings": self.all_warnings(),
-        }
+        """The JSON object of ``loadid estimate --json`` (see :func:`estimate_to_json`)."""
+        return estimate_to_json(self)
+
+
+def estimate_to_json(est: Estimate) -> dict[str, Any]:
+    """The JSON object of an estimate, made once for the CLI and the report's results.json.
+
+    Returns a dictionary of plain Python values (floats, lists, dicts, None for NaN): the
+    object that ``loadid estimate --json`` prints, and each estimate in ``results.json``.
+    """
+    qd = est.quantities()
+    q, s, cons = qd["values"], qd["std"], qd["consistency"]
+    std = np.where(est.observable, est.std, np.nan)
+    offs, offs_std = est.offsets()
+    details = est.details.to_dict() if isinstance(est.details, FitDetails) else \
+        dict(est.details or {})
+    out = {
+        "method": est.method,
+        "model": est.model.kind,
+        "reference": est.model.reference,
+        "sensors": list(est.model.sensors),
+        "n_samples": est.n_samples,
+        "t_span": list(est.t_span),
+        "mass": q["mass"],
+        "com": q["com"],
+        "inertia_com": q["inertia_com"],
+        "inertia_origin": q["inertia_origin"],
+        "principal_moments": cons.principal_moments,
+        "principal_axes": cons.principal_axes,
+        "offsets": offs,
+        "std": {
+            "mass": s["mass"],
+            "com": s["com"],
+            "inertia_com": s["inertia_com"],
+            "inertia_origin": s["inertia_origin"],
+            "principal_moments": None if cons.principal_moments is None
+            else s["principal_moments"],
+            "offsets": offs_std,
+        },
+        "theta": dict(zip(est.parameter_names, est.theta, strict=True)),
+        "theta_std": dict(zip(est.parameter_names, std, strict=True)),
+        "unobservable": list(est.unobservable),
+        "identifiable_combinations": [c.to_dict() for c in est.combinations],
+        "physical_consistency": cons.to_dict(),
+        "residual_rms": dict(zip(est.model.output_names, est.residual_rms, strict=True)),
+        "noise_std": dict(zip(est.model.output_names, est.noise_std, strict=True)),
+        "details": details,
+        "warnings": est.all_warnings(),
+    }
+    return to_jsonable(out)

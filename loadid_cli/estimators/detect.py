@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import OptionError
+
 __all__ = ["ChiSquareDetector", "DetectorState"]
 
 _BATCH = 256  # blocks whose thresholds are computed at once
@@ -64,13 +66,13 @@ class ChiSquareDetector:
 
     def __post_init__(self) -> None:
         if not (0.0 < self.false_alarm < 0.5):
-            raise ValueError("false_alarm must be a probability in (0, 0.5)")
+            raise OptionError("false_alarm must be a probability in (0, 0.5)")
         if not (np.isfinite(self.holdoff) and self.holdoff >= 0):
-            raise ValueError("holdoff must be a non-negative number of seconds")
+            raise OptionError("holdoff must be a non-negative number of seconds")
         if not (np.isfinite(self.level_memory) and self.level_memory > 0):
-            raise ValueError("level_memory must be a positive number of seconds")
+            raise OptionError("level_memory must be a positive number of seconds")
         if not (np.isfinite(self.gate) and self.gate > 0):
-            raise ValueError("gate must be a positive number")
+            raise OptionError("gate must be a positive number")
 
     def start(self, t0: float) -> DetectorState:
         """A fresh state whose hold-off starts at ``t0``."""

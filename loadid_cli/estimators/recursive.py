@@ -22,21 +22,27 @@ For λ = 1 the extra terms vanish and this is (2.14) exactly; for λ < 1 the ter
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from scipy.linalg import lapack, solve_triangular
 
-from ..errors import EstimationError
-from ..identifiability import GRAVITY_NORM, analyze, evaluate_combinations, physical_scales
-from .base import Estimate, Problem, check_common_options
-from .batch import _internal_wrench_check, channel_noise, residual_correlation_length
+from ..errors import EstimationError, OptionError
+from ..identifiability import DEFAULT_THRESHOLD
+from .base import Estimate, Problem, RecursiveDetails, ResetEvent, check_common_options
+from .core import (
+    RecursionState,
+    check_enough_data,
+    estimate_from_recursion,
+    load_scales,
+    noise_weights,
+    sample_period,
+    theta0_vector,
+)
 from .detect import ChiSquareDetector
 
 _dgeqrf = lapack.dgeqrf
 _dtrtrs = lapack.dtrtrs
-
-#: Residual samples (the last ones) used to measure their correlation in time.
-_CORRELATION_SAMPLES = 65536
 
 __all__ = [
     "OnlineRLS",
@@ -48,7 +54,7 @@ __all__ = [
     "replay_arrays",
     "Replay",
     "RecursiveLeastSquares",
-    "prior_scales",
+    "RecursiveEstimator",
 ]
 
 
@@ -59,15 +65,15 @@ def _prior_information(n: int, p0) -> np.ndarray:
         p0 = np.full(n, float(p0))
     if p0.ndim == 1:
         if p0.shape != (n,) or not np.all(np.isfinite(p0)) or np.any(p0 <= 0):
-            raise ValueError(f"p0 must be a positive number or {n} positive variances")
+            raise OptionError(f"p0 must be a positive number or {n} positive variances")
         return np.diag(1.0 / np.sqrt(p0))
     if p0.shape != (n, n) or not np.all(np.isfinite(p0)):
-        raise ValueError(f"p0 must be a positive number, {n} variances or an {n}×{n} matrix")
+        raise OptionError(f"p0 must be a positive number, {n} variances or an {n}×{n} matrix")
     sym = 0.5 * (p0 + p0.T)
     try:
         low = np.linalg.cholesky(sym)  # P0 = L Lᵀ  →  P0⁻¹ = L⁻ᵀ L⁻¹
     except np.linalg.LinAlgError as err:
-        raise ValueError("p0 must be symmetric positive definite") from err
+        raise OptionError("p0 must be symmetric positive definite") from err
     # R upper with RᵀR = P0⁻¹: the R factor of L⁻¹ (L⁻¹ = Q R, so L⁻ᵀL⁻¹ = RᵀR)
     return np.triu(np.linalg.qr(solve_triangular(low, np.eye(n), lower=True), mode="r"))
 
@@ -141,13 +147,13 @@ class OnlineRLS:
         p0: float | np.ndarray = 1e2,
     ) -> None:
         if int(n_parameters) != n_parameters or n_parameters < 1:
-            raise ValueError(f"n_parameters must be a positive integer, not {n_parameters!r}")
+            raise OptionError(f"n_parameters must be a positive integer, not {n_parameters!r}")
         n = int(n_parameters)
         if not (0.0 < float(forgetting) <= 1.0):
-            raise ValueError(f"forgetting must satisfy 0 < λ ≤ 1, not {forgetting!r}")
+            raise OptionError(f"forgetting must satisfy 0 < λ ≤ 1, not {forgetting!r}")
         th0 = np.zeros(n) if theta0 is None else np.asarray(theta0, dtype=float).copy()
         if th0.shape != (n,) or not np.all(np.isfinite(th0)):
-            raise ValueError(f"theta0 must be {n} finite numbers")
+            raise OptionError(f"theta0 must be {n} finite numbers")
         self._n = n
         self._lambda = float(forgetting)
         self._r0 = _prior_information(n, p0)
@@ -218,7 +224,7 @@ class OnlineRLS:
         phi = np.atleast_2d(np.asarray(phi, dtype=float))
         y = np.atleast_1d(np.asarray(y, dtype=float))
         if phi.shape[1] != self._n or y.shape != (phi.shape[0],):
-            raise ValueError(
+            raise OptionError(
                 f"phi must be (r, {self._n}) and y (r,), got {phi.shape} and {y.shape}"
             )
         return self._update_rows(phi, y, self._lambda if forgetting is None else forgetting)
@@ -243,7 +249,7 @@ class OnlineRLS:
         phi = np.asarray(phi, dtype=float)
         y = np.asarray(y, dtype=float)
         if phi.ndim != 3 or phi.shape[2] != self._n or y.shape != phi.shape[:2]:
-            raise ValueError(f"phi must be (T, r, {self._n}) and y (T, r)")
+            raise OptionError(f"phi must be (T, r, {self._n}) and y (T, r)")
         lam = self._lambda if forgetting is None else float(forgetting)
         t = phi.shape[0]
         if t == 0:
@@ -258,7 +264,7 @@ class OnlineRLS:
 
     def _update_rows(self, phi: np.ndarray, y: np.ndarray, lam: float) -> np.ndarray:
         if not (0.0 < lam <= 1.0):
-            raise ValueError(f"forgetting must satisfy 0 < λ ≤ 1, not {lam!r}")
+            raise OptionError(f"forgetting must satisfy 0 < λ ≤ 1, not {lam!r}")
         n = self._n
         k = phi.shape[0]
         floor = lam < 1.0
@@ -377,10 +383,11 @@ class ResetPolicy:
 
     def __post_init__(self) -> None:
         if self.kind not in RESET_KINDS:
-            raise ValueError(f"reset must be one of {RESET_KINDS}, not {self.kind!r}")
+            raise OptionError(f"reset must be one of {RESET_KINDS}, not {self.kind!r}")
         if self.kind in ("trace", "eig"):
             if self.value is None or not (np.isfinite(self.value) and self.value > 0):
-                raise ValueError(f"reset {self.kind} needs a positive bound, e.g. {self.kind}:1e-4")
+                raise OptionError(
+                    f"reset {self.kind} needs a positive bound, e.g. {self.kind}:1e-4")
 
     @classmethod
     def parse(cls, text: str | None) -> ResetPolicy:
@@ -391,30 +398,18 @@ class ResetPolicy:
         kind = kind.strip().lower()
         if kind in ("none", "detect"):
             if value:
-                raise ValueError(f"reset {kind!r} takes no value")
+                raise OptionError(f"reset {kind!r} takes no value")
             return cls(kind)
         try:
             v = float(value)
         except ValueError:
-            raise ValueError(
+            raise OptionError(
                 f"reset {text!r}: expected trace:VALUE, eig:VALUE or detect"
             ) from None
         return cls(kind, v)
 
     def __str__(self) -> str:
         return self.kind if self.value is None else f"{self.kind}:{self.value:g}"
-
-
-@dataclass(frozen=True)
-class ResetEvent:
-    """One covariance reset: when (end of the block that triggered it), why, and how much."""
-
-    t: float
-    reason: str
-    statistic: float
-
-    def to_dict(self) -> dict:
-        return {"t": self.t, "reason": self.reason, "statistic": self.statistic}
 
 
 @dataclass(frozen=True)
@@ -558,8 +553,9 @@ class _BlockReplay:
     where they are needed (trajectory rows, reset tests).
     """
 
-    def __init__(self, *, p, a0, theta0, log_lambda, tau, block, every_blocks, policy,
-                 detector, scales, t0, dt0):
+    # noqa below: private, built only by replay_arrays; one keyword per setting of the replay
+    def __init__(self, *, p, a0, theta0, log_lambda, tau, block, every_blocks,  # noqa: PLR0913
+                 policy, detector, scales, t0, dt0):
         self.p = p
         self.a0 = a0
         self.prior = theta0.copy()
@@ -593,6 +589,12 @@ class _BlockReplay:
             t, phi, y = np.concatenate([ct, t]), np.concatenate([cp, phi]), np.concatenate([cy, y])
             self.carry = None
         n = self.block
+        if self.n_blocks == 0 and n > 1 and t.size:
+            # the first sample is a block of its own: the later blocks then end on
+            # t0 + k·(n samples), so the trajectory rows fall on the grid of ``every``
+            # (0, 0.01, 0.02 s), not one sample before it
+            self._process(t[:1], phi[:1], y[:1], 1)
+            t, phi, y = t[1:], phi[1:], y[1:]
         full = (t.size // n) * n
         if full:
             self._process(t[:full], phi[:full], y[:full], n)
@@ -637,7 +639,7 @@ class _BlockReplay:
             a_seq, b_seq = self._recur(wb[start:], s_blk[start:], b_blk[start:])
             k = a_seq.shape[0]
             g = self.n_blocks + start + np.arange(k)
-            rows = (g + 1) % self.every == 0
+            rows = g % self.every == 0  # block g ends at t0 + g·(block): rows at k·every
             var = None
             if need_all:
                 th, cov = _jacobi_solve(a_seq, b_seq)
@@ -754,7 +756,7 @@ class _BlockReplay:
         )
 
 
-def replay_arrays(
+def replay_arrays(  # noqa: PLR0913 - keyword-only, the settings of RecursiveLeastSquares
     chunks,
     *,
     n_parameters: int,
@@ -815,7 +817,7 @@ def replay_arrays(
         state.feed(np.asarray(t, dtype=float), np.asarray(phi, dtype=float),
                    np.asarray(y, dtype=float))
     if state is None:
-        raise ValueError("replay_arrays needs at least one chunk")
+        raise OptionError("replay_arrays needs at least one chunk")
     state.finish()
     return state
 
@@ -834,157 +836,17 @@ class Replay:
     resets: tuple[ResetEvent, ...]
 
 
-def _noise_weights(problem: Problem, weighting: str) -> np.ndarray:
-    y = problem.model.measurements(problem.recording, problem.index)
-    if weighting == "none":
-        return np.ones(y.shape[1])
-    sig = channel_noise(y)
-    scale = np.sqrt(np.mean(y**2, axis=0))
-    return np.maximum(sig, 1e-9 * np.maximum(scale, 1.0))
+@runtime_checkable
+class RecursiveEstimator(Protocol):
+    """An estimator that also replays a log sample by sample (RLS, gradient).
 
-
-def prior_scales(problem: Problem) -> np.ndarray:
-    """Physical parameter scales known before the replay (for ``p0`` and the reset bounds).
-
-    The mass scale is the mean net force over g (at least 0.05 kg); the length scale is the
-    grasp size (at least 0.1 m).
+    ``replay`` returns the final estimate (the one ``fit`` returns), its trajectory and the
+    covariance resets.
     """
-    model = problem.model
-    rec = problem.recording
-    force = sum(rec.sensor(n).force[problem.index] for n in model.sensors)
-    g = float(np.linalg.norm(rec.gravity)) or GRAVITY_NORM
-    mass = max(float(np.linalg.norm(np.mean(force, axis=0))) / g, 0.05)
-    length = 0.1
-    if model.kind != "single":
-        length = max(length, float(np.max(np.linalg.norm(model.grasp.positions, axis=1))))
-    return physical_scales(model.parameter_names, mass, length, g)
 
+    def fit(self, problem: Problem) -> Estimate: ...
 
-def _theta0_vector(theta0, names: tuple[str, ...]) -> np.ndarray:
-    p = len(names)
-    if theta0 is None:
-        return np.zeros(p)
-    if isinstance(theta0, dict):
-        unknown = sorted(set(theta0) - set(names))
-        if unknown:
-            raise EstimationError(
-                f"initial estimate names unknown parameter(s) {', '.join(unknown)}; "
-                f"expected some of {', '.join(names)}"
-            )
-        return np.array([float(theta0.get(n, 0.0)) for n in names])
-    arr = np.asarray(theta0, dtype=float)
-    if arr.shape != (p,):
-        raise EstimationError(f"initial estimate must have {p} values, not {arr.size}")
-    return arr
-
-
-def _final_estimate(
-    method: str,
-    problem: Problem,
-    theta: np.ndarray,
-    info: np.ndarray,
-    cov: np.ndarray,
-    sigma: np.ndarray,
-    threshold: float,
-    chunk_size: int,
-    details: dict,
-    prior_info: np.ndarray | None = None,
-) -> Estimate:
-    """An :class:`Estimate` from the final θ and information of a recursive estimator.
-
-    The residuals of the final θ are computed in a second pass over the chunks; the
-    unobservable directions are judged by :func:`loadid_cli.identifiability.analyze` on the
-    final (whitened) information of the data (the prior's share removed), against the
-    residual level.
-    """
-    model = problem.model
-    n, p, nout = problem.n_samples, model.n_parameters, model.n_outputs
-    prior_info = np.zeros((p, p)) if prior_info is None else prior_info
-    ss = np.zeros(nout)
-    tail: list[np.ndarray] = []  # the last whitened residuals, for their correlation
-    kept = 0
-    for chunk in problem.chunks(chunk_size):
-        phi, y = model.system(problem.recording, problem.kinematics, chunk)
-        e = y - phi @ theta
-        ss += np.sum(e**2, axis=0)
-        tail.append(e / sigma[None, :])
-        kept += e.shape[0]
-        while tail and kept - tail[0].shape[0] >= _CORRELATION_SAMPLES:
-            kept -= tail.pop(0).shape[0]
-    residual_rms = np.sqrt(ss / n)
-    s2 = float(np.sum(ss / sigma**2)) / max(n * nout - p, 1)
-    # residuals correlated in time (derived accelerations, model error) carry less
-    # information than white ones: inflate by the long-run variance factor, as the batch
-    # estimator's classical covariance does
-    inflation = 1.0
-    if n > 10:
-        lag, rho = residual_correlation_length(np.vstack(tail)[-_CORRELATION_SAMPLES:])
-        if lag > 1:
-            ll = np.arange(1, rho.size)
-            inflation = max(1.0, 1.0 + 2.0 * float(np.sum(rho[1:] * (1 - ll / (ll[-1] + 1)))))
-        details["residual_correlation_lag"] = lag
-    details["variance_inflation"] = inflation
-    s2 *= inflation
-    s_w = float(np.sqrt(s2))
-    # observability is judged on the data alone: the prior's information P₀⁻¹ is removed
-    data_info = info - prior_info
-    d = np.sqrt(np.maximum(np.diag(info), 1e-300))
-    ev, vec = np.linalg.eigh(0.5 * (data_info + data_info.T) / np.outer(d, d))
-    r_factor = (vec * np.sqrt(np.maximum(ev, 0.0))).T * d[None, :]  # Gram = data_info
-    final_scales = prior_scales(problem)
-    if abs(theta[0]) > 1e-3 and np.isfinite(theta[0]):
-        length = max(0.1, min(float(np.linalg.norm(theta[1:4] / theta[0])), 5.0))
-        if model.kind != "single":
-            length = max(length, float(np.max(np.linalg.norm(model.grasp.positions, axis=1))))
-        g = float(np.linalg.norm(problem.recording.gravity)) or GRAVITY_NORM
-        final_scales = physical_scales(model.parameter_names, max(abs(theta[0]),
-                                       final_scales[0]), length, g)
-    ident = analyze(r_factor, final_scales, model.parameter_names, noise=max(s_w, 1e-12),
-                    threshold=threshold)
-    obs = ident.observable
-    covariance = s2 * cov
-    combos = evaluate_combinations(ident.combinations, model.parameter_names, theta, covariance)
-    theta_out = np.where(obs, theta, np.nan)
-    cov_out = covariance.copy()
-    cov_out[~obs, :] = np.nan
-    cov_out[:, ~obs] = np.nan
-    warnings = list(problem.warnings)
-    if problem.kinematics.derived:
-        details["accelerations"] = "derived from the twist (Savitzky-Golay)"
-    if model.kind == "stacked":
-        warnings.extend(_internal_wrench_check(problem, details))
-    details["residual_level"] = s_w
-    details["rank"] = ident.rank
-    t = problem.t
-    return Estimate(
-        method=method,
-        model=model,
-        theta=theta_out,
-        covariance=cov_out,
-        observable=obs,
-        combinations=tuple(combos),
-        n_samples=n,
-        t_span=(float(t[0]), float(t[-1])),
-        residual_rms=residual_rms,
-        noise_std=sigma,
-        singular_values=ident.singular_values,
-        warnings=tuple(warnings),
-        details=details,
-    )
-
-
-def _check_problem(problem: Problem) -> None:
-    n, p, nout = problem.n_samples, problem.model.n_parameters, problem.model.n_outputs
-    if n * nout < p or n < 2:
-        raise EstimationError(
-            f"{problem.recording.source}: {n} sample(s) give {n * nout} equations for "
-            f"{p} parameters; expected at least {int(np.ceil(p / nout))} samples"
-        )
-
-
-def _sample_period(problem: Problem) -> float:
-    t = problem.t
-    return float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    def replay(self, problem: Problem) -> Replay: ...
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -1017,7 +879,7 @@ class RecursiveLeastSquares:
     detector : ChiSquareDetector, optional
         The change test of ``reset='detect'``.
     threshold : float
-        Observability threshold of the final estimate (as for the batch estimator).
+        Identifiability threshold of the final estimate (as for the batch estimator).
     chunk_size : int
         Samples per chunk of the regressor; memory does not grow with the log.
 
@@ -1038,26 +900,26 @@ class RecursiveLeastSquares:
     every: float = 0.01
     weighting: str = "noise"
     detector: ChiSquareDetector | None = None
-    threshold: float = 1.0
+    threshold: float = DEFAULT_THRESHOLD
     chunk_size: int = 20000
 
     def __post_init__(self) -> None:
         if not (0.0 < float(self.forgetting) <= 1.0):
-            raise ValueError(f"forgetting must satisfy 0 < λ ≤ 1, not {self.forgetting!r}")
+            raise OptionError(f"forgetting must satisfy 0 < λ ≤ 1, not {self.forgetting!r}")
         if self.memory is not None:
             if not (np.isfinite(self.memory) and self.memory > 0):
-                raise ValueError("memory must be a positive number of seconds")
+                raise OptionError("memory must be a positive number of seconds")
             if self.forgetting != 1.0:
-                raise ValueError("give either forgetting or memory, not both")
+                raise OptionError("give either forgetting or memory, not both")
         policy = self.reset if isinstance(self.reset, ResetPolicy) else ResetPolicy.parse(
             self.reset)
         object.__setattr__(self, "reset", policy)
         if not (np.isfinite(self.p0) and self.p0 > 0):
-            raise ValueError("p0 must be a positive number")
+            raise OptionError("p0 must be a positive number")
         for name in ("block", "every"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number of seconds")
+                raise OptionError(f"{name} must be a positive number of seconds")
         check_common_options(self.threshold, self.chunk_size, self.weighting)
 
     method = "rls"
@@ -1074,17 +936,18 @@ class RecursiveLeastSquares:
         EstimationError
             With fewer measurements than parameters, or a bad initial estimate.
         """
-        _check_problem(problem)
+        check_enough_data(problem)
         model = problem.model
         p = model.n_parameters
         names = model.parameter_names
-        dt = _sample_period(problem)
+        dt = sample_period(problem)
         n_block = max(1, int(round(self.block / dt)))
         every_blocks = max(1, int(round(self.every / (n_block * dt))))
-        sigma = _noise_weights(problem, self.weighting)
-        scales = prior_scales(problem)
+        sigma = noise_weights(model.measurements(problem.recording, problem.index),
+                              self.weighting)
+        scales = load_scales(problem)
         p0 = self.p0 * scales**2
-        theta0 = _theta0_vector(self.theta0, names)
+        theta0 = theta0_vector(self.theta0, names)
         policy = self.reset
         if policy.kind in ("trace", "eig"):
             at_reset = self.p0 * (p if policy.kind == "trace" else 1.0)
@@ -1106,20 +969,22 @@ class RecursiveLeastSquares:
             detector=self.detector, scales=scales,
         )
         resets = tuple(state.resets)
-        details = {
-            "forgetting": self.forgetting,
-            "memory": self.memory,
-            "effective_memory_s": (self.memory if self.memory is not None else
-                                   (dt / -np.log(self.forgetting) if self.forgetting < 1
-                                    else None)),
-            "p0": self.p0,
-            "reset": str(policy),
-            "resets": [r.to_dict() for r in resets],
-            "n_resets": len(resets),
-            "block_samples": n_block,
-            "weighting": self.weighting,
-            "covariance": "s² · A⁻¹ of the whitened, exponentially weighted rows",
-        }
-        est = _final_estimate("rls", problem, state.theta, state.a, state.cov, sigma,
-                              self.threshold, self.chunk_size, details, prior_info=state.a0)
+        details = RecursiveDetails(
+            forgetting=self.forgetting,
+            memory=self.memory,
+            effective_memory_s=(self.memory if self.memory is not None else
+                                (dt / -np.log(self.forgetting) if self.forgetting < 1
+                                 else None)),
+            p0=self.p0,
+            reset=str(policy),
+            resets=resets,
+            n_resets=len(resets),
+            block_samples=n_block,
+            weighting=self.weighting,
+            covariance="s² · A⁻¹ of the whitened, exponentially weighted rows",
+            rank=0, residual_level=float("nan"),  # set by estimate_from_recursion
+        )
+        est = estimate_from_recursion(
+            "rls", problem, RecursionState(state.theta, state.a, state.cov, state.a0), sigma,
+            details, threshold=self.threshold, chunk_size=self.chunk_size)
         return Replay(est, state.trajectory(names), resets)

@@ -8,9 +8,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import EstimationError
-from .base import Estimate, Problem
-from .recursive import Trajectory
+from ..errors import EstimationError, OptionError
+from ..models import inertia_about_origin, inertia_vector
+from .base import Estimate, Estimator, Problem
+from .recursive import RecursiveEstimator, Trajectory
 
 __all__ = [
     "Sequence",
@@ -43,23 +44,23 @@ def parse_sequence(text: str) -> Sequence:
 
     Raises
     ------
-    ValueError
-        With a message saying what was expected.
+    OptionError
+        With a message saying what was expected (also a ``ValueError``).
     """
     name, eq, span = str(text).partition("=")
     name = name.strip()
     if not eq or not name:
-        raise ValueError(f"{text!r} is not NAME=START:END (e.g. static=0:50)")
+        raise OptionError(f"{text!r} is not NAME=START:END (e.g. static=0:50)")
     a, colon, b = span.partition(":")
     if not colon:
-        raise ValueError(f"{text!r} is not NAME=START:END (e.g. dynamic=50:)")
+        raise OptionError(f"{text!r} is not NAME=START:END (e.g. dynamic=50:)")
     try:
         start = float(a) if a.strip() else -math.inf
         end = float(b) if b.strip() else math.inf
     except ValueError:
-        raise ValueError(f"{text!r}: START and END must be numbers of seconds") from None
+        raise OptionError(f"{text!r}: START and END must be numbers of seconds") from None
     if not start < end:
-        raise ValueError(f"{text!r}: START must be before END")
+        raise OptionError(f"{text!r}: START must be before END")
     return Sequence(name, start, end)
 
 
@@ -106,7 +107,7 @@ class Tolerances:
         for f in fields(self):
             v = getattr(self, f.name)
             if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"tolerance {f.name} must be a positive number")
+                raise OptionError(f"tolerance {f.name} must be a positive number")
 
     @classmethod
     def parse(cls, text: str | None) -> Tolerances:
@@ -119,13 +120,13 @@ class Tolerances:
             key, eq, val = part.partition("=")
             key = key.strip()
             if not eq or key not in known:
-                raise ValueError(
+                raise OptionError(
                     f"tolerance {part!r}: expected KEY=VALUE with KEY one of {sorted(known)}"
                 )
             try:
                 values[key] = float(val)
             except ValueError:
-                raise ValueError(f"tolerance {part!r}: the value must be a number") from None
+                raise OptionError(f"tolerance {part!r}: the value must be a number") from None
         return cls(**values)
 
 
@@ -184,14 +185,13 @@ def reference_from_truth(truth: dict[str, Any], parameter_names: tuple[str, ...]
                 io = truth.get("inertia_origin")
                 if io is None and truth.get("inertia_com") is not None:
                     ic = np.asarray(truth["inertia_com"], dtype=float).reshape(3, 3)
-                    io = ic + m * (c @ c * np.eye(3) - np.outer(c, c))
+                    io = inertia_about_origin(m, c, ic)
                 if io is not None:
                     io = np.asarray(io, dtype=float).reshape(3, 3)
-                    for name, (i, j) in zip(
-                        ("I_xx", "I_xy", "I_xz", "I_yy", "I_yz", "I_zz"),
-                        ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)), strict=True,
-                    ):
-                        ref[name] = float(io[i, j])
+                    six = inertia_vector(io)
+                    for k, name in enumerate(("I_xx", "I_xy", "I_xz", "I_yy", "I_yz",
+                                              "I_zz")):
+                        ref[name] = float(six[k])
         for owner, vals in (truth.get("offsets") or {}).items():
             vals = np.asarray(vals, dtype=float).reshape(6)
             for axis, v in zip(("f_x", "f_y", "f_z", "t_x", "t_y", "t_z"), vals, strict=True):
@@ -321,7 +321,7 @@ class Identification:
 
 def identify(
     problem: Problem,
-    estimator: Any,
+    estimator: Estimator | RecursiveEstimator,
     *,
     name: str = "all",
     truth: dict[str, Any] | None = None,
@@ -333,9 +333,9 @@ def identify(
     Parameters
     ----------
     problem : Problem
-    estimator
-        Any estimator of the protocol; one with a ``replay`` method also gives the trajectory,
-        the resets and the convergence times.
+    estimator : Estimator or RecursiveEstimator
+        A recursive estimator (:class:`~.recursive.RecursiveEstimator`) also gives the
+        trajectory, the resets and the convergence times.
     name : str
     truth : dict, optional
         True values (keys of the ``--json`` output); convergence is then measured against
@@ -346,7 +346,7 @@ def identify(
     """
     tol = tolerances or Tolerances()
     traj, resets, conv = None, (), None
-    if hasattr(estimator, "replay"):
+    if isinstance(estimator, RecursiveEstimator):
         rp = estimator.replay(problem)
         est, traj, resets = rp.estimate, rp.trajectory, rp.resets
         ref = (reference_from_truth(truth, est.parameter_names, truth_source)
@@ -361,7 +361,7 @@ def identify(
 
 def identify_sequences(
     problem: Problem,
-    estimator: Any,
+    estimator: Estimator | RecursiveEstimator,
     sequences: list[Sequence] | tuple[Sequence, ...],
     **kwargs: Any,
 ) -> dict[str, Identification]:

@@ -25,6 +25,7 @@ __all__ = [
     "interpolate",
     "slerp",
     "align_series",
+    "timing_summary",
 ]
 
 #: Without ``max_gap``, an interval longer than this many median periods is a gap.
@@ -287,3 +288,33 @@ def _limit_text(t: np.ndarray, max_gap: float | None) -> str:
         return f"{max_gap:g} s"
     med = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     return f"{DEFAULT_GAP_PERIODS:g} periods ({DEFAULT_GAP_PERIODS * med:.3g} s)"
+
+
+def timing_summary(t: np.ndarray, max_gap: float | None = None) -> dict:
+    """``count``, ``rate_hz``, ``jitter_s``, time span and ``gaps`` of the times ``t`` (s).
+
+    Notes
+    -----
+    The rate is the inverse of the median period, which one missing sample does not move;
+    the jitter is the standard deviation of the periods once the gaps are removed.
+    """
+    t = np.asarray(t, dtype=float)
+    out: dict = {"count": int(t.size)}
+    if t.size == 0:
+        return out
+    out.update(t_start=float(t[0]), t_end=float(t[-1]), duration_s=float(t[-1] - t[0]))
+    if t.size < 2:
+        out.update(rate_hz=None, jitter_s=None, gaps=[], n_gaps=0)
+        return out
+    d = np.diff(t)
+    med = float(np.median(d))
+    gaps = find_gaps(t, max_gap)
+    limit = DEFAULT_GAP_PERIODS * med if max_gap is None else max_gap
+    inner = d[d <= limit]
+    out.update(
+        rate_hz=(1.0 / med) if med > 0 else None,
+        jitter_s=float(np.std(inner)) if inner.size else None,
+        gaps=[[float(a), float(b)] for a, b in gaps],
+        n_gaps=int(gaps.shape[0]),
+    )
+    return out

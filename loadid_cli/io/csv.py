@@ -14,10 +14,20 @@ import numpy as np
 import pandas as pd
 
 from .._atomic import atomic_path
-from ..errors import DataFormatError
-from ..types import Recording
-from .common import check_time, describe_rows, quaternion_rotation, sensor_stream
+from ..errors import DataFormatError, MappingError
+from ..types import STANDARD_GRAVITY, Recording, SensorStream
+from .assemble import check_mapping_names
+from .common import (
+    check_magnitude,
+    check_span,
+    check_time,
+    describe_rows,
+    one_line,
+    quaternion_rotation,
+    sensor_stream,
+)
 from .mapping import Mapping
+from .messages import printable
 
 __all__ = ["REQUIRED_FIELDS", "OPTIONAL_FIELDS", "read_csv", "find_sensors", "write_csv"]
 
@@ -30,15 +40,37 @@ _KNOWN = set(REQUIRED_FIELDS) | set(OPTIONAL_FIELDS)
 _HEADER_LINES = 2  # a data row's 0-based index + 2 is its line number in the file
 
 
+#: Column prefixes of the simulator's extra columns, never sensors: ``contact.fx … contact.tz``
+#: is the external wrench on the load, not a sensor (``loadid simulate --contact``).
+EXTRA_PREFIXES = ("obj", "est", "internal", "contact")
+
+
 def find_sensors(columns: list[str]) -> list[str]:
     """Sensor prefixes in order of first appearance (``arm1`` from ``arm1.fx``)."""
     seen: list[str] = []
     for c in columns:
         if "." in c:
             prefix, fieldname = c.rsplit(".", 1)
-            if fieldname in _KNOWN and prefix not in seen:
+            if fieldname in _KNOWN and prefix not in seen and prefix not in EXTRA_PREFIXES:
                 seen.append(prefix)
     return seen
+
+
+def _header(path: Path, src: str) -> list[str]:
+    """The stripped column names of the header line, rejecting duplicates."""
+    with open(path, encoding="utf-8", errors="replace", newline="") as fh:
+        try:
+            header = next(_csv.reader(fh), [])
+        except _csv.Error as err:
+            raise DataFormatError(f"{src}: not a readable CSV header ({one_line(err)})") from err
+    names = [printable(c.strip()) for c in header]
+    dup = sorted({c for c in names if names.count(c) > 1})
+    if dup:
+        raise DataFormatError(
+            f"{src}: duplicate column name(s) {', '.join(dup[:5])}; each column must appear "
+            "once"
+        )
+    return names
 
 
 def _read_frame(path: Path) -> pd.DataFrame:
@@ -50,19 +82,20 @@ def _read_frame(path: Path) -> pd.DataFrame:
             head = fh.read(4096)
         if b"\x00" in head:
             raise DataFormatError(f"{src}: binary data; expected a CSV text file")
+        _header(path, src)
         df = pd.read_csv(path, skipinitialspace=True, low_memory=False)
     except FileNotFoundError as err:
         raise DataFormatError(f"{src}: no such file") from err
     except pd.errors.EmptyDataError as err:
         raise DataFormatError(f"{src}: empty file; expected a CSV log with a header row") from err
-    except (pd.errors.ParserError, UnicodeDecodeError, _csv.Error) as err:
-        raise DataFormatError(f"{src}: not a readable CSV file ({err})") from err
+    except (pd.errors.ParserError, UnicodeDecodeError, _csv.Error, OverflowError) as err:
+        raise DataFormatError(f"{src}: not a readable CSV file ({one_line(err)})") from err
     if df.shape[1] < 2:
         raise DataFormatError(
             f"{src}: found {df.shape[1]} column; expected a comma-separated header with t and "
             "sensor columns such as arm1.fx"
         )
-    df.columns = [str(c).strip() for c in df.columns]
+    df.columns = [printable(str(c).strip()) for c in df.columns]
     return df
 
 
@@ -78,6 +111,110 @@ def _numeric(df: pd.DataFrame, column: str, src: str) -> np.ndarray:
             )
         s = num
     return s.to_numpy(dtype=float)
+
+
+def _check_column_names(mapping: Mapping) -> None:
+    """``[columns]`` keys must be loadid's names: ``t``, ``<sensor>.<field>`` or an extra."""
+    for key in mapping.columns:
+        if "." in key and key.rsplit(".", 1)[1] not in _KNOWN:
+            raise MappingError(
+                f"{mapping.source}: [columns] {key!r} is not a loadid column; expected t or "
+                f"<sensor>.<field> with field one of {', '.join(REQUIRED_FIELDS + OPTIONAL_FIELDS)}"
+            )
+
+
+def _renamed(df: pd.DataFrame, mapping: Mapping, src: str) -> pd.DataFrame:
+    """The frame with the ``[columns]`` renames applied, and checked."""
+    if not mapping.columns:
+        return df
+    _check_column_names(mapping)
+    missing = [v for v in mapping.columns.values() if v not in df.columns]
+    if missing:
+        raise MappingError(
+            f"{src}: column(s) {missing} named in mapping {mapping.source} are not in the "
+            f"file; columns present: {', '.join(df.columns[:30])}"
+        )
+    df = df.rename(columns={v: k for k, v in mapping.columns.items()})
+    cols = list(df.columns)
+    dup = sorted({c for c in cols if cols.count(c) > 1})
+    if dup:
+        raise MappingError(
+            f"{mapping.source}: [columns] gives the name(s) {', '.join(dup[:5])} to a column "
+            f"while {src} already has a column of that name"
+        )
+    return df
+
+
+def _sensors(df: pd.DataFrame, src: str) -> list[str]:
+    """The sensors of the columns, each with all of its required and grouped columns."""
+    if "t" not in df.columns:
+        raise DataFormatError(
+            f"{src}: missing time column 't'; columns present: {', '.join(df.columns[:30])}"
+        )
+    sensors = find_sensors(list(df.columns))
+    if not sensors:
+        raise DataFormatError(
+            f"{src}: no sensor columns found; expected columns such as arm1.fx ... arm1.wz"
+        )
+    for s in sensors:
+        missing = [f"{s}.{f}" for f in REQUIRED_FIELDS if f"{s}.{f}" not in df.columns]
+        for group in (("ax", "ay", "az"), ("dwx", "dwy", "dwz")):
+            have = [f"{s}.{f}" in df.columns for f in group]
+            if any(have) and not all(have):
+                missing += [f"{s}.{f}" for f, h in zip(group, have, strict=True) if not h]
+        if missing:
+            raise DataFormatError(f"{src}: sensor {s} is missing column(s) {', '.join(missing)}")
+    return sensors
+
+
+def _finite_rows(data: dict[str, np.ndarray], used: list[str], src: str, drop_nan: bool,
+                 warnings: list[str]) -> np.ndarray | None:
+    """The rows to keep (None: all), rejecting NaN/inf unless ``drop_nan``, and huge values."""
+    block = np.column_stack([data[c] for c in used])
+    for j, c in enumerate(used):
+        if c != "t":
+            check_magnitude(block[:, j], src, f"column {c}", "row", _HEADER_LINES)
+    bad_rows = np.flatnonzero(~np.all(np.isfinite(block), axis=1))
+    if not bad_rows.size:
+        return None
+    bad_cols = [used[j] for j in np.flatnonzero(~np.all(np.isfinite(block[bad_rows]), axis=0))]
+    if not drop_nan:
+        raise DataFormatError(
+            f"{src}: NaN or inf in column(s) {', '.join(bad_cols[:6])} at "
+            f"{describe_rows(bad_rows + _HEADER_LINES)}; fix the log or pass --drop-nan"
+        )
+    keep = np.ones(block.shape[0], dtype=bool)
+    keep[bad_rows] = False
+    if not np.any(keep):
+        raise DataFormatError(f"{src}: every row has NaN or inf")
+    warnings.append(f"{src}: dropped {bad_rows.size} row(s) with NaN or inf")
+    return keep
+
+
+def _sensor_stream(s: str, data: dict[str, np.ndarray], mapping: Mapping, src: str
+                   ) -> SensorStream:
+    def vec(names: tuple[str, ...]) -> np.ndarray:
+        return np.column_stack([data[f"{s}.{n}"] for n in names])
+
+    rot = quaternion_rotation(vec(("qx", "qy", "qz", "qw")), src, f"columns {s}.qw..{s}.qz",
+                              row_offset=_HEADER_LINES)
+    return sensor_stream(SensorStream(
+        s, force=vec(("fx", "fy", "fz")), torque=vec(("tx", "ty", "tz")),
+        position=vec(("px", "py", "pz")), rotation=rot,
+        linear_velocity=vec(("vx", "vy", "vz")), angular_velocity=vec(("wx", "wy", "wz")),
+        linear_acceleration=vec(("ax", "ay", "az")) if f"{s}.ax" in data else None,
+        angular_acceleration=vec(("dwx", "dwy", "dwz")) if f"{s}.dwx" in data else None,
+    ), mapping.conventions(s))
+
+
+def _extras(df: pd.DataFrame, used: dict[str, np.ndarray], keep: np.ndarray | None
+            ) -> dict[str, np.ndarray]:
+    extras = {}
+    for c in df.columns:
+        if c not in used and pd.api.types.is_numeric_dtype(df[c]):
+            v = df[c].to_numpy(dtype=float)
+            extras[c] = v if keep is None else v[keep]
+    return extras
 
 
 def read_csv(
@@ -104,95 +241,44 @@ def read_csv(
     Raises
     ------
     DataFormatError
-        With the file, the column and the rows at fault.
+        With the file, the column and the rows at fault: a missing or duplicate column, a
+        non-numeric value, NaN or inf, a magnitude beyond
+        :data:`~loadid_cli.io.common.MAX_ABS_VALUE`, bad time stamps or a time span too
+        sparse to differentiate, a bad quaternion.
+    MappingError
+        The mapping names a column or a sensor that the file does not have.
     """
     path = Path(path)
     src = str(path)
     mapping = mapping or Mapping()
-    df = _read_frame(path)
-    if mapping.columns:
-        missing = [v for v in mapping.columns.values() if v not in df.columns]
-        if missing:
-            raise DataFormatError(
-                f"{src}: column(s) {missing} named in mapping {mapping.source} are not in the "
-                f"file; columns present: {', '.join(df.columns[:30])}"
-            )
-        df = df.rename(columns={v: k for k, v in mapping.columns.items()})
-    if "t" not in df.columns:
-        raise DataFormatError(
-            f"{src}: missing time column 't'; columns present: {', '.join(df.columns[:30])}"
-        )
-    sensors = find_sensors(list(df.columns))
-    if not sensors:
-        raise DataFormatError(
-            f"{src}: no sensor columns found; expected columns such as arm1.fx ... arm1.wz"
-        )
-    for s in sensors:
-        missing = [f"{s}.{f}" for f in REQUIRED_FIELDS if f"{s}.{f}" not in df.columns]
-        if missing:
-            raise DataFormatError(f"{src}: sensor {s} is missing column(s) {', '.join(missing)}")
-        for group in (("ax", "ay", "az"), ("dwx", "dwy", "dwz")):
-            have = [f"{s}.{f}" in df.columns for f in group]
-            if any(have) and not all(have):
-                absent = [f"{s}.{f}" for f, h in zip(group, have, strict=True) if not h]
-                raise DataFormatError(f"{src}: sensor {s} is missing column(s) {', '.join(absent)}")
-    used = ["t"] + [c for c in df.columns if "." in c and c.rsplit(".", 1)[0] in sensors
-                    and c.rsplit(".", 1)[1] in _KNOWN]
-    data = {c: _numeric(df, c, src) for c in used}
-    block = np.column_stack([data[c] for c in used])
-    bad_rows = np.flatnonzero(~np.all(np.isfinite(block), axis=1))
-    keep = slice(None)
-    warnings: list[str] = []
-    if bad_rows.size:
-        bad_cols = [used[j] for j in np.flatnonzero(~np.all(np.isfinite(block[bad_rows]), axis=0))]
-        if not drop_nan:
-            raise DataFormatError(
-                f"{src}: NaN or inf in column(s) {', '.join(bad_cols[:6])} at "
-                f"{describe_rows(bad_rows + _HEADER_LINES)}; fix the log or pass --drop-nan"
-            )
-        keep = np.ones(block.shape[0], dtype=bool)
-        keep[bad_rows] = False
-        warnings.append(f"{src}: dropped {bad_rows.size} row(s) with NaN or inf")
-        data = {c: v[keep] for c, v in data.items()}
-        if not np.any(keep):
-            raise DataFormatError(f"{src}: every row has NaN or inf")
-    t = data["t"] * mapping.time_scale
-    check_time(t, src, "column t", row_offset=_HEADER_LINES)
-
-    def vec(s: str, names: tuple[str, ...]) -> np.ndarray:
-        return np.column_stack([data[f"{s}.{n}"] for n in names])
-
-    streams = []
-    for s in sensors:
-        quat = vec(s, ("qx", "qy", "qz", "qw"))
-        rot = quaternion_rotation(quat, src, f"columns {s}.qw..{s}.qz", row_offset=_HEADER_LINES)
-        has_a = f"{s}.ax" in data
-        has_dw = f"{s}.dwx" in data
-        streams.append(sensor_stream(
-            s, mapping.conventions(s),
-            force=vec(s, ("fx", "fy", "fz")), torque=vec(s, ("tx", "ty", "tz")),
-            position=vec(s, ("px", "py", "pz")), rotation=rot,
-            linear_velocity=vec(s, ("vx", "vy", "vz")),
-            angular_velocity=vec(s, ("wx", "wy", "wz")),
-            linear_acceleration=vec(s, ("ax", "ay", "az")) if has_a else None,
-            angular_acceleration=vec(s, ("dwx", "dwy", "dwz")) if has_dw else None,
-        ))
+    df = _renamed(_read_frame(path), mapping, src)
+    sensors = _sensors(df, src)
+    check_mapping_names(mapping, sensors, src)
     ref = reference or mapping.reference or sensors[0]
     if ref not in sensors:
         raise DataFormatError(f"{src}: reference sensor {ref!r} not found; sensors: {sensors}")
-    extras = {}
-    for c in df.columns:
-        if c not in data and pd.api.types.is_numeric_dtype(df[c]):
-            v = df[c].to_numpy(dtype=float)
-            extras[c] = v if isinstance(keep, slice) else v[keep]
+    used = ["t"] + [c for c in df.columns if "." in c and c.rsplit(".", 1)[0] in sensors
+                    and c.rsplit(".", 1)[1] in _KNOWN]
+    data = {c: _numeric(df, c, src) for c in used}
+    warnings: list[str] = []
+    keep = _finite_rows(data, used, src, drop_nan, warnings)
+    if keep is not None:
+        data = {c: v[keep] for c, v in data.items()}
+    t = data["t"] * mapping.time_scale
+    check_time(t, src, "column t", row_offset=_HEADER_LINES)
+    accelerations = all(f"{s}.ax" in data and f"{s}.dwx" in data for s in sensors)
+    span = check_span(t, accelerations, src, "column t", row_offset=_HEADER_LINES)
+    if span:
+        warnings.append(span)
+    streams = tuple(_sensor_stream(s, data, mapping, src) for s in sensors)
     g = gravity if gravity is not None else mapping.gravity
     return Recording(
         t=t,
-        sensors=tuple(streams),
+        sensors=streams,
         reference=ref,
-        gravity=np.array([0.0, 0.0, -9.81]) if g is None else np.asarray(g, dtype=float),
+        gravity=STANDARD_GRAVITY.copy() if g is None else np.asarray(g, dtype=float),
         source=src,
-        extras=extras,
+        extras=_extras(df, data, keep),
         warnings=tuple(warnings),
         streams=tuple(
             {"name": s, "type": "csv columns", "count": int(t.size)} for s in sensors

@@ -42,41 +42,31 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
-from .align import find_gaps
+from ..errors import DataFormatError
+from .align import timing_summary
+from .assemble import WALL_CLOCK_NS, default_arms
+from .formats import detect_format, load
 from .mapping import Mapping, load_mapping
+from .mcap_container import McapScan, scan_mcap
+from .messages import printable
+from .ros_csv import (
+    PLOTJUGGLER_FIELDS,
+    ROLE_MESSAGE_TYPES,
+    echo_csv_files,
+    echo_files,
+    plotjuggler_topics,
+    read_echo_file,
+    read_plotjuggler_frame,
+)
+from .rosbag import bag_folder, scan_bag_folder, scan_ros1_bags
+from .tf_tree import tf_links, tf_tree_summary
 
-__all__ = ["Inspection", "timing_summary", "inspect_log", "format_inspection"]
+__all__ = ["Inspection", "timing_summary", "inspect_log", "inspect_scan", "format_inspection",
+           "suggest_mapping"]
 
-
-def timing_summary(t: np.ndarray, max_gap: float | None = None) -> dict[str, Any]:
-    """``count``, ``rate_hz``, ``jitter_s``, time span and ``gaps`` of the times ``t`` (s).
-
-    Notes
-    -----
-    The rate is the inverse of the median period, which one missing sample does not move;
-    the jitter is the standard deviation of the periods once the gaps are removed.
-    """
-    t = np.asarray(t, dtype=float)
-    out: dict[str, Any] = {"count": int(t.size)}
-    if t.size == 0:
-        return out
-    out.update(t_start=float(t[0]), t_end=float(t[-1]), duration_s=float(t[-1] - t[0]))
-    if t.size < 2:
-        out.update(rate_hz=None, jitter_s=None, gaps=[], n_gaps=0)
-        return out
-    d = np.diff(t)
-    med = float(np.median(d))
-    gaps = find_gaps(t, max_gap)
-    limit = 5.0 * med if max_gap is None else max_gap
-    inner = d[d <= limit]
-    out.update(
-        rate_hz=(1.0 / med) if med > 0 else None,
-        jitter_s=float(np.std(inner)) if inner.size else None,
-        gaps=[[float(a), float(b)] for a, b in gaps],
-        n_gaps=int(gaps.shape[0]),
-    )
-    return out
+_EXTRAS = "/extras/"
 
 
 @dataclass(frozen=True)
@@ -87,7 +77,8 @@ class Inspection:
     ----------
     source : str
     format : str
-        ``mcap``, ``csv``, ``plotjuggler csv`` or ``ros2 echo csv folder``.
+        ``mcap``, ``rosbag2 <storage> bag, <n> data files``, ``ROS 1 bag``, ``csv``,
+        ``plotjuggler csv`` or ``ros2 echo csv folder``.
     streams : tuple of dict
         See the module docstring for the keys.
     arms : tuple of str
@@ -96,6 +87,9 @@ class Inspection:
         Messages (rows) in the file.
     warnings : tuple of str
         Damage, and why a recording could not be built, if it could not.
+    tf_tree : tuple of dict
+        The links of ``/tf`` and ``/tf_static``: ``parent``, ``child``, ``kind`` (static or
+        dynamic), ``count`` and, for dynamic links, ``rate_hz``.
     """
 
     source: str
@@ -104,88 +98,111 @@ class Inspection:
     arms: tuple[str, ...]
     messages: int
     warnings: tuple[str, ...] = ()
+    tf_tree: tuple[dict, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (the output of ``loadid inspect --json``)."""
         return {"source": self.source, "format": self.format, "arms": list(self.arms),
                 "messages": self.messages, "streams": [dict(s) for s in self.streams],
-                "warnings": list(self.warnings)}
+                "tf_tree": [dict(e) for e in self.tf_tree], "warnings": list(self.warnings)}
 
 
-def _inspect_mcap(path: Path, mapping: Mapping) -> Inspection:
-    from .mcap import default_arms, scan_mcap
+def _clock(ch: Any, mapping: Mapping) -> tuple[np.ndarray, str]:
+    """The stamps that a channel's timing figures use: header stamps if there are any."""
+    f = ch.fields
+    if mapping.time_source == "header" and "stamp" in f and f["stamp"].size and \
+            np.any(f["stamp"] != 0):
+        if "child" in f:  # /tf: one stream per child frame would be long; use log time
+            return ch.log_time, "header"
+        return np.sort(f["stamp"]), "header"
+    return ch.log_time, "log"
 
-    scan = scan_mcap(path)
-    streams = []
-    stamps_first = []
-    for topic in sorted(scan.channels):
-        ch = scan.channels[topic]
-        f = ch.fields
-        if mapping.time_source == "header" and "stamp" in f and f["stamp"].size and \
-                np.any(f["stamp"] != 0):
-            ns = np.sort(f["stamp"])
-            if "child" in f:  # /tf: one stream per child frame would be long; use log time
-                ns = ch.log_time
-            clock = "header"
-        else:
-            ns = ch.log_time
-            clock = "log"
-        stamps_first.append(int(ns[0]) if ns.size else 0)
-        streams.append((topic, ch, ns, clock))
-    origin = min(stamps_first) if stamps_first else 0
-    origin = origin if origin >= 10**15 else 0
+
+def _origin(first_stamps: list[int]) -> int:
+    origin = min(first_stamps) if first_stamps else 0
+    return origin if origin >= WALL_CLOCK_NS else 0
+
+
+def _scan_arms(scan: McapScan, mapping: Mapping) -> tuple[str, ...]:
+    if mapping.topics:
+        return tuple(sorted({k.rsplit(".", 1)[0] for k in mapping.topics}))
+    return tuple(default_arms(list(scan.channels)))
+
+
+def inspect_scan(source: str, scan: McapScan, mapping: Mapping, kind: str = "mcap"
+                 ) -> Inspection:
+    """The :class:`Inspection` of a scanned log; the sensor streams before ``/extras/*``."""
+    topics = sorted(scan.channels, key=lambda t: (t.startswith(_EXTRAS), t))
+    clocks = {t: _clock(scan.channels[t], mapping) for t in topics}
+    origin = _origin([int(ns[0]) for ns, _ in clocks.values() if ns.size])
     out = []
-    for topic, ch, ns, clock in streams:
+    for topic in topics:
+        ch = scan.channels[topic]
+        ns, clock = clocks[topic]
         d = {"name": topic, "topic": topic, "type": ch.schema or "unknown",
              "encoding": ch.encoding, "clock": clock}
         d.update(timing_summary((np.sort(ns) - origin) * 1e-9))
         d["count"] = int(ch.count)
         if "child" in ch.fields:
-            d["child_frames"] = sorted({c.decode("utf-8", "replace")
+            d["child_frames"] = sorted({printable(c.decode("utf-8", "replace"))
                                         for c in np.unique(ch.fields["child"]).tolist()})
         d["time_origin_ns"] = int(origin)
         out.append(d)
-    arms = [a for a in mapping.topics] if mapping.topics else default_arms(list(scan.channels))
-    arms = sorted({a.rsplit(".", 1)[0] for a in arms}) if mapping.topics else arms
-    return Inspection(source=str(path), format="mcap", streams=tuple(out), arms=tuple(arms),
-                      messages=scan.messages, warnings=tuple(scan.warnings))
-
-
-def inspect_log(path: str | Path, mapping: Mapping | str | Path | None = None) -> Inspection:
-    """List the streams of a log: topic or column group, type, count, rate, span, gaps, arms.
-
-    Parameters
-    ----------
-    path : str or Path
-        An MCAP file, a CSV log (canonical or PlotJuggler), or a folder of
-        ``ros2 topic echo --csv`` files.
-    mapping : Mapping or path, optional
-
-    Returns
-    -------
-    Inspection
-
-    Raises
-    ------
-    DataFormatError
-        The file cannot be read at all (for MCAP: not MCAP). A CSV log that reads but cannot
-        become a recording is described with the reason in the warnings.
-    """
-    from . import MCAP_MAGIC, load
-
-    path = Path(path)
-    if not isinstance(mapping, Mapping):
-        mapping = load_mapping(mapping)
-    if path.is_file():
-        with open(path, "rb") as fh:
-            if fh.read(len(MCAP_MAGIC)) == MCAP_MAGIC:
-                return _inspect_mcap(path, mapping)
-    from .ros_csv import inspect_csv
-
+    warnings = list(scan.warnings)
     try:
-        return inspect_csv(path, mapping)
-    except NotImplementedError:
-        pass
+        tree = tuple(tf_tree_summary(tf_links(source, scan, mapping.time_source == "log")))
+    except DataFormatError as err:  # a tree with two parents is still worth listing
+        tree = ()
+        warnings.append(str(err))
+    return Inspection(source=source, format=kind, streams=tuple(out),
+                      arms=_scan_arms(scan, mapping), messages=scan.messages,
+                      warnings=tuple(warnings), tf_tree=tree)
+
+
+def _inspect_echo_folder(path: Path, mapping: Mapping) -> Inspection:
+    paths = echo_csv_files(path)
+    files = echo_files(paths, mapping, str(path))
+    if not files:
+        raise DataFormatError(
+            f"{path}: no per-topic CSV files found (expected names such as arm1_wrench.csv) "
+            f"and no metadata.yaml of a rosbag2 bag; files: "
+            f"{', '.join(sorted(p.name for p in path.iterdir())[:20]) or 'none (empty folder)'}"
+        )
+    warnings: list[str] = []
+    read = {k: read_echo_file(p, k[1], True, warnings) for k, p in files.items()}
+    origin = _origin([int(d.stamp.min()) for d in read.values() if d.stamp.size])
+    streams = []
+    for (arm, role), d in read.items():
+        s = {"name": f"{arm}.{role}", "topic": files[(arm, role)].name,
+             "type": ROLE_MESSAGE_TYPES[role], "arm": arm, "role": role}
+        s.update(timing_summary(np.sort(d.stamp - origin) * 1e-9))
+        s["time_origin_ns"] = origin
+        streams.append(s)
+    return Inspection(source=str(path), format="ros2 echo csv folder", streams=tuple(streams),
+                      arms=tuple(sorted({a for a, _ in files})),
+                      messages=sum(s["count"] for s in streams), warnings=tuple(warnings))
+
+
+def _inspect_plotjuggler(path: Path) -> Inspection:
+    df = read_plotjuggler_frame(path)
+    found = plotjuggler_topics(list(df.columns))
+    t = pd.to_numeric(df["__time"], errors="coerce").to_numpy(dtype=float) if "__time" in \
+        df.columns else np.arange(df.shape[0], dtype=float)
+    finite = t[np.isfinite(t)]
+    if finite.size and finite.min() >= WALL_CLOCK_NS * 1e-9:  # wall clock: from the first row
+        t = t - finite.min()
+    streams = []
+    for topic, role in sorted(found.items(), key=lambda kv: (kv[0].startswith(_EXTRAS), kv)):
+        first = f"{topic}/{PLOTJUGGLER_FIELDS[role][0][1]}/x"
+        rows = np.flatnonzero(pd.to_numeric(df[first], errors="coerce").notna().to_numpy())
+        s = {"name": topic, "topic": topic, "type": ROLE_MESSAGE_TYPES[role], "role": role}
+        s.update(timing_summary(np.sort(t[rows])))
+        streams.append(s)
+    return Inspection(source=str(path), format="plotjuggler csv", streams=tuple(streams),
+                      arms=tuple(default_arms(list(found))), messages=int(df.shape[0]))
+
+
+def _inspect_csv(path: Path, mapping: Mapping) -> Inspection:
     rec = load(path, mapping)
     streams = []
     for s in rec.streams:
@@ -197,8 +214,50 @@ def inspect_log(path: str | Path, mapping: Mapping | str | Path | None = None) -
                       arms=rec.sensor_names, messages=rec.n_samples, warnings=rec.warnings)
 
 
+def inspect_log(path: str | Path, mapping: Mapping | str | Path | None = None) -> Inspection:
+    """List the streams of a log: topic or column group, type, count, rate, span, gaps, arms.
+
+    Parameters
+    ----------
+    path : str or Path
+        An MCAP file, a rosbag2 folder, a ROS 1 bag, a CSV log (canonical or PlotJuggler), or
+        a folder of ``ros2 topic echo --csv`` files.
+    mapping : Mapping or path, optional
+
+    Returns
+    -------
+    Inspection
+
+    Raises
+    ------
+    DataFormatError
+        The log cannot be read at all: not MCAP, a bag without data files (or, without the
+        ``rosbags`` package, a sqlite3 or ROS 1 bag), a folder without per-topic CSV files, a
+        CSV log that does not make a recording.
+    """
+    path = Path(path)
+    if not isinstance(mapping, Mapping):
+        mapping = load_mapping(mapping)
+    kind = detect_format(path)
+    if kind == "mcap":
+        return inspect_scan(str(path), scan_mcap(path), mapping)
+    if kind == "rosbag2":
+        bag = bag_folder(path)
+        return inspect_scan(str(path), scan_bag_folder(bag), mapping, kind=bag.describe())
+    if kind == "ros1 bag":
+        return inspect_scan(str(path), scan_ros1_bags([path]), mapping, kind="ROS 1 bag")
+    if kind == "echo folder":
+        mcaps = sorted(path.glob("*.mcap"))
+        if len(mcaps) == 1:
+            return inspect_scan(str(path), scan_mcap(mcaps[0]), mapping)
+        return _inspect_echo_folder(path, mapping)
+    if kind == "plotjuggler csv":
+        return _inspect_plotjuggler(path)
+    return _inspect_csv(path, mapping)
+
+
 def format_inspection(ins: Inspection) -> str:
-    """The readable table that ``loadid inspect`` prints."""
+    """The readable table that ``loadid inspect`` prints (its warnings go to stderr apart)."""
     lines = [f"{ins.source}: {ins.format}, {ins.messages} messages"]
     rows = [("stream", "type", "count", "rate Hz", "jitter ms", "span s", "gaps")]
     for s in ins.streams:
@@ -216,7 +275,74 @@ def format_inspection(ins: Inspection) -> str:
     for s in ins.streams:
         if s.get("child_frames"):
             lines.append(f"  {s['name']} child frames: {', '.join(s['child_frames'][:20])}")
+    if ins.tf_tree:
+        lines.append("tf tree (parent -> child):")
+        for e in ins.tf_tree:
+            rate = f", {e['rate_hz']:.1f} Hz" if e.get("rate_hz") else ""
+            lines.append(f"  {e['parent']} -> {e['child']}  {e['kind']}, {e['count']} "
+                         f"transform{'s' * (e['count'] != 1)}{rate}")
     lines.append(f"arms: {', '.join(ins.arms) if ins.arms else 'none detected'}")
-    for w in ins.warnings:
-        lines.append(f"warning: {w}")
+    # the warnings go to stderr (the CLI prints them), never into the table
     return "\n".join(lines)
+
+
+def _toml_key(name: str) -> str:
+    return '"' + name.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _arm_name(topic: str) -> str:
+    """An arm name from a wrench topic: its namespace, else the topic (``/netft_data``)."""
+    head, _, last = topic.strip("/").rpartition("/")
+    base = head if head and last in ("wrench", "data", "ft", "raw") else topic.strip("/")
+    return "".join(c if c.isalnum() else "_" for c in base).strip("_") or "arm"
+
+
+def suggest_mapping(ins: Inspection) -> str:
+    """A ``--map`` file (TOML text) proposed from the streams that ``inspect`` found.
+
+    Every ``WrenchStamped`` topic, whatever its name (``/ft_sensor/wrench``,
+    ``/force_torque_sensor_broadcaster/wrench``, ``/netft_data``), is an arm; its pose, twist,
+    accel and IMU are the topics of those types in the same namespace. When a role has no such
+    topic but ``/tf`` exists, a ``[frames]`` block to fill in is proposed with the child frames
+    seen. The text says that it is a proposal; check it before use.
+    """
+    roles = {"geometry_msgs/WrenchStamped": "wrench", "geometry_msgs/PoseStamped": "pose",
+             "geometry_msgs/TwistStamped": "twist", "geometry_msgs/AccelStamped": "accel",
+             "sensor_msgs/Imu": "imu"}
+    streams = [s for s in ins.streams if s.get("type") in roles]
+    wrenches = [s["topic"] for s in streams if roles[s["type"]] == "wrench"]
+    lines = [f"# --map proposed by `loadid inspect --suggest-map {ins.source}`;",
+             "# check every line before use (arm names and topics are guesses)", "", "[topics]"]
+    used: set[str] = set()
+    no_pose = []
+    for topic in sorted(wrenches):
+        arm = _arm_name(topic)
+        while arm in used:
+            arm += "_2"
+        used.add(arm)
+        ns = topic.rpartition("/")[0]
+        lines.append(f"{_toml_key(arm + '.wrench')} = {_toml_key(topic)}")
+        for s in streams:
+            role = roles[s["type"]]
+            if role != "wrench" and s["topic"].rpartition("/")[0] == ns and ns:
+                lines.append(f"{_toml_key(arm + '.' + role)} = {_toml_key(s['topic'])}")
+        if not any(s["topic"].rpartition("/")[0] == ns and ns and roles[s["type"]] == "pose"
+                   for s in streams):
+            no_pose.append(arm)
+    if not wrenches:
+        lines.append("# no geometry_msgs/WrenchStamped topic found")
+    frames = sorted({f for s in ins.streams for f in s.get("child_frames", [])}
+                    | {e["child"] for e in ins.tf_tree})
+    if no_pose and frames:
+        parents = {e["parent"] for e in ins.tf_tree}
+        roots = sorted(parents - {e["child"] for e in ins.tf_tree})
+        # a sensor frame is usually a leaf of the tree (nothing is mounted on it)
+        leaves = [f for f in frames if f not in parents] or frames
+        lines += ["", "[frames]  # the pose from the tf tree: pick each sensor's frame",
+                  f"fixed = {_toml_key(roots[0] if roots else 'world')}"]
+        lines += [f"{_toml_key(arm)} = {_toml_key(leaves[i % len(leaves)])}  # one of: "
+                  f"{', '.join(frames[:12])}" for i, arm in enumerate(no_pose)]
+    elif no_pose:
+        lines += ["", f"# no pose found for {', '.join(no_pose)}: map one with "
+                      '"<arm>.pose" = "/topic"']
+    return "\n".join(lines) + "\n"

@@ -25,6 +25,7 @@ Example::
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +35,7 @@ import numpy as np
 
 from ..errors import MappingError
 from ..frames import DerivativeSettings
+from ..types import GRAVITY_LIMIT
 
 __all__ = ["SensorConventions", "Mapping", "load_mapping", "TWIST_FRAMES", "WRENCH_SIGNS"]
 
@@ -43,7 +45,7 @@ TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 TIME_SOURCES = ("header", "log")
 _TOP_KEYS = {
     "reference", "gravity", "time_unit", "twist_frame", "wrench", "time_source",
-    "columns", "sensors", "derivative", "topics", "frames", "alignment",
+    "columns", "sensors", "derivative", "topics", "frames", "alignment", "urdf",
 }
 
 
@@ -136,8 +138,79 @@ def _str_table(src: str, name: str, table: Any) -> dict[str, str]:
     return out
 
 
+def _read_toml(path: str | Path) -> dict[str, Any]:
+    src = str(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = tomllib.load(fh)
+    except FileNotFoundError as err:
+        raise MappingError(f"{src}: mapping file not found") from err
+    except IsADirectoryError as err:
+        raise MappingError(f"{src}: is a folder; expected a TOML mapping file") from err
+    except tomllib.TOMLDecodeError as err:
+        raise MappingError(f"{src}: not valid TOML ({' '.join(str(err).split())})") from err
+    except UnicodeDecodeError as err:
+        raise MappingError(f"{src}: not a text TOML file") from err
+    unknown = set(raw) - _TOP_KEYS
+    if unknown:
+        raise MappingError(
+            f"{src}: unknown key(s) {sorted(unknown)}; expected {', '.join(sorted(_TOP_KEYS))}"
+        )
+    return raw
+
+
+def _sensor_tables(src: str, raw: Any, default: SensorConventions
+                   ) -> dict[str, SensorConventions]:
+    if not isinstance(raw, dict):
+        raise MappingError(f"{src}: [sensors] must hold one table per sensor ([sensors.arm1])")
+    sensors = {}
+    for name, table in raw.items():
+        if not isinstance(table, dict):
+            raise MappingError(f"{src}: [sensors.{name}] must be a table")
+        sensors[name] = _conventions(src, f"sensors.{name}", table, default)
+    return sensors
+
+
+def _gravity(src: str, gravity: Any) -> np.ndarray | None:
+    if gravity is None:
+        return None
+    try:
+        gravity = np.asarray(gravity, dtype=float)
+    except (TypeError, ValueError):
+        gravity = np.zeros(0)
+    if gravity.shape != (3,) or not np.all(np.isfinite(gravity)):
+        raise MappingError(f"{src}: gravity must be three numbers [gx, gy, gz] in m/s²")
+    if math.hypot(*gravity) > GRAVITY_LIMIT:  # hypot: no overflow for huge components
+        raise MappingError(f"{src}: gravity {gravity.tolist()} m/s² is more than "
+                           f"{GRAVITY_LIMIT:g} m/s²")
+    return gravity
+
+
+def _derivative(src: str, deriv: Any) -> DerivativeSettings:
+    if not isinstance(deriv, dict):
+        raise MappingError(f"{src}: [derivative] must be a table with window (seconds) and "
+                           "order")
+    unknown = set(deriv) - {"window", "order"}
+    if unknown:
+        raise MappingError(f"{src}: [derivative] unknown key(s) {sorted(unknown)}; expected "
+                           "window (seconds) and order")
+    try:
+        settings = DerivativeSettings(
+            window=float(deriv.get("window", DerivativeSettings.window)),
+            order=int(deriv.get("order", DerivativeSettings.order)),
+        )
+    except (TypeError, ValueError, OverflowError) as err:
+        raise MappingError(f"{src}: [derivative] window and order must be numbers") from err
+    if not (0 < settings.window < np.inf) or not 1 <= settings.order <= 6:
+        raise MappingError(f"{src}: [derivative] needs window > 0 s and 1 <= order <= 6")
+    return settings
+
+
 def load_mapping(path: str | Path | None) -> Mapping:
     """Read and check a mapping file; ``None`` gives the defaults.
+
+    Names of sensors and columns are checked against the log by the readers, which know
+    them (``[sensors.arm9]`` for a log without ``arm9`` is an error there).
 
     Raises
     ------
@@ -147,49 +220,11 @@ def load_mapping(path: str | Path | None) -> Mapping:
     if path is None:
         return Mapping()
     src = str(path)
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except FileNotFoundError as err:
-        raise MappingError(f"{src}: mapping file not found") from err
-    except tomllib.TOMLDecodeError as err:
-        raise MappingError(f"{src}: not valid TOML ({err})") from err
-    except UnicodeDecodeError as err:
-        raise MappingError(f"{src}: not a text TOML file") from err
-    unknown = set(raw) - _TOP_KEYS
-    if unknown:
-        raise MappingError(
-            f"{src}: unknown key(s) {sorted(unknown)}; expected {', '.join(sorted(_TOP_KEYS))}"
-        )
+    raw = _read_toml(path)
     default = _conventions(
         src, "top level",
         {k: raw[k] for k in ("twist_frame", "wrench") if k in raw}, SensorConventions(),
     )
-    sensors = {}
-    for name, table in raw.get("sensors", {}).items():
-        if not isinstance(table, dict):
-            raise MappingError(f"{src}: [sensors.{name}] must be a table")
-        sensors[name] = _conventions(src, f"sensors.{name}", table, default)
-    gravity = raw.get("gravity")
-    if gravity is not None:
-        try:
-            gravity = np.asarray(gravity, dtype=float)
-        except (TypeError, ValueError):
-            gravity = np.zeros(0)
-        if gravity.shape != (3,) or not np.all(np.isfinite(gravity)):
-            raise MappingError(f"{src}: gravity must be three numbers [gx, gy, gz] in m/s²")
-    deriv = raw.get("derivative", {})
-    if not isinstance(deriv, dict) or set(deriv) - {"window", "order"}:
-        raise MappingError(f"{src}: [derivative] takes window (seconds) and order")
-    try:
-        settings = DerivativeSettings(
-            window=float(deriv.get("window", DerivativeSettings.window)),
-            order=int(deriv.get("order", DerivativeSettings.order)),
-        )
-    except (TypeError, ValueError) as err:
-        raise MappingError(f"{src}: [derivative] window and order must be numbers") from err
-    if settings.window <= 0 or not 1 <= settings.order <= 6:
-        raise MappingError(f"{src}: [derivative] needs window > 0 s and 1 <= order <= 6")
     reference = raw.get("reference")
     if reference is not None and not isinstance(reference, str):
         raise MappingError(f"{src}: reference must be a sensor name")
@@ -197,12 +232,12 @@ def load_mapping(path: str | Path | None) -> Mapping:
         columns=_str_table(src, "columns", raw.get("columns", {})),
         topics=_str_table(src, "topics", raw.get("topics", {})),
         default=default,
-        sensors=sensors,
+        sensors=_sensor_tables(src, raw.get("sensors", {}), default),
         reference=reference,
-        gravity=gravity,
+        gravity=_gravity(src, raw.get("gravity")),
         time_unit=_choice(src, "time_unit", raw.get("time_unit", "s"), tuple(TIME_UNITS)),
         time_source=_choice(src, "time_source", raw.get("time_source", "header"), TIME_SOURCES),
-        derivative=settings,
+        derivative=_derivative(src, raw.get("derivative", {})),
         raw=raw,
         source=src,
     )

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_path
+from ..errors import DataFormatError
 from ..types import Recording
 
 __all__ = ["MSGDEFS", "write_mcap", "encode_stamped"]
@@ -82,7 +83,7 @@ def encode_stamped(stamp_ns: np.ndarray, frame_id: str, values: np.ndarray) -> n
     out[:, 1] = 1  # CDR_LE
     sec = np.floor_divide(stamp_ns, 1_000_000_000)
     if sec.size and (sec.min() < -2**31 or sec.max() >= 2**31):
-        raise ValueError("stamps outside the int32 seconds of builtin_interfaces/Time")
+        raise DataFormatError("stamps outside the int32 seconds of builtin_interfaces/Time")
     nsec = stamp_ns - sec * 1_000_000_000
     out[:, 4:8] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
     out[:, 8:12] = nsec.astype("<u4").view(np.uint8).reshape(n, 4)
@@ -97,13 +98,15 @@ def _decimate(t: np.ndarray, rate: float | None) -> np.ndarray:
     if rate is None:
         return np.arange(t.size)
     if not rate > 0:
-        raise ValueError(f"rate must be > 0 Hz, got {rate}")
+        raise DataFormatError(f"rate must be > 0 Hz, got {rate}")
     ticks = np.arange(t[0], t[-1] + 0.5 / rate, 1.0 / rate)
     idx = np.unique(np.searchsorted(t, ticks - 1e-9 / rate))
     return idx[idx < t.size]
 
 
-def write_mcap(
+# PLR0913: past the two positional arguments every setting is keyword-only with a default,
+# which a settings dataclass would only move elsewhere
+def write_mcap(  # noqa: PLR0913
     recording: Recording,
     path: str | Path,
     *,
@@ -152,22 +155,23 @@ def write_mcap(
 
     Raises
     ------
-    ValueError
-        A negative stamp, an unknown option, or a bad rate.
+    DataFormatError
+        A negative stamp, an unknown option, a bad rate, or accelerations asked for that the
+        recording does not have.
     """
     from mcap.writer import CompressionType, Writer
 
     if wrench not in ("on-load", "on-sensor") or twist_frame not in ("world", "sensor"):
-        raise ValueError("wrench must be on-load|on-sensor and twist_frame world|sensor")
+        raise DataFormatError("wrench must be on-load|on-sensor and twist_frame world|sensor")
     comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
             "none": CompressionType.NONE}.get(compression)
     if comp is None:
-        raise ValueError(f"compression must be zstd, lz4 or none, not {compression!r}")
+        raise DataFormatError(f"compression must be zstd, lz4 or none, not {compression!r}")
     rates = dict(rates or {})
     t = np.asarray(recording.t, dtype=float)
     stamps = int(time_origin_ns) + np.round(t * 1e9).astype(np.int64)
     if stamps.size and stamps.min() < 0:
-        raise ValueError("stamps before 0 ns; pass time_origin_ns to shift them")
+        raise DataFormatError("stamps before 0 ns; pass time_origin_ns to shift them")
 
     topics: list[tuple[str, str, np.ndarray, np.ndarray]] = []  # topic, type, stamps, payloads
     sign = -1.0 if wrench == "on-sensor" else 1.0
@@ -190,7 +194,7 @@ def write_mcap(
         has_acc = s.linear_acceleration is not None and s.angular_acceleration is not None
         if accel is None and has_acc or accel:
             if not has_acc:
-                raise ValueError(f"sensor {s.name} has no accelerations to write")
+                raise DataFormatError(f"sensor {s.name} has no accelerations to write")
             roles.append(("accel", "geometry_msgs/msg/AccelStamped", "world",
                           lambda s=s, f=frame_vec: np.hstack([f(s.linear_acceleration),
                                                               f(s.angular_acceleration)])))

@@ -20,8 +20,9 @@ frame_id`` and then the fields in message order (WrenchStamped: 9 columns, PoseS
 TwistStamped and AccelStamped: 9, Imu: 40). The role and the arm come from the file name:
 ``arm1_wrench.csv`` (or ``arm1-wrench.csv``, ``arm1.wrench.csv``) is ``arm1.wrench``; a
 ``[topics]`` table may map a role to a file name instead (``"arm1.wrench" = "left_ft.csv"``).
-They are given as a folder, or as several files. A rosbag2 folder (``metadata.yaml`` and one
-``.mcap`` file) is read as MCAP.
+They are given as a folder, or as several files. A rosbag2 bag folder (one with a
+``metadata.yaml``) is never taken for such a folder: :func:`loadid_cli.io.load` reads it as a
+bag (see :mod:`loadid_cli.io.rosbag`).
 """
 
 from __future__ import annotations
@@ -35,8 +36,16 @@ import pandas as pd
 
 from ..errors import DataFormatError
 from ..types import Recording
-from .common import describe_rows
+from .assemble import (
+    TimedRole,
+    assemble_recording,
+    clean_stream,
+    frames_table,
+    role_topics,
+)
+from .common import describe_rows, one_line, seconds_to_ns
 from .mapping import Mapping
+from .messages import printable
 
 __all__ = [
     "ECHO_COLUMNS",
@@ -44,8 +53,13 @@ __all__ = [
     "is_plotjuggler",
     "read_header",
     "read_plotjuggler",
+    "ROLE_MESSAGE_TYPES",
     "read_folder",
-    "inspect_csv",
+    "read_echo_file",
+    "echo_files",
+    "echo_csv_files",
+    "plotjuggler_topics",
+    "read_plotjuggler_frame",
 ]
 
 #: Column count of one ``ros2 topic echo --csv`` row per role (sec, nanosec, frame_id, fields).
@@ -59,7 +73,8 @@ PLOTJUGGLER_FIELDS: dict[str, tuple[tuple[str, str, str], ...]] = {
     "imu": (("angular_velocity", "angular_velocity", "xyz"),
             ("linear_acceleration", "linear_acceleration", "xyz")),
 }
-_TYPES = {
+#: The message type that each role's columns come from.
+ROLE_MESSAGE_TYPES = {
     "wrench": "geometry_msgs/WrenchStamped", "pose": "geometry_msgs/PoseStamped",
     "twist": "geometry_msgs/TwistStamped", "accel": "geometry_msgs/AccelStamped",
     "imu": "sensor_msgs/Imu",
@@ -91,7 +106,7 @@ def read_header(path: Path) -> list[str]:
 # PlotJuggler
 # ------------------------------------------------------------------------------------------
 
-def _pj_topics(columns: list[str]) -> dict[str, str]:
+def plotjuggler_topics(columns: list[str]) -> dict[str, str]:
     """topic -> role for every topic with a complete set of columns for a role."""
     cols = set(columns)
     out: dict[str, str] = {}
@@ -107,9 +122,7 @@ def _pj_topics(columns: list[str]) -> dict[str, str]:
 
 
 def _pj_stream(src: str, df: pd.DataFrame, topic: str, role: str, mapping: Mapping,
-               drop_nan: bool, warnings: list[str], child: str | None = None):
-    from .mcap import TimedRole
-
+               drop_nan: bool, warnings: list[str], child: str | None = None) -> TimedRole:
     fields = PLOTJUGGLER_FIELDS[role]
     if child is not None:
         fields = (("position", f"{child}/translation", "xyz"),
@@ -144,9 +157,9 @@ def _pj_stream(src: str, df: pd.DataFrame, topic: str, role: str, mapping: Mappi
     for f, cs in names.items():
         vals[f] = part[:, j:j + len(cs)]
         j += len(cs)
-    stamp = np.round(tr * 1e9).astype(np.int64)
+    stamp = seconds_to_ns(tr, src, f"the time of topic {topic}")
     return TimedRole(stamp=stamp, values=vals,
-                     meta={"name": "", "topic": topic, "type": _TYPES[role]})
+                     meta={"name": "", "topic": topic, "type": ROLE_MESSAGE_TYPES[role]})
 
 
 def read_plotjuggler(
@@ -163,23 +176,17 @@ def read_plotjuggler(
     DataFormatError
         No sensor topics, a missing role (the message lists the topics present), or bad values.
     """
-    from .mcap import _clean, _frames_table, _role_topics, assemble_recording
-
     path = Path(path)
     src = str(path)
     mapping = mapping or Mapping()
-    try:
-        df = pd.read_csv(path, skipinitialspace=True, low_memory=False)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
-        raise DataFormatError(f"{src}: not a readable CSV file ({err})") from err
-    df.columns = [str(c).strip() for c in df.columns]
-    found = _pj_topics(list(df.columns))
-    frames = _frames_table(mapping)
+    df = read_plotjuggler_frame(path)
+    found = plotjuggler_topics(list(df.columns))
+    frames = frames_table(mapping)
     # topic names as the MCAP reader sees them: every role topic, plus /tf when present
     present = list(found)
     if any("/translation/x" in c for c in df.columns):
         present.append("/tf")
-    roles = _role_topics(mapping, present, frames)
+    roles = role_topics(mapping, present, frames)
     if not roles:
         raise DataFormatError(
             f"{src}: no sensor topics found; expected columns such as /arm1/wrench/wrench/force/x"
@@ -203,9 +210,9 @@ def read_plotjuggler(
                     f"present: {', '.join(f'{k} ({v})' for k, v in sorted(found.items()))}"
                 )
             d = _pj_stream(src, df, topic, role, mapping, drop_nan, warnings, child=child)
-            st, vals = _clean(src, topic, d.stamp, d.values, warnings)
+            st, vals = clean_stream(src, topic, d.stamp, d.values, warnings)
             d.meta.update(name=f"{arm}.{role}")
-            data[(arm, role)] = type(d)(stamp=st, values=vals, meta=d.meta)
+            data[(arm, role)] = TimedRole(stamp=st, values=vals, meta=d.meta)
     return assemble_recording(src, data, mapping, reference=reference, gravity=gravity,
                               warnings=warnings,
                               present=[f"{k} ({v})" for k, v in sorted(found.items())])
@@ -226,9 +233,36 @@ def _echo_role(path: Path) -> tuple[str, str] | None:
     return None
 
 
-def _read_echo(path: Path, role: str, drop_nan: bool, warnings: list[str]):
-    from .mcap import TimedRole
+def read_plotjuggler_frame(path: Path) -> pd.DataFrame:
+    """The cells of a PlotJuggler CSV, with stripped column names.
 
+    Raises
+    ------
+    DataFormatError
+        Not a readable CSV file, or duplicate column names.
+    """
+    src = str(path)
+    try:
+        df = pd.read_csv(path, skipinitialspace=True, low_memory=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+        raise DataFormatError(f"{src}: not a readable CSV file ({one_line(err)})") from err
+    header = [printable(c) for c in read_header(path)]
+    dup = sorted({c for c in header if header.count(c) > 1})
+    if dup:
+        raise DataFormatError(f"{src}: duplicate column name(s) {', '.join(dup[:5])}; each "
+                              "column must appear once")
+    df.columns = [printable(str(c).strip()) for c in df.columns]
+    return df
+
+
+def read_echo_file(path: Path, role: str, drop_nan: bool, warnings: list[str]) -> TimedRole:
+    """The rows of one ``ros2 topic echo --csv`` file of a role (see the module docstring).
+
+    Raises
+    ------
+    DataFormatError
+        Not CSV, the wrong column count for the role, or bad values (unless dropped).
+    """
     src = str(path)
     try:
         df = pd.read_csv(path, header=None, skipinitialspace=True, low_memory=False,
@@ -236,7 +270,7 @@ def _read_echo(path: Path, role: str, drop_nan: bool, warnings: list[str]):
     except pd.errors.EmptyDataError as err:
         raise DataFormatError(f"{src}: empty file; expected ros2 topic echo --csv rows") from err
     except (pd.errors.ParserError, UnicodeDecodeError) as err:
-        raise DataFormatError(f"{src}: not a readable CSV file ({err})") from err
+        raise DataFormatError(f"{src}: not a readable CSV file ({one_line(err)})") from err
     first = 0
     if df.shape[0] and pd.isna(pd.to_numeric(df.iloc[0, 0], errors="coerce")):
         first = 1  # a header line added by hand
@@ -244,8 +278,8 @@ def _read_echo(path: Path, role: str, drop_nan: bool, warnings: list[str]):
     want = ECHO_COLUMNS[role]
     if df.shape[1] != want:
         raise DataFormatError(
-            f"{src}: {df.shape[1]} columns; expected {want} for a {_TYPES[role]} row of "
-            "ros2 topic echo --csv (sec, nanosec, frame_id, fields)"
+            f"{src}: {df.shape[1]} columns; expected {want} for a {ROLE_MESSAGE_TYPES[role]} "
+            "row of ros2 topic echo --csv (sec, nanosec, frame_id, fields)"
         )
     num = df.drop(columns=[2]).apply(pd.to_numeric, errors="coerce")
     num.insert(2, 2, 0.0)
@@ -259,13 +293,21 @@ def _read_echo(path: Path, role: str, drop_nan: bool, warnings: list[str]):
             )
         warnings.append(f"{src}: dropped {bad.size} row(s) with NaN, inf or text")
         block = np.delete(block, bad, axis=0)
+    # builtin_interfaces/Time: int32 sec, uint32 nanosec
+    bad = np.flatnonzero((np.abs(block[:, 0]) >= 2**31) | (block[:, 1] < 0)
+                         | (block[:, 1] >= 2**32))
+    if bad.size:
+        raise DataFormatError(
+            f"{src}: sec, nanosec out of range at {describe_rows(bad + 1 + first)}; expected "
+            "the int32 seconds and uint32 nanoseconds of a ROS time stamp"
+        )
     stamp = block[:, 0].astype(np.int64) * 1_000_000_000 + block[:, 1].astype(np.int64)
     vals = {name: block[:, a:b] for name, a, b in _ECHO_LAYOUT[role]}
     return TimedRole(stamp=stamp, values=vals,
-                     meta={"name": "", "topic": path.name, "type": _TYPES[role]})
+                     meta={"name": "", "topic": path.name, "type": ROLE_MESSAGE_TYPES[role]})
 
 
-def _echo_files(paths: list[Path], mapping: Mapping, src: str) -> dict[tuple[str, str], Path]:
+def echo_files(paths: list[Path], mapping: Mapping, src: str) -> dict[tuple[str, str], Path]:
     by_name = {p.name: p for p in paths} | {p.stem: p for p in paths}
     out: dict[tuple[str, str], Path] = {}
     if mapping.topics:
@@ -289,6 +331,11 @@ def _echo_files(paths: list[Path], mapping: Mapping, src: str) -> dict[tuple[str
     return out
 
 
+def echo_csv_files(folder: Path) -> list[Path]:
+    """The ``.csv`` and ``.txt`` files of a folder, sorted."""
+    return sorted(p for p in folder.iterdir() if p.suffix.lower() in (".csv", ".txt"))
+
+
 def read_folder(
     path: str | Path | Sequence[str | Path],
     mapping: Mapping | None = None,
@@ -296,13 +343,12 @@ def read_folder(
     gravity: np.ndarray | None = None,
     drop_nan: bool = False,
 ) -> Recording:
-    """Read ``ros2 topic echo --csv`` files (a folder or several files), or a rosbag2 folder.
+    """Read ``ros2 topic echo --csv`` files (a folder or several files).
 
     Parameters
     ----------
     path : path or sequence of paths
-        A folder of ``<arm>_<role>.csv`` files, the files themselves, or a rosbag2 folder
-        holding one ``.mcap`` file.
+        A folder of ``<arm>_<role>.csv`` files, or the files themselves.
     mapping, reference, gravity, drop_nan
         As in :func:`loadid_cli.io.csv.read_csv`.
 
@@ -311,98 +357,30 @@ def read_folder(
     DataFormatError
         No usable files, a file whose rows do not have the role's column count, bad values.
     """
-    from .mcap import _clean, assemble_recording, read_mcap
-
     mapping = mapping or Mapping()
     if isinstance(path, str | Path):
         folder = Path(path)
         src = str(folder)
-        if folder.is_dir():
-            bags = sorted(folder.glob("*.mcap"))
-            if bags:
-                if len(bags) > 1:
-                    raise DataFormatError(
-                        f"{src}: holds {len(bags)} .mcap files; give one of them "
-                        f"({', '.join(b.name for b in bags[:5])})"
-                    )
-                return read_mcap(bags[0], mapping, reference=reference, gravity=gravity,
-                                 drop_nan=drop_nan)
-            paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".csv", ".txt"))
-        else:
-            paths = [folder]
+        paths = echo_csv_files(folder) if folder.is_dir() else [folder]
     else:
         paths = [Path(p) for p in path]
         src = ", ".join(str(p) for p in paths[:3]) + (" ..." if len(paths) > 3 else "")
-    files = _echo_files(paths, mapping, src)
+    files = echo_files(paths, mapping, src)
     if not files:
         raise DataFormatError(
             f"{src}: no per-topic CSV files found; expected names such as arm1_wrench.csv, "
-            f"arm1_pose.csv, arm1_twist.csv; files: {', '.join(p.name for p in paths[:20])}"
+            f"arm1_pose.csv, arm1_twist.csv; files: "
+            f"{', '.join(p.name for p in paths[:20]) or 'none (the folder is empty)'}"
         )
     warnings: list[str] = []
     data = {}
     for (arm, role), p in files.items():
-        d = _read_echo(p, role, drop_nan, warnings)
-        st, vals = _clean(str(p), p.name, d.stamp, d.values, warnings)
+        d = read_echo_file(p, role, drop_nan, warnings)
+        st, vals = clean_stream(str(p), p.name, d.stamp, d.values, warnings)
         d.meta.update(name=f"{arm}.{role}")
-        data[(arm, role)] = type(d)(stamp=st, values=vals, meta=d.meta)
+        data[(arm, role)] = TimedRole(stamp=st, values=vals, meta=d.meta)
     # arms in the order of their names, so that arm1 is the default reference
     data = dict(sorted(data.items(), key=lambda kv: (kv[0][0], list(ECHO_COLUMNS).index(
         kv[0][1]))))
     return assemble_recording(src, data, mapping, reference=reference, gravity=gravity,
                               warnings=warnings, present=sorted(p.name for p in paths))
-
-
-def inspect_csv(path: str | Path, mapping: Mapping | None = None):
-    """:class:`~loadid_cli.io.inspect.Inspection` of a PlotJuggler CSV or an echo folder.
-
-    Raises
-    ------
-    NotImplementedError
-        For a canonical CSV log, which :func:`loadid_cli.io.inspect.inspect_log` reads itself.
-    """
-    from .inspect import Inspection, _inspect_mcap, timing_summary
-    from .mcap import default_arms
-
-    path = Path(path)
-    mapping = mapping or Mapping()
-    if path.is_dir():
-        bags = sorted(path.glob("*.mcap"))
-        if len(bags) == 1:
-            return _inspect_mcap(bags[0], mapping)
-        paths = sorted(p for p in path.iterdir() if p.suffix.lower() in (".csv", ".txt"))
-        files = _echo_files(paths, mapping, str(path))
-        streams, warnings, total = [], [], 0
-        read = {k: _read_echo(p, k[1], True, warnings) for k, p in files.items()}
-        origin = min((int(d.stamp.min()) for d in read.values() if d.stamp.size), default=0)
-        origin = origin if origin >= 10**15 else 0
-        for (arm, role), d in read.items():
-            s = {"name": f"{arm}.{role}", "topic": files[(arm, role)].name, "type": _TYPES[role],
-                 "arm": arm, "role": role}
-            s.update(timing_summary(np.sort(d.stamp - origin) * 1e-9))
-            s["time_origin_ns"] = origin
-            streams.append(s)
-            total += s["count"]
-        arms = sorted({a for a, _ in files})
-        return Inspection(source=str(path), format="ros2 echo csv folder",
-                          streams=tuple(streams), arms=tuple(arms), messages=total,
-                          warnings=tuple(warnings))
-    if not path.is_file() or not is_plotjuggler(read_header(path)):
-        raise NotImplementedError
-    df = pd.read_csv(path, skipinitialspace=True, low_memory=False)
-    df.columns = [str(c).strip() for c in df.columns]
-    found = _pj_topics(list(df.columns))
-    t = pd.to_numeric(df["__time"], errors="coerce").to_numpy(dtype=float) if "__time" in \
-        df.columns else np.arange(df.shape[0], dtype=float)
-    finite = t[np.isfinite(t)]
-    if finite.size and finite.min() >= 1e6:  # wall-clock seconds: count from the first row
-        t = t - finite.min()
-    streams = []
-    for topic, role in sorted(found.items()):
-        first = f"{topic}/{PLOTJUGGLER_FIELDS[role][0][1]}/x"
-        rows = np.flatnonzero(pd.to_numeric(df[first], errors="coerce").notna().to_numpy())
-        s = {"name": topic, "topic": topic, "type": _TYPES[role], "role": role}
-        s.update(timing_summary(np.sort(t[rows])))
-        streams.append(s)
-    return Inspection(source=str(path), format="plotjuggler csv", streams=tuple(streams),
-                      arms=tuple(default_arms(list(found))), messages=int(df.shape[0]))

@@ -1,36 +1,68 @@
-"""Assemble an experiment report: every number first (``results.json``), then the figures.
+"""Build an experiment report: compute every section once, then the figures, JSON and HTML.
 
-:func:`build_report` runs the library's own functions (the batch estimator of ``loadid
-estimate``, the RLS replay, the observability analysis, the excitation study) on a recording
-and gathers their results into one JSON-ready dictionary; the HTML page
-(:mod:`loadid_cli.report.html`) only formats numbers taken from it. :func:`write_report` writes
-the folder atomically.
+:func:`build_report` runs the library's own functions on a recording (the batch estimator of
+``loadid estimate``, the RLS replay, the observability analysis, the excitation study), once
+each, and gathers their typed results into a :class:`~loadid_cli.report.content.ReportContent`.
+Its :meth:`~loadid_cli.report.content.ReportContent.to_dict` is ``results.json``, and the HTML
+page (:mod:`loadid_cli.report.html`) only formats numbers taken from it.
+:func:`~loadid_cli.report.write.write_report` writes the folder.
 """
 
 from __future__ import annotations
 
-import importlib
+import hashlib
 import math
-import os
-import shutil
-import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .._json import to_jsonable
+from .. import observability as obs
 from .._version import __version__
-from ..errors import EstimationError, LoadidError
-from ..estimators.base import Problem, make_problem
+from ..errors import EstimationError, LoadidError, OptionError
+from ..estimators.base import Estimate, Problem, make_problem
 from ..estimators.batch import BatchLeastSquares
+from ..estimators.consistent import ConsistentEstimate, consistent_from_estimate
+from ..estimators.recursive import RecursiveLeastSquares
+from ..estimators.sequences import (
+    Identification,
+    Sequence,
+    Tolerances,
+    identify,
+    restrict_to_sequence,
+)
 from ..frames import DerivativeSettings, grasp_geometry
+from ..identifiability import DEFAULT_THRESHOLD
+from ..priors import PriorSpec
+from ..study import excitation_study
 from ..types import OFFSET_AXES, Recording
+from ..validate import Validation, holdout_validation, split_problem
 from . import figures as F
+from . import validation as V
 from ._style import AXIS_COLORS, encode_figure
+from .content import (
+    DataSummary,
+    FigureRecord,
+    GraspRow,
+    HoldoutSection,
+    ObservabilitySection,
+    PESeries,
+    ReportContent,
+    RlsRow,
+    RlsRun,
+    RlsSection,
+    TrackingRun,
+    TrackingSection,
+    UrdfInfo,
+    estimate_rows,
+    theta_rows,
+    truth_rows,
+    with_span,
+)
+from .html import render_html
 from .urdf import urdf_inertial
 
 __all__ = [
@@ -38,16 +70,27 @@ __all__ = [
     "FigureRecord",
     "Report",
     "Progress",
+    "STEPS",
+    "DEFAULT_HOLDOUT",
+    "HOLDOUT_BLOCKS",
     "build_report",
-    "write_report",
     "estimate_rows",
     "truth_rows",
 ]
 
-#: ``progress(stage, done, total)``; called by :func:`build_report` and :func:`write_report`.
+#: ``progress(stage, done, total)``; called by :func:`build_report` before every step.
 Progress = Callable[[str, int, int], None]
 
+#: The steps of :func:`build_report`, in order (the stages given to ``progress``).
+STEPS = ("estimate", "observability", "rls", "tracking", "validation", "study", "figures",
+         "html")
+#: Default share of the log held out for the validation section (``--holdout``).
+DEFAULT_HOLDOUT = 0.2
+#: The held-out share is spread over this many contiguous blocks, as ``estimate --holdout``.
+HOLDOUT_BLOCKS = 5
+
 _MAX_POINTS = 900  # per plotted line: about one point per pixel column
+_HASH_CHUNK = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -83,13 +126,23 @@ class ReportSettings:
         A persistent-excitation window is shaded as not exciting when the smallest eigenvalue
         of its information matrix per sample, in the column-equilibrated scaling, is below
         this fraction of the whole segment's (or when its rank is deficient).
+    consistent : bool
+        Also compute the physically consistent estimate (``loadid estimate --consistent``);
+        ``payload.urdf.xml`` is then written from it whenever it is complete.
+    prior : InertialPrior or BoxPrior, optional
+        Its prior (``--prior``; implies ``consistent``).
+    holdout : float
+        Share of the samples used that the validation section holds out, in
+        :data:`HOLDOUT_BLOCKS` contiguous blocks (``loadid estimate --holdout``): a second batch
+        fit on the rest predicts the wrench on them. 0: no validation section. The report's
+        own estimate always uses every sample.
     """
 
     model: str | None = None
     offsets: bool = True
     segment: tuple[float, float] | None = None
     derivative: DerivativeSettings | None = None
-    threshold: float = 1.0
+    threshold: float = DEFAULT_THRESHOLD
     sequences: tuple[tuple[str, float, float], ...] = ()
     forgetting: float = 1.0
     memory: float | None = None
@@ -101,17 +154,9 @@ class ReportSettings:
     study_options: dict = field(default_factory=dict)
     title: str | None = None
     pe_ratio: float = 1e-4
-
-
-@dataclass(frozen=True)
-class FigureRecord:
-    """One figure of the report, encoded."""
-
-    stem: str
-    section: str
-    title: str
-    caption: str
-    files: dict[str, bytes]
+    consistent: bool = False
+    prior: PriorSpec | None = None
+    holdout: float = DEFAULT_HOLDOUT
 
 
 @dataclass(frozen=True)
@@ -120,116 +165,59 @@ class Report:
 
     Attributes
     ----------
+    content : ReportContent
+        What the report says, typed.
     results : dict
-        JSON-ready: the keys of ``loadid estimate --json`` for the whole log (or segment), and
-        under ``report`` every other number of the page.
-    figures : tuple of FigureRecord
-    urdf : str or None
-        The ``<inertial>`` element, or None when the inertia is not identified.
+        ``content.to_dict()``, made once: the content of ``results.json`` (the keys of
+        ``loadid estimate --json`` for the whole log or segment, and under ``report`` every
+        other number of the page).
+    html : str
+        The self-contained page, formatted from ``results``.
     """
 
+    content: ReportContent
     results: dict[str, Any]
-    figures: tuple[FigureRecord, ...]
-    urdf: str | None
-    html: str = ""
+    html: str
+
+    @property
+    def figures(self) -> tuple[FigureRecord, ...]:
+        return self.content.figures
+
+    @property
+    def urdf(self) -> str | None:
+        """The ``<inertial>`` element, or None when the inertia is not identified."""
+        return self.content.urdf.text
 
 
-def _optional(module: str) -> Any | None:
-    """A sibling library module, or None when it is not installed in this version."""
-    try:
-        return importlib.import_module(module, __package__)
-    except ImportError:
-        return None
+@dataclass(frozen=True)
+class _Run:
+    """One identification run: a sequence of the log, or the whole problem."""
+
+    name: str
+    span: tuple[float, float]
+    problem: Problem
 
 
-# -- tables ----------------------------------------------------------------------------------
-_IC = (((0, 0), "xx"), ((0, 1), "xy"), ((0, 2), "xz"), ((1, 1), "yy"), ((1, 2), "yz"),
-       ((2, 2), "zz"))
+@dataclass(frozen=True)
+class _Computed:
+    """The results of the computing steps of :func:`build_report`, before the figures."""
+
+    problem: Problem
+    runs: tuple[_Run, ...]
+    estimate: Identification
+    sequences: dict[str, Identification]
+    observability: ObservabilitySection
+    rls: RlsSection
+    tracking: TrackingSection | None
+    tracking_plot: list = field(default_factory=list)
+    validation: HoldoutSection | None = None
+
+    @property
+    def batch_by_run(self) -> dict[str, Identification]:
+        return self.sequences or {self.runs[0].name: self.estimate}
 
 
-def _num(x: Any) -> float:
-    return float("nan") if x is None else float(x)
-
-
-def estimate_rows(d: dict[str, Any]) -> list[dict[str, Any]]:
-    """The quantities of an estimate's JSON, one row each: key, label, unit, value, std.
-
-    Parameters
-    ----------
-    d : dict
-        The JSON object of ``loadid estimate --json`` (numpy or plain values).
-    """
-    std = d.get("std") or {}
-    rows = [{"key": "mass", "label": "mass m", "unit": "kg", "value": _num(d["mass"]),
-             "std": _num(std.get("mass"))}]
-    com, cs = d["com"], std.get("com") or [None] * 3
-    for k, ax in enumerate("xyz"):
-        rows.append({"key": f"com_{ax}", "label": f"centre of mass c_{ax}", "unit": "m",
-                     "value": _num(com[k]), "std": _num(cs[k])})
-    ic = d["inertia_com"]
-    ics = std.get("inertia_com")
-    for (i, j), lab in _IC:
-        rows.append({"key": f"I_{lab}", "label": f"inertia about c, I_{lab}", "unit": "kg·m²",
-                     "value": _num(ic[i][j]) if len(ic) else float("nan"),
-                     "std": _num(ics[i][j]) if ics is not None and len(ics) else float("nan")})
-    offs = d.get("offsets") or {}
-    offs_std = std.get("offsets") or {}
-    for owner, vals in offs.items():
-        sv = offs_std.get(owner) or [None] * 6
-        for k, ax in enumerate(OFFSET_AXES):
-            rows.append({"key": f"{owner}/{ax}", "label": f"offset {owner}/{ax}",
-                         "unit": "N" if ax[0] == "f" else "N·m", "value": _num(vals[k]),
-                         "std": _num(sv[k])})
-    return rows
-
-
-def truth_rows(truth: dict[str, Any]) -> dict[str, float]:
-    """The true values by row key (see :func:`estimate_rows`)."""
-    out: dict[str, float] = {}
-    if truth.get("mass") is not None:
-        out["mass"] = float(truth["mass"])
-    if truth.get("com") is not None:
-        for k, ax in enumerate("xyz"):
-            out[f"com_{ax}"] = float(truth["com"][k])
-    if truth.get("inertia_com") is not None:
-        ic = np.asarray(truth["inertia_com"], float)
-        for (i, j), lab in _IC:
-            out[f"I_{lab}"] = float(ic[i, j])
-    for owner, vals in (truth.get("offsets") or {}).items():
-        for k, ax in enumerate(OFFSET_AXES):
-            out[f"{owner}/{ax}"] = float(vals[k])
-    return out
-
-
-def _errors(d: dict[str, Any], truth: dict[str, Any]) -> dict[str, Any]:
-    """Errors of an estimate against the truth, in the terms of the accuracy bars."""
-    out: dict[str, Any] = {}
-    m, mt = _num(d["mass"]), truth.get("mass")
-    if mt is not None:
-        out["mass"] = m - mt
-        out["mass_relative"] = (m - mt) / mt
-    if truth.get("com") is not None:
-        e = np.asarray([_num(x) for x in d["com"]]) - np.asarray(truth["com"], float)
-        out["com"] = e
-        out["com_norm"] = float(np.linalg.norm(e))
-    if truth.get("inertia_com") is not None and len(d["inertia_com"]):
-        it = np.asarray(truth["inertia_com"], float)
-        ie = np.asarray([[_num(x) for x in row] for row in d["inertia_com"]]) - it
-        big = float(np.max(np.linalg.eigvalsh(0.5 * (it + it.T))))
-        out["inertia_com"] = ie
-        out["inertia_com_max_abs"] = float(np.max(np.abs(ie)))
-        out["inertia_com_relative_to_largest_moment"] = float(np.max(np.abs(ie)) / big)
-    offs = {}
-    for owner, vals in (d.get("offsets") or {}).items():
-        tv = (truth.get("offsets") or {}).get(owner)
-        if tv is not None:
-            offs[owner] = np.asarray([_num(x) for x in vals]) - np.asarray(tv, float)
-    if offs:
-        out["offsets"] = offs
-    return out
-
-
-# -- helpers ---------------------------------------------------------------------------------
+# -- helpers -----------------------------------------------------------------------------------
 def _decimate(n: int, limit: int = _MAX_POINTS) -> slice:
     return slice(None, None, max(1, int(math.ceil(n / limit))))
 
@@ -252,203 +240,167 @@ def _boundaries(settings: ReportSettings, t: np.ndarray) -> list[F.Boundary]:
             for name, a, b in settings.sequences]
 
 
-def _runs(settings: ReportSettings, problem: Problem) -> list[tuple[str, Problem]]:
+def _runs(settings: ReportSettings, problem: Problem) -> tuple[_Run, ...]:
     """The identification runs: one per sequence, or the whole problem."""
     if not settings.sequences:
-        return [("whole log" if settings.segment is None else "segment", problem)]
-    seq_mod = _optional("..estimators.sequences")
+        name = "whole log" if settings.segment is None else "segment"
+        return (_Run(name, tuple(float(x) for x in problem.segment), problem),)
     names = [n for n, _, _ in settings.sequences]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise EstimationError(f"sequence name {dup[0]!r} is given twice")
-    out = []
-    for name, a, b in settings.sequences:
-        if seq_mod is not None:
-            sub = seq_mod.restrict_to_sequence(problem, seq_mod.Sequence(name, a, b))
-        else:
-            sub = problem.restrict(a, b)
-            if sub.n_samples == 0:
-                raise EstimationError(
-                    f"{problem.recording.source}: sequence {name}={a:g}:{b:g} s holds no "
-                    f"sample; the samples used span {problem.t[0]:g} to {problem.t[-1]:g} s")
-        out.append((name, sub))
-    return out
+    return tuple(_Run(name, (a, b), restrict_to_sequence(problem, Sequence(name, a, b)))
+                 for name, a, b in settings.sequences)
 
 
-def _identify(seq_mod: Any, estimator: Any, name: str, sub: Problem, span, truth, tol):
-    """One run: the sequences module's ``identify`` (with convergence times) when present."""
-    if seq_mod is None:
-        if hasattr(estimator, "replay"):
-            return estimator.replay(sub), None
-        return estimator.fit(sub), None
-    res = seq_mod.identify(sub, estimator, name=name, truth=truth,
-                           truth_source=(truth or {}).get("_source") or "truth",
-                           tolerances=tol)
-    d = res.to_dict()
-    d["span"] = list(span)
-    return res, d
+def _sha256(path: Path) -> str | None:
+    """The SHA-256 of a log file (a folder log has none), printed in the page's header."""
+    if not path.is_file():
+        return None
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(_HASH_CHUNK), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
-# -- sections --------------------------------------------------------------------------------
-def _data_section(rec: Recording, problem: Problem) -> dict[str, Any]:
+def _settings_summary(s: ReportSettings, problem: Problem) -> dict[str, Any]:
+    return {"model": problem.model.kind, "offsets": s.offsets,
+            "segment": list(problem.segment), "threshold": s.threshold,
+            "pe_ratio": s.pe_ratio, "sequences": {n: [a, b] for n, a, b in s.sequences},
+            "forgetting": s.forgetting, "memory": s.memory, "every": s.every,
+            "window": s.window,
+            "derivative": (None if s.derivative is None else
+                           {"window": s.derivative.window, "order": s.derivative.order}),
+            "study": s.study, "holdout": s.holdout,
+            **({"consistent": True, "prior": None if s.prior is None else s.prior.source}
+               if s.consistent or s.prior is not None else {})}
+
+
+# -- steps ---------------------------------------------------------------------------------------
+def _data_summary(rec: Recording, problem: Problem) -> DataSummary:
     t = rec.t
     dt = np.diff(t)
     src = Path(rec.source)
-    out: dict[str, Any] = {
-        "file": rec.source,
-        "file_bytes": src.stat().st_size if src.is_file() else None,
-        "n_samples": rec.n_samples,
-        "t_start": float(t[0]),
-        "t_end": float(t[-1]),
-        "duration": float(t[-1] - t[0]),
-        "rate_hz": float(1.0 / np.median(dt)) if dt.size else None,
-        "max_gap_s": float(np.max(dt)) if dt.size else None,
-        "sensors": list(rec.sensor_names),
-        "reference": rec.reference,
-        "accelerations": ("logged" if not problem.kinematics.derived
-                          else "derived from the twist (Savitzky-Golay)"),
-        "gravity": rec.gravity,
-        "streams": [dict(s) for s in rec.streams],
-        "extras": sorted(rec.extras),
-        "used_samples": problem.n_samples,
-        "used_span": [float(problem.t[0]), float(problem.t[-1])],
-        "warnings": list(problem.warnings),
-    }
+    grasp = None
     if len(rec.sensors) > 1:
         g = grasp_geometry(rec)
-        out["grasp"] = [
-            {"sensor": n, "position": g.positions[k],
-             "rotation_rotvec_deg": Rotation.from_matrix(g.rotations[k]).as_rotvec(degrees=True),
-             "max_position_deviation": g.max_position_deviation[k],
-             "max_angle_deviation_deg": np.rad2deg(g.max_angle_deviation[k])}
-            for k, n in enumerate(g.names)
-        ]
-    return out
+        grasp = tuple(
+            GraspRow(n, g.positions[k],
+                     Rotation.from_matrix(g.rotations[k]).as_rotvec(degrees=True),
+                     float(g.max_position_deviation[k]),
+                     float(np.rad2deg(g.max_angle_deviation[k])))
+            for k, n in enumerate(g.names))
+    return DataSummary(
+        file=rec.source, file_bytes=src.stat().st_size if src.is_file() else None,
+        sha256=_sha256(src), n_samples=rec.n_samples, t_start=float(t[0]),
+        t_end=float(t[-1]), duration=float(t[-1] - t[0]),
+        rate_hz=float(1.0 / np.median(dt)) if dt.size else None,
+        max_gap_s=float(np.max(dt)) if dt.size else None,
+        sensors=tuple(rec.sensor_names), reference=rec.reference,
+        accelerations=("logged" if not problem.kinematics.derived
+                       else "derived from the twist (Savitzky-Golay)"),
+        gravity=rec.gravity, streams=tuple(dict(s) for s in rec.streams),
+        extras=tuple(sorted(rec.extras)), used_samples=problem.n_samples,
+        used_span=(float(problem.t[0]), float(problem.t[-1])), warnings=tuple(problem.warnings),
+        grasp=grasp)
 
 
-def _observability_section(obs_mod: Any, problem: Problem, runs, settings: ReportSettings,
-                           ) -> tuple[dict[str, Any], Any]:
-    raw = obs_mod.analyze(problem, scaling="raw")
-    norm = obs_mod.analyze(problem, scaling="normalized", judge_noise=False)
-    out: dict[str, Any] = raw.to_dict()
-    out["normalized"] = {"condition_number": norm.condition_number, "O": norm.O,
-                         "sigma_min": norm.sigma_min, "sigma_max": norm.sigma_max}
-    if settings.sequences:
-        out["sequences"] = {}
-        for name, sub in runs:
-            o = obs_mod.analyze(sub, scaling="raw")
-            out["sequences"][name] = {
-                k: v for k, v in o.to_dict().items()
-                if k in ("sigma_min", "sigma_max", "condition_number", "O", "rank",
-                         "n_parameters", "n_samples", "t_span", "unobservable",
-                         "unobservable_combinations")
-            }
+def _estimate_step(problem: Problem, runs: tuple[_Run, ...], s: ReportSettings,
+                   ) -> tuple[Identification, dict[str, Identification]]:
+    """The batch fit of the samples used and of every sequence: what ``loadid estimate`` does."""
+    batch = BatchLeastSquares(threshold=s.threshold)
+    main = identify(problem, batch)
+    if not s.sequences:
+        return main, {}
+    return main, {r.name: with_span(identify(r.problem, batch, name=r.name), r.span)
+                  for r in runs}
+
+
+def _analyze(problem: Problem, est: Estimate, s: ReportSettings) -> obs.Observability:
+    """Observability in raw units, unobservable parameters from the batch fit it is handed."""
+    return obs.analyze(problem, scaling="raw", threshold=s.threshold, estimate=est)
+
+
+def _pe_series(problem: Problem, runs: tuple[_Run, ...], norm: obs.Observability,
+               s: ReportSettings) -> PESeries | None:
+    """The persistent-excitation series (2.17), and the stretches that are not exciting."""
     span = float(problem.t[-1] - problem.t[0])
-    shortest = min(float(sub.t[-1] - sub.t[0]) for _, sub in runs)
-    window = settings.window if settings.window is not None else min(2.0, shortest / 4)
-    series = None
-    if window > 0 and window <= span:
-        raw_s = obs_mod.excitation_series(problem, window, scaling="raw")
-        norm_s = obs_mod.excitation_series(problem, window, scaling="normalized")
-        p = problem.model.n_parameters
-        # (2.17) judged in the column-equilibrated (unit-free) scaling, per sample: a window
-        # is not exciting when its weakest direction carries less than pe_ratio of the
-        # weakest direction's share over the whole segment, or when its rank is deficient.
-        level = (norm.sigma_min**2 / norm.n_samples) if norm.rank == p else 0.0
-        per_sample = norm_s.lambda_min / np.maximum(norm_s.n_samples, 1)
-        threshold = settings.pe_ratio * level
-        flag = (raw_s.rank < p) | (per_sample < threshold)
-        out["series"] = raw_s.to_dict()
-        out["series"]["lambda_min_per_sample_normalized"] = per_sample
-        out["series"]["segment_lambda_min_per_sample_normalized"] = level
-        out["series"]["threshold"] = threshold
-        out["series"]["pe_ratio"] = settings.pe_ratio
-        out["series"]["unexciting"] = _intervals(raw_s.t_start, raw_s.t_end, flag)
-        out["series"]["criterion"] = (
-            f"rank below {p}, or smallest eigenvalue per sample (normalized scaling) below "
-            f"{settings.pe_ratio:g} of the whole segment's")
-        series = (raw_s, per_sample, threshold)
-    return out, series
+    shortest = min(float(r.problem.t[-1] - r.problem.t[0]) for r in runs)
+    window = s.window if s.window is not None else min(2.0, shortest / 4)
+    if not 0 < window <= span:
+        return None
+    raw_s = obs.excitation_series(problem, window, scaling="raw")
+    norm_s = obs.excitation_series(problem, window, scaling="normalized")
+    p = problem.model.n_parameters
+    # (2.17) judged in the column-equilibrated (unit-free) scaling, per sample: a window is not
+    # exciting when its weakest direction carries less than pe_ratio of the weakest
+    # direction's share over the whole segment, or when its rank is deficient.
+    level = (norm.sigma_min**2 / norm.n_samples) if norm.rank == p else 0.0
+    per_sample = norm_s.lambda_min / np.maximum(norm_s.n_samples, 1)
+    threshold = s.pe_ratio * level
+    flag = (raw_s.rank < p) | (per_sample < threshold)
+    return PESeries(
+        raw=raw_s, per_sample=per_sample, level=level, threshold=threshold,
+        pe_ratio=s.pe_ratio,
+        unexciting=tuple(tuple(x) for x in _intervals(raw_s.t_start, raw_s.t_end, flag)),
+        criterion=(f"rank below {p}, or smallest eigenvalue per sample (normalized scaling) "
+                   f"below {s.pe_ratio:g} of the whole segment's"))
 
 
-def _theta_rows(d: dict[str, Any]) -> list[dict[str, Any]]:
-    """Rows of the quantities the RLS replay tracks: m, c = mc/m, θ's inertia, offsets.
-
-    Keys are those of :func:`loadid_cli.estimators.sequences.convergence_times`.
-    """
-    std = d.get("std") or {}
-    cs = std.get("com") or [None] * 3
-    rows = [{"key": "m", "label": "mass m", "unit": "kg", "value": _num(d["mass"]),
-             "std": _num(std.get("mass"))}]
-    rows += [{"key": f"c_{a}", "label": f"centre of mass c_{a}", "unit": "m",
-              "value": _num(d["com"][k]), "std": _num(cs[k])} for k, a in enumerate("xyz")]
-    for name, val in d["theta"].items():
-        if name == "m" or name.startswith("mc_"):
-            continue
-        inertia = name.startswith("I_")
-        rows.append({"key": name, "label": (f"{name} about the origin of {d['reference']}"
-                                            if inertia else f"offset {name}"),
-                     "unit": "kg·m²" if inertia else ("N" if name.rsplit("/", 1)[1][0] == "f"
-                                                      else "N·m"),
-                     "value": _num(val), "std": _num(d["theta_std"].get(name))})
-    return rows
+def _observability_step(problem: Problem, runs: tuple[_Run, ...], main: Identification,
+                        sequences: dict[str, Identification], s: ReportSettings,
+                        ) -> ObservabilitySection:
+    norm = obs.analyze(problem, scaling="normalized", judge_noise=False)
+    return ObservabilitySection(
+        raw=_analyze(problem, main.estimate, s), normalized=norm,
+        sequences={r.name: _analyze(r.problem, sequences[r.name].estimate, s) for r in runs
+                   if r.name in sequences},
+        series=_pe_series(problem, runs, norm, s))
 
 
-def _rls_section(rec_mod: Any, runs, settings: ReportSettings, batch_est: dict,
-                 truth: dict | None):
-    """RLS replay of every run; returns the JSON part and the replays by run name."""
-    if rec_mod is None or not hasattr(rec_mod, "RecursiveLeastSquares"):
-        raise NotImplementedError
-    seq_mod = _optional("..estimators.sequences")
+def _rls_rows(batch: Estimate, rls: Identification) -> tuple[RlsRow, ...]:
+    b_rows = {r.key: r for r in theta_rows(batch)}
+    conv = rls.convergence or {}
+    out = []
+    for r in theta_rows(rls.estimate):
+        b = b_rows.get(r.key)
+        out.append(RlsRow(r.key, r.label, r.unit, None if b is None else b.value,
+                          None if b is None else b.std, r.value, r.std,
+                          conv[r.key]["time"] if r.key in conv else None))
+    return tuple(out)
+
+
+def _rls_step(runs: tuple[_Run, ...], s: ReportSettings, batch_by_run: dict[str, Identification],
+              truth: dict | None) -> RlsSection:
+    """The RLS replay of every run against the batch fit of the same samples."""
     try:
-        rls = rec_mod.RecursiveLeastSquares(forgetting=settings.forgetting,
-                                            memory=settings.memory, every=settings.every,
-                                            threshold=settings.threshold)
+        rls = RecursiveLeastSquares(forgetting=s.forgetting, memory=s.memory, every=s.every,
+                                    threshold=s.threshold)
     except ValueError as err:
         raise EstimationError(f"--lambda/--memory: {err}") from err
-    lam = (f"memory τ = {settings.memory:g} s" if settings.memory is not None
-           else f"forgetting factor λ = {settings.forgetting:g}")
-    tol = None
-    if seq_mod is not None:
-        try:
-            tol = seq_mod.Tolerances.parse(settings.tolerances)
-        except ValueError as err:
-            raise EstimationError(f"--tolerance: {err}") from err
-    out: dict[str, Any] = {
-        "description": (
+    try:
+        tol = Tolerances.parse(s.tolerances)
+    except ValueError as err:
+        raise EstimationError(f"--tolerance: {err}") from err
+    lam = (f"memory τ = {s.memory:g} s" if s.memory is not None
+           else f"forgetting factor λ = {s.forgetting:g}")
+    source = (truth or {}).get("_source") or "truth"
+    out = {}
+    for r in runs:
+        ident = with_span(identify(r.problem, rls, name=r.name, truth=truth,
+                                   truth_source=source, tolerances=tol), r.span)
+        out[r.name] = RlsRun(ident, _rls_rows(batch_by_run[r.name].estimate, ident))
+    return RlsSection(
+        description=(
             f"Recursive least squares (2.14) replayed sample by sample, {lam}, diffuse "
-            f"start (P₀ = {rls.p0:g}·diag(s²) in units of "
-            "the physical parameter scales s), against the batch estimate on the same "
-            "samples; each run starts afresh. The inertia is θ's, about the origin of the "
-            "reference sensor, as in the convergence figures."),
-        "settings": {"forgetting": settings.forgetting, "memory": settings.memory,
-                     "p0": rls.p0, "every": settings.every,
-                     "reset": str(rls.reset)},
-        "runs": {},
-    }
-    if tol is not None:
-        out["convergence_tolerances"] = {"mass": tol.mass, "com": tol.com,
-                                         "inertia": tol.inertia, "offset": tol.offset}
-        out["convergence_reference"] = "truth" if truth is not None else "final"
-    replays = {}
-    spans = {n: (a, b) for n, a, b in settings.sequences}
-    for name, sub in runs:
-        res, d = _identify(seq_mod, rls, name, sub, spans.get(name, sub.segment), truth, tol)
-        replays[name] = res
-        d = to_jsonable(d if d is not None else res.estimate.to_dict())
-        conv = d.get("convergence") or {}
-        b_rows = {r["key"]: r for r in _theta_rows(batch_est[name])}
-        rows = []
-        for r in _theta_rows(d):
-            b = b_rows.get(r["key"], {})
-            rows.append({"key": r["key"], "label": r["label"], "unit": r["unit"],
-                         "batch": b.get("value"), "batch_std": b.get("std"),
-                         "rls": r["value"], "rls_std": r["std"],
-                         "convergence_time": conv.get(r["key"])})
-        out["runs"][name] = {"t_span": d["t_span"], "n_samples": d["n_samples"],
-                             "resets": [e.t for e in res.resets], "rows": rows,
-                             "unobservable": d["unobservable"], "estimate": d}
-    return out, replays
+            f"start (P₀ = {rls.p0:g}·diag(s²) in units of the physical parameter scales s), "
+            "against the batch estimate on the same samples; each run starts afresh. The "
+            "inertia is θ's, about the origin of the reference sensor, as in the convergence "
+            "figures."),
+        settings={"forgetting": s.forgetting, "memory": s.memory, "p0": rls.p0,
+                  "every": s.every, "reset": str(rls.reset)},
+        tolerances=tol, reference="truth" if truth is not None else "final", runs=out)
 
 
 def _tracking_pairs(rec: Recording) -> tuple[np.ndarray, np.ndarray] | None:
@@ -463,7 +415,9 @@ def _tracking_pairs(rec: Recording) -> tuple[np.ndarray, np.ndarray] | None:
     return None
 
 
-def _tracking_section(rec: Recording, baseline: Recording | None, problem: Problem):
+def _tracking_step(rec: Recording, baseline: Recording | None, problem: Problem,
+                   ) -> tuple[TrackingSection | None, list]:
+    """Figure 2.6: desired against actual angular velocity, with and without the estimator."""
     pair = _tracking_pairs(rec)
     if pair is None:
         return None, []
@@ -474,38 +428,96 @@ def _tracking_section(rec: Recording, baseline: Recording | None, problem: Probl
             raise LoadidError(f"{baseline.source}: no columns obj.wx_d … and obj.wx_a …; "
                               "expected the desired and actual object twist of a simulated log")
         runs.append(("baseline", baseline, bp))
-    out: dict[str, Any] = {"columns": "obj.w{x,y,z}_d (desired), obj.w{x,y,z}_a (actual)",
-                           "runs": {}}
+    out: dict[str, TrackingRun] = {}
     plot = []
     a, b = problem.segment
     for name, r, (wd, wa) in runs:
         keep = (r.t >= a) & (r.t < b)
         e = wa[keep] - wd[keep]
-        rms = np.sqrt(np.mean(e**2, axis=0))
-        out["runs"][name] = {"source": r.source, "rms_error": dict(zip("xyz", rms, strict=True)),
-                             "rms_error_norm": float(np.sqrt(np.sum(rms**2))),
-                             "max_abs_error": dict(zip("xyz", np.max(np.abs(e), axis=0),
-                                                       strict=True))}
+        out[name] = TrackingRun(r.source, np.sqrt(np.mean(e**2, axis=0)),
+                                np.max(np.abs(e), axis=0))
         sl = _decimate(int(keep.sum()))
         plot.append((f"{name} ({Path(r.source).name})", r.t[keep][sl], wd[keep][sl],
                      wa[keep][sl]))
-    return out, plot
+    return TrackingSection("obj.w{x,y,z}_d (desired), obj.w{x,y,z}_a (actual)", out), plot
 
 
-def _study_section(settings: ReportSettings):
-    study_mod = _optional("..study")
-    if study_mod is None:
+def _spans(t: np.ndarray, idx: np.ndarray) -> tuple[tuple[float, float], ...]:
+    """First and last time of every run of consecutive sample indices ``idx``."""
+    cut = np.flatnonzero(np.diff(idx) > 1) + 1
+    return tuple((float(t[r[0]]), float(t[r[-1]])) for r in np.split(idx, cut) if r.size)
+
+
+def _validation_step(problem: Problem, s: ReportSettings,
+                     ) -> tuple[HoldoutSection | None, str | None]:
+    """The held-out check of ``loadid estimate --holdout``, or why there is none.
+
+    The same split and fit as ``estimate --holdout F``: the batch estimator on all but the
+    held-out blocks, then :func:`loadid_cli.validate.holdout_validation` on them.
+    """
+    if not s.holdout:
+        return None, None
+    try:
+        fit, held = split_problem(problem, s.holdout, blocks=HOLDOUT_BLOCKS,
+                                  derivative=s.derivative)
+        est = BatchLeastSquares(threshold=s.threshold).fit(fit)
+    except LoadidError as err:
+        return None, f"--holdout {s.holdout:g}: {err}"
+    hv = holdout_validation(fit, est, held, fraction=s.holdout, blocks=HOLDOUT_BLOCKS,
+                            derivative=s.derivative)
+    if hv.validation is None:
+        return None, f"--holdout {s.holdout:g}: {hv.reason}"
+    return HoldoutSection(s.holdout, HOLDOUT_BLOCKS, est, fit.n_samples,
+                          _spans(problem.recording.t, held), hv.validation), None
+
+
+def _consistent_urdf(ce: ConsistentEstimate, ref: str) -> UrdfInfo | None:
+    """``payload.urdf.xml`` from a complete consistent estimate, naming what the prior set."""
+    if not ce.complete:
         return None
-    kw = {"axes": ("world", "body"), **settings.study_options}
-    st = study_mod.excitation_study(settings.study_preset, **kw)
-    d = st.to_dict()
-    d["markdown"] = st.to_markdown()
-    return d
+    d = ce.to_dict()
+    ic = np.asarray(d["inertia_com"], float)
+    if np.linalg.eigvalsh(0.5 * (ic + ic.T))[0] <= 0:
+        return UrdfInfo(None, reason=(
+            "the consistent estimate lies on the boundary of the physical bodies ("
+            + "; ".join(ce.active_constraints) + "), so its inertia is not positive definite; "
+            "give a --prior"))
+    return UrdfInfo(urdf_inertial(float(d["mass"]), np.asarray(d["com"], float), ic,
+                                  frame=f"reference sensor {ref}", note=ce.urdf_note()),
+                    frame=ref)
 
 
-# -- figures ---------------------------------------------------------------------------------
-def _fig(stem: str, section: str, title: str, caption: str, fig) -> FigureRecord:
-    return FigureRecord(stem, section, title, caption, encode_figure(fig, stem))
+def _urdf_step(est: Estimate, consistent: ConsistentEstimate | None = None) -> UrdfInfo:
+    """``payload.urdf.xml`` when the payload is complete and physically consistent (the
+    consistent estimate's when there is one)."""
+    if consistent is not None:
+        info = _consistent_urdf(consistent, est.model.reference)
+        if info is not None:
+            return info
+    inertial_unobs = [n for n in est.unobservable if "/" not in n]
+    if inertial_unobs:
+        return UrdfInfo(None, reason=(
+            "the log leaves " + ", ".join(inertial_unobs) + " unobservable, so the payload "
+            "has no complete mass, centre of mass and inertia to write"))
+    q = est.quantities()
+    cons = q["consistency"]
+    if cons.ok is False:
+        failed = [k.replace("_", " ") for k in cons.failed]
+        return UrdfInfo(None, reason=(
+            "the estimate fails the physical-consistency check (" + ", ".join(failed) + "), "
+            "and a URDF with it would break a simulator"))
+    v = q["values"]
+    ref = est.model.reference
+    return UrdfInfo(urdf_inertial(float(v["mass"]), np.asarray(v["com"], float),
+                                  np.asarray(v["inertia_com"], float),
+                                  frame=f"reference sensor {ref}"), frame=ref)
+
+
+# -- figures -------------------------------------------------------------------------------------
+def _fig(stem: str, section: str, title: str, caption: str, fig, *, alt: str,
+         thesis: str = "") -> FigureRecord:
+    return FigureRecord(stem, section, title, caption, encode_figure(fig, stem), alt=alt,
+                        thesis=thesis)
 
 
 def _excitation_fig(rec: Recording, problem: Problem, bounds) -> FigureRecord:
@@ -515,10 +527,234 @@ def _excitation_fig(rec: Recording, problem: Problem, bounds) -> FigureRecord:
                               rec.reference, bounds)
     return _fig("data_excitation", "data", "Excitation and measured force",
                 f"Angular velocity (world axes) and force of the reference sensor "
-                f"{rec.reference}, the samples used.", fig)
+                f"{rec.reference}, the samples used.", fig,
+                alt=(f"Two panels against time in seconds: the angular velocity ω_x, ω_y, ω_z "
+                     f"of {rec.reference} in rad/s (world axes), and the force f_x, f_y, f_z "
+                     f"it measures in N (its own axes)."))
 
 
-# -- the report ------------------------------------------------------------------------------
+def _pe_fig(series: PESeries, bounds) -> FigureRecord:
+    raw_s = series.raw
+    ctr = 0.5 * (raw_s.t_start + raw_s.t_end)
+    n_bad = len(series.unexciting)
+    return _fig(
+        "observability_pe", "observability", "Persistent excitation over time",
+        f"Top: smallest eigenvalue of Σφᵀφ (2.17) per sample over {raw_s.window:g} s "
+        "windows, columns equilibrated over the whole segment (unit-free), and the "
+        f"threshold, {series.pe_ratio:g} of the whole segment's value. Bottom: the "
+        "observability index O (2.23) of every window, raw units as in the report. "
+        "Plotted at the window centres; shaded: not exciting.",
+        F.pe_figure(ctr, series.per_sample, raw_s.O, series.unexciting,
+                    threshold=series.threshold, window=raw_s.window, boundaries=bounds),
+        alt=(f"Two panels against time in seconds, one point per {raw_s.window:g} s window: "
+             "the smallest eigenvalue of the information matrix per sample (unit-free) with "
+             "its threshold dashed, and the observability index O; "
+             + (f"{n_bad} stretch(es) shaded grey as not exciting." if n_bad
+                else "no stretch is judged not exciting.")))
+
+
+def _thesis_numbers(problem: Problem, sequences: bool) -> dict[str, str]:
+    """The thesis figures that each convergence figure corresponds to.
+
+    The thesis shows the simulated run (one sequence, the lumped offset) in figures 2.4–2.5,
+    and the experiment of static and dynamic sequences in figures 2.8–2.10, with the offsets
+    of its first and second sensor in figures 2.11 and 2.12; the tracking figure 2.6 belongs to
+    the simulation, so the experiment's tracking has no number (and the numbers stay in the
+    thesis's order).
+    """
+    out = {"mass_com": "2.8–2.9" if sequences else "2.4",
+           "inertia": "2.10" if sequences else "2.5", "tracking": "" if sequences else "2.6"}
+    groups = [g for g in problem.model.offset_groups if g != "lumped"]
+    for g, number in zip(groups, ("2.11", "2.12"), strict=False):
+        out[f"offsets_{g}"] = number
+    return out
+
+
+def _line(label: str, first: bool, unobservable: bool, t, value, std, truth, color) -> F.Line:
+    """A trajectory line: dotted and without a band where the run leaves it unobservable."""
+    return F.Line(label if first else "_nolegend_", t, value, None if unobservable else std,
+                  truth, color, ":" if unobservable else "-")
+
+
+@dataclass
+class _Lines:
+    """The lines of the convergence figures, gathered run by run."""
+
+    mass: list = field(default_factory=list)
+    com: list = field(default_factory=list)
+    diag: list = field(default_factory=list)
+    products: list = field(default_factory=list)
+    offsets: dict[str, tuple[list, list]] = field(default_factory=dict)
+    resets: list = field(default_factory=list)
+
+
+def _add_run_lines(lines: _Lines, rp: Identification, names: tuple[str, ...], tv: dict,
+                   first: bool, budget: int) -> None:
+    tr = rp.trajectory
+    unobs = set(rp.estimate.unobservable)
+    sl = _decimate(len(tr), budget)
+    t, th, sd = tr.t[sl], tr.theta[sl], tr.std[sl]
+    col = {n: j for j, n in enumerate(names)}
+    m, sm = th[:, col["m"]], sd[:, col["m"]]
+    lines.mass.append(_line("$m$", first, "m" in unobs, t, m, sm, tv.get("mass"),
+                            AXIS_COLORS[0]))
+    t_com, t_io = tv.get("com"), tv.get("inertia_origin")
+    for a, ax in enumerate("xyz"):
+        mc, smc = th[:, col[f"mc_{ax}"]], sd[:, col[f"mc_{ax}"]]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = mc / m
+            # first order in σ_m/m; the m–mc correlation is not in the trajectory
+            sc = np.sqrt((smc / m) ** 2 + (mc * sm / m**2) ** 2)
+        lines.com.append(_line(f"$c_{ax}$", first, bool({"m", f"mc_{ax}"} & unobs), t, c, sc,
+                               None if t_com is None else float(t_com[a]), AXIS_COLORS[a]))
+    for target, pairs in ((lines.diag, ((0, 0, "xx"), (1, 1, "yy"), (2, 2, "zz"))),
+                          (lines.products, ((0, 1, "xy"), (0, 2, "xz"), (1, 2, "yz")))):
+        for a, (i, j, lab) in enumerate(pairs):
+            n = f"I_{lab}"
+            target.append(_line(f"$I_{{{lab}}}$", first, n in unobs, t, th[:, col[n]],
+                                sd[:, col[n]],
+                                None if t_io is None else float(np.asarray(t_io)[i, j]),
+                                AXIS_COLORS[a]))
+    for g, (fl, tl) in lines.offsets.items():
+        tg = (tv.get("offsets") or {}).get(g)
+        for a, axis in enumerate(OFFSET_AXES):
+            n = f"{g}/{axis}"
+            ln = _line(f"${axis[0]}_{axis[2]}$", first, n in unobs, t, th[:, col[n]],
+                       sd[:, col[n]], None if tg is None else float(tg[a]),
+                       AXIS_COLORS[a % 3])
+            (fl if axis[0] == "f" else tl).append(ln)
+    lines.resets.extend(e.t for e in rp.resets)
+
+
+def _convergence_figures(runs: dict[str, RlsRun], problem: Problem, truth: dict | None,
+                         bounds, thesis: dict[str, str]) -> list[FigureRecord]:
+    """Figures 2.4/2.8–2.9 (mass, com), 2.5/2.10 (inertia), 2.11–2.12 (offsets)."""
+    lines = _Lines(offsets={g: ([], []) for g in problem.model.offset_groups})
+    for k, rr in enumerate(runs.values()):
+        _add_run_lines(lines, rr.identification, problem.model.parameter_names, truth or {},
+                       k == 0, _MAX_POINTS // len(runs))  # one budget per figure
+    ref = problem.model.reference
+    truth_txt = " The true values are dashed." if truth else ""
+    ts = dict(boundaries=bounds, resets=lines.resets)
+    out = [
+        _fig("convergence_mass_com", "convergence", "Mass and centre of mass",
+             f"RLS estimates of the mass and of the centre of mass c = mc/m in the frame of "
+             f"{ref} against time; the band of c is first order in σ_m/m.",
+             F.time_series_figure([F.Panel("mass $m$ (kg)", tuple(lines.mass)),
+                                   F.Panel("centre of mass $c$ (m)", tuple(lines.com))], **ts),
+             thesis=thesis["mass_com"],
+             alt=("Two panels against time in seconds: the RLS estimate of the mass m in kg, "
+                  f"and of the centre of mass c_x, c_y, c_z in m in the frame of {ref}, each "
+                  "with its ±2σ band." + truth_txt)),
+        _fig("convergence_inertia", "convergence", "Inertia parameters",
+             f"RLS estimates of the inertia parameters of θ, about the origin of {ref} in its "
+             "axes.",
+             F.time_series_figure([
+                 F.Panel("moments of inertia (kg·m²)", tuple(lines.diag)),
+                 F.Panel("products of inertia (kg·m²)", tuple(lines.products))], **ts),
+             thesis=thesis["inertia"],
+             alt=("Two panels against time in seconds: the RLS estimates of the moments "
+                  "I_xx, I_yy, I_zz and of the products I_xy, I_xz, I_yz in kg·m², about the "
+                  f"origin of {ref}, each with its ±2σ band." + truth_txt)),
+    ]
+    for g, (fl, tl) in lines.offsets.items():
+        who = ("the lumped offset G₁h̄ (net model), in the frame of " + ref
+               if g == "lumped" else f"the offsets of {g}, in its own frame")
+        out.append(_fig(
+            f"convergence_offsets_{g}", "convergence", f"Offsets: {g}",
+            f"RLS estimates of {who}.",
+            F.time_series_figure([F.Panel("force offset (N)", tuple(fl)),
+                                  F.Panel("torque offset (N·m)", tuple(tl))], **ts),
+            thesis=thesis.get(f"offsets_{g}", ""),
+            alt=(f"Two panels against time in seconds: the RLS estimates of {who}, the "
+                 "force offsets f_x, f_y, f_z in N and the torque offsets t_x, t_y, t_z in "
+                 "N·m, each with its ±2σ band." + truth_txt)))
+    return out
+
+
+def _tracking_fig(tracking: TrackingSection, plot: list, thesis: str) -> FigureRecord:
+    rms = "; ".join(
+        f"{n}: RMS error " + ", ".join(f"ω_{a} {v:.3g}" for a, v in zip(
+            "xyz", r.rms_error, strict=True)) + " rad/s" for n, r in tracking.runs.items())
+    return _fig("tracking", "tracking", "Desired and actual angular velocity",
+                f"Desired (dashed) and actual angular velocity of the object. {rms}.",
+                F.tracking_figure(plot), thesis=thesis,
+                alt=(f"{len(plot)} column(s) of three panels against time in seconds, one "
+                     "column per log (" + ", ".join(n for n, *_ in plot) + "): the desired "
+                     "(dashed) and actual angular velocity ω_x, ω_y, ω_z of the object in "
+                     f"rad/s. {rms}."))
+
+
+def _validation_groups(v: Validation) -> list[tuple[str, slice]]:
+    """The outputs drawn per figure: all six, or each sensor's six of a stacked check."""
+    if len(v.outputs) <= 6:
+        return [("", slice(None))]
+    return [(v.outputs[k].rsplit(".", 1)[0], slice(k, k + 6))
+            for k in range(0, len(v.outputs), 6)]
+
+
+def _validation_figs(h: HoldoutSection) -> list[FigureRecord]:
+    """Measured against predicted wrench on the held-out samples, and the residual."""
+    v = h.validation
+    sl = _decimate(v.n_samples)
+    vp = replace(v, t=v.t[sl], measured=v.measured[sl], predicted=v.predicted[sl])
+    blocks = (f"{len(h.held_out)} held-out blocks ({100 * h.fraction:g} % of the span, "
+              f"{v.n_samples} samples)")
+    fitted = f"the batch estimate fitted on the other {h.fit_samples} samples"
+    out = []
+    for group, cols in _validation_groups(v):
+        names = v.outputs[cols][:6]
+        suffix = f"_{group}" if group else ""
+        who = f" of {group}" if group else ""
+        axes = ", ".join(names)
+        kind = {"net": "net wrench on the load at the reference origin",
+                "single": "wrench of the reference sensor",
+                "stacked": "wrench of the sensor, in its own frame"}[v.model]
+        ratios = ", ".join(f"{n.rsplit('.', 1)[-1]} {r:.2f}" for n, r in
+                           zip(names, v.ratio[cols][:6], strict=True))
+        out.append(_fig(
+            f"validation_wrench{suffix}", "validation",
+            f"Measured and predicted wrench on the held-out samples{who}",
+            f"The {kind} ({v.model} model): measured (solid) and predicted (dashed) from "
+            f"{fitted}, on the {blocks}; force in N, torque in N·m. The blocks are drawn "
+            "apart.",
+            V.wrench_figure(vp, cols),
+            alt=(f"{len(names)} panels against time in seconds, one per axis ({axes}): the "
+                 "measured (solid) and predicted (dashed) force in N and torque in N·m on the "
+                 f"held-out blocks{who}; the two lines lie on top of each other where the "
+                 "estimate predicts the wrench.")))
+        out.append(_fig(
+            f"validation_residual{suffix}", "validation",
+            f"Held-out residual{who}",
+            f"Measured minus predicted wrench on the {blocks}, with the ±2σ band of the "
+            "noise level (third differences of the measurement); force in N, torque in N·m. "
+            "Each panel's title gives the ratio of the residual RMS to the noise level and "
+            "the share of the residual variance explained by the motion (motion R²).",
+            V.residual_figure(vp, cols),
+            alt=(f"{len(names)} panels against time in seconds, one per axis ({axes}): the "
+                 "residual, measured minus predicted, in N (force) and N·m (torque) on the "
+                 f"held-out blocks{who}, inside a shaded ±2σ noise band; ratio of residual "
+                 f"RMS to noise per axis: {ratios}.")))
+    return out
+
+
+def _figures_step(rec: Recording, c: _Computed, truth: dict | None, s: ReportSettings,
+                  ) -> tuple[FigureRecord, ...]:
+    """Every figure, in the order of the page (which is the thesis's order)."""
+    bounds = _boundaries(s, c.problem.t)
+    figs = [_excitation_fig(rec, c.problem, bounds)]
+    if c.observability.series is not None:
+        figs.append(_pe_fig(c.observability.series, bounds))
+    thesis = _thesis_numbers(c.problem, bool(s.sequences))
+    figs.extend(_convergence_figures(c.rls.runs, c.problem, truth, bounds, thesis))
+    if c.tracking is not None:
+        figs.append(_tracking_fig(c.tracking, c.tracking_plot, thesis["tracking"]))
+    if c.validation is not None:
+        figs.extend(_validation_figs(c.validation))
+    return tuple(figs)
+
+
+# -- the report ------------------------------------------------------------------------------------
 def build_report(
     recording: Recording,
     *,
@@ -527,7 +763,7 @@ def build_report(
     baseline: Recording | None = None,
     progress: Progress | None = None,
 ) -> Report:
-    """Compute every section of the report of ``recording``.
+    """Compute every section of the report of ``recording``, each once.
 
     Parameters
     ----------
@@ -540,7 +776,8 @@ def build_report(
         A second log of the same task without the estimator (nominal parameters), for the
         tracking comparison of figure 2.6.
     progress : callable, optional
-        ``progress(stage, done, total)``.
+        ``progress(stage, done, total)``, called before each of :data:`STEPS` and once at
+        the end with ``done == total``.
 
     Returns
     -------
@@ -550,301 +787,59 @@ def build_report(
     ------
     LoadidError
         As ``loadid estimate`` does, and when a sequence holds no sample.
+
+    Notes
+    -----
+    The batch fit of each run is made once and handed to the observability analysis and to
+    the batch-against-RLS table; the RLS replay of each run is made once and gives both the
+    table and the convergence figures.
     """
     s = settings or ReportSettings()
-    steps = ["estimate", "observability", "rls", "tracking", "study", "figures", "html"]
-    done = 0
+    if not 0.0 <= s.holdout < 1.0:
+        raise OptionError(f"--holdout must be in [0, 1) (0: no validation), not {s.holdout:g}")
 
     def tick(stage: str) -> None:
-        nonlocal done
         if progress is not None:
-            progress(stage, done, len(steps))
-        done += 1
+            progress(stage, STEPS.index(stage) if stage in STEPS else len(STEPS), len(STEPS))
 
     tick("estimate")
     problem = make_problem(recording, model=s.model, offsets=s.offsets, segment=s.segment,
                            derivative=s.derivative)
-    batch = BatchLeastSquares(threshold=s.threshold)
     runs = _runs(s, problem)
-    bounds = _boundaries(s, problem.t)
-    seq_mod = _optional("..estimators.sequences")
-    # exactly what `loadid estimate [--sequence …] --json` computes and prints
-    if seq_mod is not None:
-        main = to_jsonable(seq_mod.identify(problem, batch).to_dict())
-    else:
-        main = to_jsonable(batch.fit(problem).to_dict())
-    results: dict[str, Any] = dict(main)
-    if s.sequences:
-        results["sequences"] = {}
-        for (name, sub), (_, a, b) in zip(runs, s.sequences, strict=True):
-            res, d = _identify(seq_mod, batch, name, sub, (a, b), None, None)
-            results["sequences"][name] = to_jsonable(d if d is not None else res.to_dict())
-    omitted: dict[str, str] = {}
-    rep: dict[str, Any] = {
-        "loadid_version": __version__,
-        "title": s.title or f"Identification report: {Path(recording.source).name}",
-        "settings": {"model": problem.model.kind, "offsets": s.offsets,
-                     "segment": list(problem.segment), "threshold": s.threshold,
-                     "pe_ratio": s.pe_ratio,
-                     "sequences": {n: [a, b] for n, a, b in s.sequences},
-                     "forgetting": s.forgetting, "memory": s.memory, "every": s.every,
-                     "window": s.window,
-                     "derivative": (None if s.derivative is None else
-                                    {"window": s.derivative.window,
-                                     "order": s.derivative.order}),
-                     "study": s.study},
-        "data": _data_section(recording, problem),
-    }
-    rep["estimates"] = {
-        "rows": estimate_rows(main),
-        "sequences": {n: estimate_rows(d) for n, d in results.get("sequences", {}).items()},
-    }
-    if truth is not None:
-        rep["truth"] = {"source": truth.get("_source"), "values": truth_rows(truth)}
-        rep["errors"] = {"estimate": _errors(main, truth)}
-        for n, d in results.get("sequences", {}).items():
-            rep["errors"][n] = _errors(d, truth)
-    figs: list[FigureRecord] = []
-
+    main, sequences = _estimate_step(problem, runs, s)
+    consistent = (consistent_from_estimate(main.estimate, s.prior, problem=problem)
+                  if s.consistent or s.prior is not None else None)
     tick("observability")
-    obs_mod = _optional("..observability")
-    series = None
-    if obs_mod is None:
-        omitted["observability"] = "loadid_cli.observability is not in this version"
-    else:
-        rep["observability"], series = _observability_section(obs_mod, problem, runs, s)
-
+    observability = _observability_step(problem, runs, main, sequences, s)
     tick("rls")
-    trajectories = None
-    rec_mod = _optional("..estimators.recursive")
-    batch_by_run = results.get("sequences") or {runs[0][0]: main}
-    try:
-        rep["rls"], trajectories = _rls_section(rec_mod, runs, s, batch_by_run, truth)
-    except NotImplementedError:
-        omitted["rls"] = ("the RLS replay (loadid_cli.estimators.recursive) is not in this "
-                          "version: no batch-against-RLS table and no convergence figures")
-
+    rls = _rls_step(runs, s, sequences or {runs[0].name: main}, truth)
     tick("tracking")
-    tracking, tracking_plot = _tracking_section(recording, baseline, problem)
-    if tracking is None:
-        omitted["tracking"] = ("the log has no desired and actual object twist "
-                               "(columns obj.wx_d … obj.wx_a …)")
-    else:
-        rep["tracking"] = tracking
-
+    tracking, tracking_plot = _tracking_step(recording, baseline, problem)
+    tick("validation")
+    validation, no_validation = _validation_step(problem, s)
     tick("study")
-    if s.study == "excitation":
-        study = _study_section(s)
-        if study is None:
-            omitted["study"] = "loadid_cli.study is not in this version"
-        else:
-            rep["study"] = study
-
+    study = (excitation_study(s.study_preset, **{"axes": ("world", "body"), **s.study_options})
+             if s.study == "excitation" else None)
     tick("figures")
-    figs.append(_excitation_fig(recording, problem, bounds))
-    if series is not None:
-        raw_s, per_sample, threshold = series
-        ctr = 0.5 * (raw_s.t_start + raw_s.t_end)
-        figs.append(_fig(
-            "observability_pe", "observability", "Persistent excitation over time",
-            f"Top: smallest eigenvalue of Σφᵀφ (2.17) per sample over {raw_s.window:g} s "
-            "windows, columns equilibrated over the whole segment (unit-free), and the "
-            f"threshold, {s.pe_ratio:g} of the whole segment's value. Bottom: the "
-            "observability index O (2.23) of every window, raw units as in the report. "
-            "Plotted at the window centres; shaded: not exciting.",
-            F.pe_figure(ctr, per_sample, raw_s.O,
-                        rep["observability"]["series"]["unexciting"], threshold=threshold,
-                        window=raw_s.window, boundaries=bounds)))
-    if trajectories is not None:
-        figs.extend(_convergence_figures(trajectories, problem, truth, bounds))
-    if tracking_plot:
-        rms = "; ".join(
-            f"{n}: RMS error " + ", ".join(f"ω_{a} {v:.3g}" for a, v in r["rms_error"].items())
-            + " rad/s" for n, r in tracking["runs"].items())
-        figs.append(_fig("tracking", "tracking", "Desired and actual angular velocity",
-                         "Desired (dashed) and actual angular velocity of the object "
-                         f"(cf. figure 2.6). {rms}.", F.tracking_figure(tracking_plot)))
-    rep["figures"] = [{"stem": f.stem, "section": f.section, "title": f.title,
-                       "caption": f.caption, "files": [f"figures/{k}" for k in f.files]}
-                      for f in figs]
-
-    urdf = None
-    inertial_unobs = [n for n in main["unobservable"] if "/" not in n]
-    if inertial_unobs:
-        rep["urdf"] = {"file": None, "reason": (
-            "the log leaves " + ", ".join(inertial_unobs) + " unobservable, so the payload "
-            "has no complete mass, centre of mass and inertia to write")}
-    elif main["physical_consistency"]["ok"] is False:
-        failed = [k.replace("_", " ") for k, v in main["physical_consistency"]["checks"].items()
-                  if v is False]
-        rep["urdf"] = {"file": None, "reason": (
-            "the estimate fails the physical-consistency check (" + ", ".join(failed) + "), "
-            "and a URDF with it would break a simulator")}
-    else:
-        urdf = urdf_inertial(float(main["mass"]), np.asarray(main["com"], float),
-                             np.asarray(main["inertia_com"], float),
-                             frame=f"reference sensor {main['reference']}")
-        rep["urdf"] = {"file": "payload.urdf.xml", "frame": main["reference"]}
-    rep["omitted"] = omitted
-    results["report"] = rep
-    results = to_jsonable(results)
-
+    computed = _Computed(problem, runs, main, sequences, observability, rls, tracking,
+                         tracking_plot, validation)
+    figures = _figures_step(recording, computed, truth, s)
+    omitted = {} if tracking is not None else {
+        "tracking": "the log has no desired and actual object twist (columns obj.wx_d … "
+                    "obj.wx_a …)"}
+    if no_validation is not None:
+        omitted["validation"] = no_validation
+    content = ReportContent(
+        version=__version__,
+        title=s.title or f"Identification report: {Path(recording.source).name}",
+        settings=_settings_summary(s, problem), data=_data_summary(recording, problem),
+        estimate=main, sequences=sequences, truth=truth, observability=observability,
+        rls=rls, tracking=tracking, study=study, figures=figures,
+        urdf=_urdf_step(main.estimate, consistent), omitted=omitted,
+        consistent=None if consistent is None else consistent.to_dict(),
+        validation=validation)
     tick("html")
-    from .html import render_html
-
-    html = render_html(results, figs)
+    results = content.to_dict()
+    html = render_html(results, figures)
     tick("done")
-    return Report(results=results, figures=tuple(figs), urdf=urdf, html=html)
-
-
-def _line(label: str, first: bool, unobservable: bool, t, value, std, truth, color) -> F.Line:
-    """A trajectory line: dotted and without a band where the run leaves it unobservable."""
-    return F.Line(label if first else "_nolegend_", t, value, None if unobservable else std,
-                  truth, color, ":" if unobservable else "-")
-
-
-def _convergence_figures(replays: dict, problem: Problem, truth: dict | None,
-                         bounds) -> list[FigureRecord]:
-    """Figures 2.4/2.8–2.9 (mass, com), 2.5/2.10 (inertia), 2.11–2.12 (offsets)."""
-    names = problem.model.parameter_names
-    tv = truth or {}
-    t_com = tv.get("com")
-    t_io = tv.get("inertia_origin")
-    t_off = tv.get("offsets") or {}
-    mass_lines, com_lines, diag_lines, off_lines = [], [], [], []
-    off_groups = problem.model.offset_groups
-    offsets: dict[str, tuple[list, list]] = {g: ([], []) for g in off_groups}
-    resets: list[float] = []
-    for k, (_, rp) in enumerate(replays.items()):
-        tr = rp.trajectory
-        first = k == 0
-        unobs = set(rp.estimate.unobservable)
-        sl = _decimate(len(tr), _MAX_POINTS // len(replays))  # one budget per figure
-        t = tr.t[sl]
-        th, sd = tr.theta[sl], tr.std[sl]
-        col = {n: j for j, n in enumerate(names)}
-        m, sm = th[:, col["m"]], sd[:, col["m"]]
-        mass_lines.append(_line("$m$", first, "m" in unobs, t, m, sm, tv.get("mass"),
-                                AXIS_COLORS[0]))
-        for a, ax in enumerate("xyz"):
-            mc, smc = th[:, col[f"mc_{ax}"]], sd[:, col[f"mc_{ax}"]]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                c = mc / m
-                # first order in σ_m/m; the m–mc correlation is not in the trajectory
-                sc = np.sqrt((smc / m) ** 2 + (mc * sm / m**2) ** 2)
-            com_lines.append(_line(
-                f"$c_{ax}$", first, bool({"m", f"mc_{ax}"} & unobs), t, c, sc,
-                None if t_com is None else float(t_com[a]), AXIS_COLORS[a]))
-        for a, (i, j, lab) in enumerate(((0, 0, "xx"), (1, 1, "yy"), (2, 2, "zz"))):
-            diag_lines.append(_line(
-                f"$I_{{{lab}}}$", first, f"I_{lab}" in unobs, t,
-                th[:, col[f"I_{lab}"]], sd[:, col[f"I_{lab}"]],
-                None if t_io is None else float(np.asarray(t_io)[i, j]), AXIS_COLORS[a]))
-        for a, (i, j, lab) in enumerate(((0, 1, "xy"), (0, 2, "xz"), (1, 2, "yz"))):
-            off_lines.append(_line(
-                f"$I_{{{lab}}}$", first, f"I_{lab}" in unobs, t,
-                th[:, col[f"I_{lab}"]], sd[:, col[f"I_{lab}"]],
-                None if t_io is None else float(np.asarray(t_io)[i, j]), AXIS_COLORS[a]))
-        for g in off_groups:
-            fl, tl = offsets[g]
-            tg = t_off.get(g)
-            for a, axis in enumerate(OFFSET_AXES):
-                n = f"{g}/{axis}"
-                line = _line(f"${axis[0]}_{axis[2]}$", first, n in unobs, t,
-                              th[:, col[n]], sd[:, col[n]],
-                              None if tg is None else float(tg[a]), AXIS_COLORS[a % 3])
-                (fl if axis[0] == "f" else tl).append(line)
-        resets.extend(e.t for e in rp.resets)
-    ref = problem.model.reference
-    out = [
-        _fig("convergence_mass_com", "convergence", "Mass and centre of mass",
-             f"RLS estimates of the mass and of the centre of mass c = mc/m in the frame of "
-             f"{ref} against time (cf. figures 2.4, 2.8 and 2.9); the band of c is first order "
-             "in σ_m/m.",
-             F.time_series_figure([F.Panel("mass $m$ (kg)", tuple(mass_lines)),
-                                   F.Panel("centre of mass $c$ (m)", tuple(com_lines))],
-                                  boundaries=bounds, resets=resets)),
-        _fig("convergence_inertia", "convergence", "Inertia parameters",
-             f"RLS estimates of the inertia parameters of θ, about the origin of {ref} in its "
-             "axes (cf. figures 2.5 and 2.10).",
-             F.time_series_figure([F.Panel("moments of inertia (kg·m²)", tuple(diag_lines)),
-                                   F.Panel("products of inertia (kg·m²)", tuple(off_lines))],
-                                  boundaries=bounds, resets=resets)),
-    ]
-    for g in off_groups:
-        fl, tl = offsets[g]
-        who = ("the lumped offset G₁h̄ (net model), in the frame of " + ref
-               if g == "lumped" else f"the offsets of {g}, in its own frame")
-        out.append(_fig(
-            f"convergence_offsets_{g}", "convergence", f"Offsets: {g}",
-            f"RLS estimates of {who} (cf. figures 2.11 and 2.12).",
-            F.time_series_figure([F.Panel("force offset (N)", tuple(fl)),
-                                  F.Panel("torque offset (N·m)", tuple(tl))],
-                                 boundaries=bounds, resets=resets)))
-    return out
-
-
-# -- writing ---------------------------------------------------------------------------------
-def write_report(report: Report, out_dir: str | os.PathLike[str],
-                 progress: Progress | None = None) -> list[Path]:
-    """Write ``index.html``, ``figures/``, ``results.json`` and ``payload.urdf.xml``.
-
-    The folder is written next to ``out_dir`` under a temporary name and renamed into place,
-    so a reader never sees a half-written report. An existing ``out_dir`` is replaced only
-    when it holds a previous report (an ``index.html`` or ``results.json``) or nothing.
-
-    Returns
-    -------
-    list of Path
-        The files written, relative to ``out_dir``.
-
-    Raises
-    ------
-    LoadidError
-        When ``out_dir`` exists and is not a report folder.
-    """
-    import json
-
-    out = Path(out_dir)
-    if out.exists():
-        if not out.is_dir():
-            raise LoadidError(f"{out}: exists and is not a folder; expected an output folder")
-        if any(out.iterdir()) and not ((out / "index.html").exists()
-                                       or (out / "results.json").exists()):
-            raise LoadidError(f"{out}: folder is not empty and holds no report; "
-                              "expected a new or a previous report folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    written: list[Path] = []
-    try:
-        (tmp / "figures").mkdir()
-        n = sum(len(f.files) for f in report.figures)
-        k = 0
-        for fig in report.figures:
-            for name, data in fig.files.items():
-                (tmp / "figures" / name).write_bytes(data)
-                written.append(Path("figures") / name)
-                k += 1
-                if progress is not None:
-                    progress("writing figures", k, n)
-        (tmp / "results.json").write_text(json.dumps(report.results, indent=2,
-                                                     allow_nan=False) + "\n",
-                                          encoding="utf-8")
-        written.append(Path("results.json"))
-        (tmp / "index.html").write_text(report.html, encoding="utf-8")
-        written.append(Path("index.html"))
-        if report.urdf is not None:
-            (tmp / "payload.urdf.xml").write_text(report.urdf, encoding="utf-8")
-            written.append(Path("payload.urdf.xml"))
-        os.chmod(tmp, 0o755)
-        old = None
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            os.replace(out, old)
-        os.replace(tmp, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return written
+    return Report(content=content, results=results, html=html)

@@ -24,6 +24,8 @@ __all__ = [
     "excitation_figure",
     "pe_figure",
     "tracking_figure",
+    "legend_above",
+    "LOG_AXIS_MIN_RATIO",
 ]
 
 
@@ -131,6 +133,49 @@ def _mark_boundaries(axes, boundaries: Sequence[Boundary], resets: Sequence[floa
             ax.axvline(r, color="#ff7f0e", linestyle="-.", linewidth=0.9, zorder=1)
 
 
+def legend_above(ax, handles=None, ncol: int = 3) -> None:
+    """The legend in one row above the axes, right-aligned: never on the data."""
+    kw = {} if handles is None else {"handles": handles}
+    ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=ncol, frameon=False,
+              borderaxespad=0.1, handlelength=1.6, columnspacing=1.0, **kw)
+
+
+def _draw_line(ax, ln: Line) -> tuple[bool, bool, bool]:
+    """One estimate with its ±2σ band and its true value; (truth, band, dotted) drawn."""
+    t = np.asarray(ln.t, float)
+    v = np.asarray(ln.value, float)
+    ax.plot(t, v, color=ln.color, linestyle=ln.linestyle, label=ln.label, zorder=3)
+    band = False
+    if ln.std is not None:
+        s = np.asarray(ln.std, float)
+        ok = np.isfinite(s) & np.isfinite(v)
+        if np.any(ok):
+            # bands are polygons, which matplotlib does not simplify: thin them
+            k = max(1, int(np.ceil(t.size / _BAND_POINTS)))
+            ax.fill_between(t[::k], (v - 2 * s)[::k], (v + 2 * s)[::k], where=ok[::k],
+                            color=ln.color, alpha=BAND_ALPHA, linewidth=0, zorder=2)
+            band = True
+    truth = ln.truth is not None and bool(np.isfinite(ln.truth))
+    if truth:
+        ax.axhline(ln.truth, color=ln.color, zorder=2.5, **TRUE_STYLE)
+    return truth, band, ln.linestyle == ":"
+
+
+def _notes(has: dict[str, bool], boundaries: Sequence[Boundary], resets) -> list[str]:
+    notes = []
+    if has["truth"]:
+        notes.append("dashed: true value")
+    if has["band"]:
+        notes.append("shaded: ±2σ")
+    if has["dotted"]:
+        notes.append("dotted line: unobservable on that run (no band)")
+    if boundaries and len(boundaries) > 1:
+        notes.append("grey line: start of a sequence")
+    if resets:
+        notes.append("dash-dot: covariance reset")
+    return notes
+
+
 def time_series_figure(
     panels: Sequence[Panel],
     *,
@@ -145,34 +190,24 @@ def time_series_figure(
     ----------
     panels : sequence of Panel
     boundaries : sequence of Boundary
-        Sequences identified separately; each start is marked by a dotted line and its name.
+        Sequences identified separately; each start is marked by a grey line and its name.
     resets : sequence of float
         Times of covariance resets (dash-dotted orange lines).
+
+    Notes
+    -----
+    The legend of each panel sits above it, off the data; the figure's footnote says which
+    line styles mean what (true value dashed, ±2σ shaded, unobservable dotted).
     """
+    has = {"truth": False, "band": False, "dotted": False}
     with style():
         fig, axes = new_figure(len(panels), 1, height=0.4 + height_per_panel * len(panels))
         axes = axes[:, 0]
-        has_truth = has_band = has_dotted = False
         for ax, panel in zip(axes, panels, strict=True):
             for ln in panel.lines:
-                t = np.asarray(ln.t, float)
-                v = np.asarray(ln.value, float)
-                ax.plot(t, v, color=ln.color, linestyle=ln.linestyle, label=ln.label,
-                        zorder=3)
-                has_dotted |= ln.linestyle == ":"
-                if ln.std is not None:
-                    s = np.asarray(ln.std, float)
-                    ok = np.isfinite(s) & np.isfinite(v)
-                    if np.any(ok):
-                        # bands are polygons, which matplotlib does not simplify: thin them
-                        k = max(1, int(np.ceil(t.size / _BAND_POINTS)))
-                        ax.fill_between(t[::k], (v - 2 * s)[::k], (v + 2 * s)[::k],
-                                        where=ok[::k], color=ln.color, alpha=BAND_ALPHA,
-                                        linewidth=0, zorder=2)
-                        has_band = True
-                if ln.truth is not None and np.isfinite(ln.truth):
-                    ax.axhline(ln.truth, color=ln.color, zorder=2.5, **TRUE_STYLE)
-                    has_truth = True
+                for key, drawn in zip(("truth", "band", "dotted"), _draw_line(ax, ln),
+                                      strict=True):
+                    has[key] |= drawn
             if panel.log:
                 ax.set_yscale("log")
             else:
@@ -186,20 +221,10 @@ def time_series_figure(
             handles = [Line2D([], [], color=ln.color, label=ln.label) for ln in panel.lines
                        if not ln.label.startswith("_")]
             if handles:
-                ax.legend(handles=handles, loc="best", ncol=min(len(handles), 3))
+                legend_above(ax, handles, ncol=min(len(handles), 3))
         _mark_boundaries(axes, boundaries, resets)
         axes[-1].set_xlabel(xlabel)
-        notes = []
-        if has_truth:
-            notes.append("dashed: true value")
-        if has_band:
-            notes.append("shaded: ±2σ")
-        if has_dotted:
-            notes.append("dotted line: unobservable on that run (no band)")
-        if boundaries and len(boundaries) > 1:
-            notes.append("grey line: start of a sequence")
-        if resets:
-            notes.append("dash-dot: covariance reset")
+        notes = _notes(has, boundaries, resets)
         if notes:
             fig.supxlabel(" · ".join(notes), fontsize=7.5, color="0.3")
     return fig
@@ -209,7 +234,7 @@ def excitation_figure(t: np.ndarray, angular_velocity: np.ndarray, force: np.nda
                       reference: str, boundaries: Sequence[Boundary] = ()) -> Figure:
     """The reference sensor's angular velocity (world axes) and force (its axes) over time."""
     with style():
-        fig, axes = new_figure(2, 1, height=3.6)
+        fig, axes = new_figure(2, 1, height=3.8)
         ax0, ax1 = axes[:, 0]
         for k, axis in enumerate("xyz"):
             ax0.plot(t, angular_velocity[:, k], color=AXIS_COLORS[k], label=rf"$\omega_{axis}$")
@@ -220,9 +245,24 @@ def excitation_figure(t: np.ndarray, angular_velocity: np.ndarray, force: np.nda
         ax1.set_title(f"force of {reference} on the load ({reference} axes)", loc="left")
         ax1.set_xlabel("time $t$ (s)")
         for ax in (ax0, ax1):
-            ax.legend(loc="upper right", ncol=3)
+            legend_above(ax)
         _mark_boundaries([ax0, ax1], boundaries, ())
     return fig
+
+
+#: A positive series spanning less than this ratio is drawn on a linear axis.
+LOG_AXIS_MIN_RATIO = 10.0
+
+
+def _log_axis(*series: np.ndarray) -> bool:
+    """Whether positive values span a decade or more (and so need a log axis)."""
+    vals = np.concatenate([np.ravel(np.asarray(y, float)) for y in series])
+    vals = vals[np.isfinite(vals)]
+    if not vals.size or np.any(vals <= 0):
+        # a zero (a rank-deficient window) has no place on a log axis, but the others span
+        # many decades: keep the log axis and leave the zeros to the grey shading
+        return bool(vals.size and np.any(vals > 0))
+    return float(vals.max() / vals.min()) >= LOG_AXIS_MIN_RATIO
 
 
 def pe_figure(t: np.ndarray, min_eig: np.ndarray, index_o: np.ndarray | None,
@@ -237,35 +277,42 @@ def pe_figure(t: np.ndarray, min_eig: np.ndarray, index_o: np.ndarray | None,
     min_eig : ndarray
         Smallest eigenvalue of ``Σ φᵀφ`` over the window divided by its number of samples
         (column-equilibrated, unit-free).
-    threshold : float, optional
-        Level below which a window is not exciting, drawn dashed.
     index_o : ndarray, optional
         The observability index O of every window (2.23).
     unexciting : sequence of (start, end)
         Stretches judged not exciting, shaded.
+    threshold : float, optional
+        Level below which a window is not exciting, drawn dashed.
+
+    Notes
+    -----
+    Each panel is on a log axis only when its values (with the threshold) span a decade or
+    more (:data:`LOG_AXIS_MIN_RATIO`); over a narrower range a log axis shows no more than a
+    linear one and its ticks are harder to read.
     """
     n = 2 if index_o is not None else 1
     with style():
-        fig, axes = new_figure(n, 1, height=0.5 + 1.9 * n)
+        fig, axes = new_figure(n, 1, height=0.6 + 1.95 * n)
         axes = axes[:, 0]
         wtxt = f", {window:g} s windows" if window else ""
         series = [(min_eig, r"$\lambda_{\min}(\sum \phi^T\phi)\,/\,M$", "C0",
-                   r"$\lambda_{\min}/M$ (normalized)")]
+                   r"$\lambda_{\min}/M$ (unit-free)", threshold)]
         if index_o is not None:
-            series.append((index_o, "$O$", "C4", "$O$ (raw units)"))
-        for ax, (y, lab, col, ylab) in zip(axes, series, strict=True):
+            series.append((index_o, "$O$", "C4", "$O$ (raw SI units)", None))
+        for ax, (y, lab, col, ylab, level) in zip(axes, series, strict=True):
             y = np.asarray(y, float)
-            pos = np.where(y > 0, y, np.nan)
-            ax.plot(t, pos, color=col, label=lab + wtxt, marker=".", markersize=2.5)
-            ax.set_yscale("log")
+            extra = [np.array([level])] if level is not None and level > 0 else []
+            log = _log_axis(y, *extra)
+            ax.plot(t, np.where(y > 0, y, np.nan) if log else y, color=col, label=lab + wtxt,
+                    marker=".", markersize=2.5)
+            if log:
+                ax.set_yscale("log")
+            if level is not None and level > 0:
+                ax.axhline(level, color="0.2", linestyle="--", linewidth=1.0, label="threshold")
             ax.set_ylabel(ylab)
             for a, b in unexciting:
                 ax.axvspan(a, b, color="0.5", alpha=0.22, linewidth=0)
-        if threshold is not None and threshold > 0:
-            axes[0].axhline(threshold, color="0.2", linestyle="--", linewidth=1.0,
-                            label="threshold")
-        for ax in axes:
-            ax.legend(loc="lower right")
+            legend_above(ax, ncol=2)
         notes = []
         if unexciting:
             notes.append("grey band: not persistently exciting")
@@ -291,8 +338,9 @@ def tracking_figure(runs: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray
         for col, (title, t, wd, w) in enumerate(runs):
             for k, axis in enumerate("xyz"):
                 ax = axes[k, col]
-                ax.plot(t, wd[:, k], color="0.15", label="desired", **TRUE_STYLE)
-                ax.plot(t, w[:, k], color=AXIS_COLORS[k], label="actual")
+                # the desired line on top: dashed, it stays visible where the two agree
+                ax.plot(t, w[:, k], color=AXIS_COLORS[k], label="actual", zorder=2)
+                ax.plot(t, wd[:, k], color="0.15", label="desired", zorder=3, **TRUE_STYLE)
                 if col == 0:
                     ax.set_ylabel(rf"$\omega_{axis}$ (rad/s)")
             axes[0, col].set_title(title, loc="left")

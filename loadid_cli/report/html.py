@@ -9,6 +9,7 @@ from __future__ import annotations
 import base64
 import html
 import math
+import struct
 from collections.abc import Sequence
 from typing import Any
 
@@ -25,7 +26,10 @@ h2 { font-size: 1.25rem; border-bottom: 1px solid var(--line); padding-bottom: .
      margin-top: 2.2rem; }
 h3 { font-size: 1.05rem; margin-top: 1.4rem; }
 p.meta, .mute { color: var(--mute); }
-table { border-collapse: collapse; margin: .6rem 0 1rem; font-size: .88rem; }
+table { border-collapse: collapse; margin: .6rem 0 1rem; font-size: .88rem; max-width: 100%; }
+caption { caption-side: top; text-align: left; font-size: .82rem; color: var(--mute);
+          padding-bottom: .2rem; }
+.table-wrap { overflow-x: auto; }
 th, td { border-bottom: 1px solid var(--line); padding: .22rem .6rem; text-align: left;
          vertical-align: top; }
 th { background: var(--bg-alt); font-weight: 600; }
@@ -39,10 +43,15 @@ code { font-size: .9em; }
 ul.warn li { color: #8a4b00; }
 nav ol { columns: 2; font-size: .9rem; }
 @media print {
-  body { max-width: none; margin: 0; font-size: 10.5pt; }
+  body { max-width: none; margin: 0; padding: 0; font-size: 10pt; }
   nav { display: none; }
-  h2 { break-after: avoid; page-break-after: avoid; }
-  table, pre { break-inside: avoid; page-break-inside: avoid; }
+  h2, h3 { break-after: avoid; page-break-after: avoid; }
+  table, pre, figure, figure img, figcaption { break-inside: avoid; page-break-inside: avoid; }
+  thead { display: table-header-group; }
+  /* two figures to an A4 page: each at most 118 mm high, its aspect kept */
+  figure img { width: auto; height: auto; max-width: 100%; max-height: 118mm; }
+  figcaption { max-width: none; }
+  .table-wrap { overflow: visible; }
   a { color: inherit; text-decoration: none; }
 }
 """
@@ -69,24 +78,34 @@ def _scaled(x: Any, factor: float, unit: str) -> str:
     return f"{x * factor:.3g}{unit}"
 
 
-def _table(head: Sequence[str] | None, rows: Sequence[Sequence[Any]], num_from: int = 1,
-           classes: Sequence[str] | None = None) -> str:
-    out = ["<table>" + ("" if head is None else "<thead><tr>" + "".join(
-        f"<th>{_e(h)}</th>" for h in head) + "</tr></thead>") + "<tbody>"]
+def _table(caption: str, head: Sequence[str] | None, rows: Sequence[Sequence[Any]],
+           num_from: int = 1, classes: Sequence[str] | None = None) -> str:
+    """A table with its caption (HTML already escaped in ``rows``)."""
+    thead = "" if head is None else (
+        "<thead><tr>" + "".join(f"<th>{_e(h)}</th>" for h in head) + "</tr></thead>")
+    out = [f'<div class="table-wrap"><table><caption>{_e(caption)}</caption>{thead}<tbody>']
     for k, row in enumerate(rows):
         cls = f' class="{classes[k]}"' if classes and classes[k] else ""
         cells = "".join(
             f'<td class="num">{c}</td>' if j >= num_from else f"<td>{c}</td>"
             for j, c in enumerate(row))
         out.append(f"<tr{cls}>{cells}</tr>")
-    out.append("</tbody></table>")
+    out.append("</tbody></table></div>")
     return "".join(out)
+
+
+#: A component this far below a vector's largest one is round-off, printed as 0.
+_ROUND_OFF = 1e-9
 
 
 def _vec(v: Any, fmt: str = ".4g") -> str:
     if v is None:
         return "—"
-    return "(" + ", ".join(_g(x, fmt) for x in v) + ")"
+    big = max((abs(x) for x in v if isinstance(x, int | float) and math.isfinite(x)),
+              default=0.0)
+    return "(" + ", ".join(
+        _g(0.0 if isinstance(x, float) and abs(x) < _ROUND_OFF * big else x, fmt)
+        for x in v) + ")"
 
 
 class _Figures:
@@ -106,10 +125,17 @@ class _Figures:
             data = base64.b64encode(png).decode("ascii")
             links = " · ".join(f'<a href="figures/{_e(name)}">{_e(name.rsplit(".", 1)[1].upper())}'
                                "</a>" for name in f.files)
+            width, height = struct.unpack(">II", png[16:24])  # the PNG's IHDR chunk
+            thesis = getattr(f, "thesis", "")
+            ref = ""
+            if thesis:
+                plural = "s" if any(c in thesis for c in ",–") else ""
+                ref = f" (thesis figure{plural} {_e(thesis)})"
             out.append(
                 f'<figure id="fig-{_e(f.stem)}" data-file="figures/{_e(f.stem)}.png">'
-                f'<img src="data:image/png;base64,{data}" alt="{_e(f.title)}">'
-                f"<figcaption><b>Figure {self.n}: {_e(f.title)}.</b> {_e(f.caption)} "
+                f'<img src="data:image/png;base64,{data}" width="{width}" height="{height}" '
+                f'alt="{_e(getattr(f, "alt", "") or f.title)}">'
+                f"<figcaption><b>Figure {self.n}{ref}: {_e(f.title)}.</b> {_e(f.caption)} "
                 f'<span class="mute">({links})</span></figcaption></figure>')
         return "".join(out)
 
@@ -139,18 +165,19 @@ def _data(rep: dict, figs: _Figures) -> str:
         ex = d["extras"]
         shown = ", ".join(_e(x) for x in ex[:12]) + (" …" if len(ex) > 12 else "")
         rows.append(("other columns", f"{len(ex)}: {shown}"))
-    out = [_table(None, rows, num_from=99)]
+    out = [_table("The log and the samples used", None, rows, num_from=99)]
     if d.get("streams"):
         present = {k for s in d["streams"] for k in s}
         keys = [k for k in _STREAM_COLUMNS if k in present]
         out.append("<h3>Streams</h3>")
-        out.append(_table([_STREAM_COLUMNS[k] for k in keys],
+        out.append(_table("Streams of the log", [_STREAM_COLUMNS[k] for k in keys],
                           [[_g(s.get(k)) for k in keys] for s in d["streams"]], num_from=99))
     if d.get("grasp"):
         out.append("<h3>Grasp geometry</h3><p>Relative poses of the sensors in the reference "
                    "frame {1}, the mean over the log, and how far they moved (a rigid grasp "
                    "does not move).</p>")
         out.append(_table(
+            "Mean relative pose of each sensor in {1}",
             ["sensor", "position r₁ᵢ (m)", "rotation R₁ᵢ, rotation vector (deg)",
              "largest move (mm)", "largest turn (deg)"],
             [[_e(g["sensor"]), _vec(g["position"]), _vec(g["rotation_rotvec_deg"], ".3f"),
@@ -177,7 +204,8 @@ def _observability(rep: dict, figs: _Figures) -> str:
         rows.append([_e(name), _g(so["sigma_min"]), _g(so["sigma_max"]),
                      _g(so["condition_number"]), _g(so["O"]),
                      f"{so['rank']}/{so['n_parameters']}", "", ""])
-    out.append(_table(["", "σ_min", "σ_max", "condition number", "O", "rank",
+    out.append(_table("Singular values and observability index", [
+        "", "σ_min", "σ_max", "condition number", "O", "rank",
                        "condition (normalized)", "O (normalized)"], rows))
     unobs = [("samples used", o)] + list((o.get("sequences") or {}).items())
     items = []
@@ -229,7 +257,8 @@ def _estimates(results: dict, rep: dict) -> str:
            "samples: the numbers of <code>loadid estimate --json</code> on the same input. "
            "Value ± standard error; the centre of mass is in the reference frame, the inertia "
            "about the centre of mass in the reference axes.</p>",
-           _table(head, rows, num_from=2)]
+           _table("Batch estimates" + (" and true values" if truth else ""), head, rows,
+                  num_from=2)]
     errs = rep.get("errors")
     if errs:
         erow = []
@@ -242,7 +271,8 @@ def _estimates(results: dict, rep: dict) -> str:
                 _scaled(e.get("inertia_com_relative_to_largest_moment"), 100, " %"),
             ])
         out.append("<h3>Errors against the truth</h3>")
-        out.append(_table(["run", "mass (relative)", "centre of mass (distance)",
+        out.append(_table("Errors against the truth", [
+            "run", "mass (relative)", "centre of mass (distance)",
                            "inertia about c (largest element / largest true moment)"], erow))
     cons = results["physical_consistency"]
     state = {True: "yes", False: "<b>no</b>", None: "unknown (unobservable parameters)"}
@@ -300,7 +330,8 @@ def _rls(rep: dict) -> str:
                    f"{_g(run['t_span'][1])} s)" + (
                        f", covariance resets at {', '.join(_g(x) for x in run['resets'])} s"
                        if run.get("resets") else "") + "</p>")
-        out.append(_table(["quantity", "unit", "batch", "RLS (end)", "convergence time (s)"],
+        out.append(_table(f"Batch against RLS: {name}",
+                          ["quantity", "unit", "batch", "RLS (end)", "convergence time (s)"],
                           rows, num_from=2))
     return "".join(out)
 
@@ -312,8 +343,60 @@ def _tracking(rep: dict, figs: _Figures) -> str:
             + [_g(r["rms_error_norm"], ".3g")] for n, r in tr["runs"].items()]
     return ("<p>Desired against actual angular velocity of "
             "the object, and the RMS of their difference over the samples used (rad/s).</p>"
-            + _table(["run", "log", "ω_x", "ω_y", "ω_z", "norm"], rows, num_from=2)
+            + _table("RMS tracking error (rad/s)", ["run", "log", "ω_x", "ω_y", "ω_z", "norm"],
+                     rows, num_from=2)
             + figs.render("tracking"))
+
+
+def _validation(rep: dict, figs: _Figures) -> str:
+    v = rep["validation"]
+    a, b = v["t_span"]
+    fit = v["fit"]
+    rows = {r["key"]: r for r in fit["rows"]}
+    mass = rows.get("mass")
+    blocks = ", ".join(f"{_g(x)}–{_g(y)} s" for x, y in v["held_out"])
+    out = [f"<p>The estimate is checked on motion that it was not fitted on, as "
+           f"<code>loadid estimate --holdout {v['fraction']:g}</code> does with the same "
+           "options: the span is cut into "
+           f"{v['blocks']} equal parts and the last {100 * v['fraction']:g} % of each is held "
+           f"out ({blocks}; {v['n_samples']} samples, {_g(a)} to {_g(b)} s). A second batch "
+           f"fit on the other {fit['n_samples']} samples"
+           + (f" (mass {format_value(mass['value'], mass['std'])} kg)" if mass else "")
+           + " predicts the wrench on them, with the "
+           f"<code>{_e(v['model'])}</code> model and the same regressor as the fit"
+           + (" (" + ", ".join(f"<code>{_e(u)}</code>" for u in fit["unobservable"])
+              + ", unobservable, set from the identifiable combinations)"
+              if fit["unobservable"] else "")
+           + "; the estimates of the other sections use every sample. The ratio is the "
+           "residual RMS over the noise level of the measurement (from its third "
+           "differences, as the estimator weights): "
+           "near 1 when only noise is left. Variance explained is 1 − Σr²/Σ(y − ȳ)²; motion "
+           "R² is the share of the residual variance that the kinematic signals explain (a "
+           "wrong parameter leaves a residual that follows the motion).</p>"]
+    trows, classes = [], []
+    for name, rms in v["residual_rms"].items():
+        unit = "N·m" if name.rsplit(".", 1)[-1].startswith("t") else "N"
+        ratio = v["ratio"][name]
+        trows.append([f"<code>{_e(name)}</code>", unit, _g(rms), _g(v["noise_std"][name]),
+                      _g(ratio, ".2f"), _g(v["variance_explained"][name], ".5f"),
+                      _g(v["motion_r2"][name], ".3f")])
+        flagged = any(f.startswith(f"{name}:") for f in v["flags"])
+        classes.append("bad" if flagged else "")
+    out.append(_table("Held-out residual per axis", [
+        "axis", "unit", "residual RMS", "noise std", "ratio", "variance explained",
+        "motion R²"], trows, num_from=2, classes=classes))
+    if v["flags"]:
+        out.append("<p><b>Misfit on the held-out samples:</b></p><ul class=\"warn\">"
+                   + "".join(f"<li>{_e(f)}</li>" for f in v["flags"]) + "</ul>")
+    else:
+        out.append(f"<p>No misfit: every ratio is at most {v['ratio_limit']:g} and no "
+                   f"residual follows the motion (motion R² limit {v['motion_r2_limit']:.3g})."
+                   "</p>")
+    if v.get("warnings"):
+        out.append("<ul class=\"warn\">" + "".join(f"<li>{_e(w)}</li>" for w in v["warnings"])
+                   + "</ul>")
+    out.append(figs.render("validation"))
+    return "".join(out)
 
 
 def _study(rep: dict) -> str:
@@ -350,7 +433,8 @@ def _study(rep: dict) -> str:
                 rows.append([label.replace("O,", "report:")]
                             + [_g(v) for v in st["report"][key]])
         out.append(f"<h3>ω prescribed in {_e(axes)} axes, {_e(scaling)} scaling</h3>")
-        out.append(_table(head, rows, num_from=99))
+        out.append(_table(f"O of the excitation cases, ω in {axes} axes, {scaling} scaling",
+                          head, rows, num_from=99))
         unobs = [f"<li>{_e(c['case'])}, {'with' if c['offsets'] else 'without'} offsets: "
                  + ", ".join(f"<code>{_e(u)}</code>" for u in c["unobservable"]) + "</li>"
                  for c in cells if c["unobservable"] and (c["axes"], c["scaling"],
@@ -358,6 +442,24 @@ def _study(rep: dict) -> str:
         if unobs:
             out.append("<p>Unobservable parameters:</p><ul>" + "".join(unobs) + "</ul>")
     return "".join(out)
+
+
+def _css_string(text: str) -> str:
+    """``text`` as a CSS string literal that is also safe inside ``<style>``."""
+    out = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ")
+    return '"' + out.replace("<", "\\3c ").replace(">", "\\3e ") + '"'
+
+
+def _page_css(rep: dict) -> str:
+    """Print layout: A4 pages with the log's name and hash in the header, page numbers below."""
+    d = rep["data"]
+    name = d["file"].replace("\\", "/").rsplit("/", 1)[-1]
+    head = name + (f" · SHA-256 {d['sha256'][:16]}…" if d.get("sha256") else "")
+    small = "font-size: 8pt; color: #555; font-family: sans-serif;"
+    return ("@page { size: A4; margin: 17mm 14mm 15mm 14mm; "
+            f"@top-left {{ content: {_css_string(head)}; {small} }} "
+            f"@top-right {{ content: {_css_string(rep['title'])}; {small} }} "
+            f'@bottom-right {{ content: "page " counter(page) " of " counter(pages); {small} }} }}')
 
 
 def render_html(results: dict[str, Any], figures) -> str:
@@ -374,7 +476,10 @@ def render_html(results: dict[str, Any], figures) -> str:
     figs = _Figures(figures)
     parts = [f"<h1>{_e(rep['title'])}</h1>",
              f"<p class=\"meta\">Made by loadid {_e(rep['loadid_version'])} from "
-             f"<code>{_e(rep['data']['file'])}</code>. Figures as PNG and SVG in "
+             f"<code>{_e(rep['data']['file'])}</code>"
+             + (f" (SHA-256 <code>{_e(rep['data']['sha256'])}</code>)"
+                if rep["data"].get("sha256") else "")
+             + ". Figures as PNG and SVG in "
              "<code>figures/</code>, every number in <code>results.json</code>"
              + (", the payload in <code>payload.urdf.xml</code>"
                 if (rep.get("urdf") or {}).get("file") else "") + ".</p>"]
@@ -400,6 +505,8 @@ def render_html(results: dict[str, Any], figures) -> str:
             "report).</p>" + figs.render("convergence"))))
     if "tracking" in rep:
         sections.append(("tracking", "Tracking", _tracking(rep, figs)))
+    if "validation" in rep:
+        sections.append(("validation", "Validation", _validation(rep, figs)))
     if "study" in rep:
         sections.append(("study", "Excitation study", _study(rep)))
     if rep.get("omitted"):
@@ -413,5 +520,5 @@ def render_html(results: dict[str, Any], figures) -> str:
         + "</ol></nav>"
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             '<meta name="viewport" content="width=device-width, initial-scale=1">'
-            f"<title>{_e(rep['title'])}</title><style>{_CSS}</style></head><body>"
+            f"<title>{_e(rep['title'])}</title><style>{_CSS}{_page_css(rep)}</style></head><body>"
             + "".join(parts) + nav + "".join(body) + "</body></html>\n")

@@ -19,18 +19,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import RotationSpline
 
+from ..errors import DataFormatError
 from ..estimators.recursive import OnlineRLS
-from ..frames import wrench_transform
+from ..frames import skew, wrench_transform
 from ..models import regressor
 from ..types import OFFSET_AXES, PARAMETER_NAMES, offset_names
-from .dynamics import axial, cross, orthonormalize, skew_many
+from .dynamics import axial, cross, orthonormalize
 from .scenario import MotionSpec
+from .trajectory import Trajectory
 
 __all__ = [
     "DesiredMotion",
     "desired_motion",
+    "desired_from_trajectory",
     "Gains",
+    "Adaptation",
     "AdaptiveController",
     "estimator_parameter_names",
 ]
@@ -99,7 +104,7 @@ def desired_motion(
     # Ṙ = S(ω) R is linear in R: one RK4 step is R_{k+1} = Φ_k R_k with the 3×3 matrix
     # Φ_k = I + h/6 (K1 + 2 K2 + 2 K3 + K4) built from S(ω) at the start, middle and end, so
     # all the steps are formed at once and only their product is sequential
-    s0, sm, s1 = skew_many(w[:-1]), skew_many(wm[:-1]), skew_many(w[1:])
+    s0, sm, s1 = skew(w[:-1]), skew(wm[:-1]), skew(w[1:])
     eye = np.eye(3)
     k1 = s0
     k2 = sm @ (eye + 0.5 * dt * k1)
@@ -124,6 +129,67 @@ def desired_motion(
     )
 
 
+#: A control time past the trajectory's last by less than this (s) is rounding of k·Δt.
+_END_TOLERANCE = 1e-9
+
+
+def _linear(t_s: np.ndarray, x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(t, t_s, x[:, j]) for j in range(x.shape[1])], axis=1)
+
+
+def desired_from_trajectory(traj: Trajectory, t: np.ndarray, point: np.ndarray) -> DesiredMotion:
+    """The desired motion of the control point {O} at the control times ``t``.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    t : ndarray, shape (K,)
+        Control times from 0; ``t = 0`` is the trajectory's first sample ``traj.t[0]``.
+    point : ndarray, shape (3,)
+        The control point in {1} (:attr:`MotionSpec.point`).
+
+    Returns
+    -------
+    DesiredMotion
+
+    Notes
+    -----
+    Each quantity is interpolated with its derivative where the file gives it: the position
+    by cubic Hermite splines through ``(p, v)``, the velocities by cubic Hermite splines
+    through ``(v, a)`` and ``(ω, ω̇)``, the accelerations linearly, the orientation by
+    :class:`scipy.spatial.transform.RotationSpline` (cubic in the rotation vector, continuous
+    angular rate). At the file's own times the samples are reproduced exactly. The control
+    point ``ρ = R r_O`` from the origin of {1} then moves with ``p + ρ``, ``v + ω × ρ`` and
+    ``a + ω̇ × ρ + ω × (ω × ρ)`` (rigid-body kinematics).
+    """
+    # imported here: scipy.interpolate costs a third of a second to import, and only a run
+    # that follows a trajectory needs it
+    from scipy.interpolate import CubicHermiteSpline
+
+    tq = np.asarray(t, dtype=float) + traj.t[0]
+    if tq[-1] > traj.t[-1] + _END_TOLERANCE:
+        raise DataFormatError(f"{traj.source}: the trajectory lasts {traj.duration:g} s; the "
+                              f"run asks for {tq[-1] - traj.t[0]:g} s")
+    tq = np.minimum(tq, traj.t[-1])
+    pos = CubicHermiteSpline(traj.t, traj.position, traj.velocity, axis=0)(tq)
+    vel = CubicHermiteSpline(traj.t, traj.velocity, traj.acceleration, axis=0)(tq)
+    w = CubicHermiteSpline(traj.t, traj.angular_velocity, traj.angular_acceleration,
+                           axis=0)(tq)
+    acc = _linear(traj.t, traj.acceleration, tq)
+    dw = _linear(traj.t, traj.angular_acceleration, tq)
+    rot = RotationSpline(traj.t, traj.rotation)(tq).as_matrix()
+    rho = rot @ np.asarray(point, dtype=float)
+    return DesiredMotion(
+        t=np.asarray(t, dtype=float),
+        rotation=rot,
+        position=pos + rho,
+        velocity=vel + cross(w, rho),
+        acceleration=acc + cross(dw, rho) + cross(w, cross(w, rho)),
+        angular_velocity=w,
+        angular_acceleration=dw,
+    )
+
+
 @dataclass(frozen=True)
 class Gains:
     """Diagonal impedance ``M_i, D_i, K_i`` of every arm in its own axes, shape (N, 6)."""
@@ -138,6 +204,25 @@ def estimator_parameter_names(sensors: tuple[str, ...], model: str) -> tuple[str
     if model == "net":
         return PARAMETER_NAMES + tuple(f"lumped/{a}" for a in OFFSET_AXES)
     return PARAMETER_NAMES + tuple(x for s in sensors for x in offset_names(s))
+
+
+@dataclass(frozen=True)
+class Adaptation:
+    """The adaptive law's RLS: measurement model and settings.
+
+    Attributes
+    ----------
+    model : {'net', 'stacked'}
+        Measurement model of the RLS.
+    forgetting : float
+        Forgetting factor λ per control step.
+    p0 : float
+        Initial covariance ``p0 · I``.
+    """
+
+    model: str = "net"
+    forgetting: float = 1.0
+    p0: float = 1e2
 
 
 #: indices of θ that fill the symmetric inertia matrix (I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)
@@ -161,12 +246,8 @@ class AdaptiveController:
     gravity : ndarray, shape (3,)
     theta_nominal : ndarray, shape (10,)
         The controller's nominal θ (about the origin of {1}, its axes).
-    estimator : bool
-        Adapt θ̂ with RLS (otherwise θ̂ stays nominal).
-    model : {'net', 'stacked'}
-        Measurement model of the RLS.
-    forgetting, p0 : float
-        RLS settings.
+    adaptation : Adaptation, optional
+        Adapt θ̂ with RLS; without it θ̂ stays nominal.
 
     Notes
     -----
@@ -199,11 +280,7 @@ class AdaptiveController:
         gains: Gains,
         gravity: np.ndarray,
         theta_nominal: np.ndarray,
-        *,
-        estimator: bool,
-        model: str = "net",
-        forgetting: float = 1.0,
-        p0: float = 1e2,
+        adaptation: Adaptation | None = None,
     ) -> None:
         self.sensors = tuple(sensors)
         self.n = len(sensors)
@@ -216,13 +293,14 @@ class AdaptiveController:
         self.grasp_pinv = np.linalg.pinv(self.grasp)
         self.point = np.asarray(point, dtype=float)
         self.theta_nominal = np.asarray(theta_nominal, dtype=float).copy()
-        self.model = model
-        self.parameter_names = estimator_parameter_names(self.sensors, model)
+        self.model = "net" if adaptation is None else adaptation.model
+        self.parameter_names = estimator_parameter_names(self.sensors, self.model)
         self.rls: OnlineRLS | None = None
-        if estimator:
+        if adaptation is not None:
             theta0 = np.zeros(len(self.parameter_names))
             theta0[:10] = self.theta_nominal
-            self.rls = OnlineRLS(len(theta0), forgetting=forgetting, theta0=theta0, p0=p0)
+            self.rls = OnlineRLS(len(theta0), forgetting=adaptation.forgetting, theta0=theta0,
+                                 p0=adaptation.p0)
         self.theta = self.theta_nominal.copy()
 
     # -- kinematic coordination (2.38) --------------------------------------------------------

@@ -1,10 +1,10 @@
 """Constrained multi-body dynamics of N end-effectors rigidly grasping one load (2.24–2.34).
 
 The bodies are the load (body 0, described at its centre of mass) and the N end-effectors
-(bodies 1…N, described at their frame origins). Every body has its own state: position, unit
-quaternion (scalar last, as ``scipy.spatial.transform.Rotation``), linear velocity and angular
-velocity, all in world axes. The rigid grasps are 6N constraints between them; the constraint
-wrenches that keep them satisfied are the interaction wrenches that the F/T sensors measure.
+(bodies 1…N, described at their frame origins). Every body has its own state: position,
+rotation matrix (body axes to world axes), linear velocity and angular velocity, all in world
+axes. The rigid grasps are 6N constraints between them; the constraint wrenches that keep them
+satisfied are the interaction wrenches that the F/T sensors measure.
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..frames import skew
+
 __all__ = [
     "MultiBody",
     "BodyState",
@@ -20,25 +22,22 @@ __all__ = [
     "ConstrainedDynamics",
     "cross",
     "axial",
-    "skew_many",
     "orthonormalize",
 ]
 
-# S(r) = Σ_k r_k E_k: the generators of so(3), so that ``r @ _GEN`` is S(r) flattened
-_GEN = np.zeros((3, 3, 3))
-_GEN[0, 1, 2], _GEN[0, 2, 1] = -1.0, 1.0
-_GEN[1, 0, 2], _GEN[1, 2, 0] = 1.0, -1.0
-_GEN[2, 0, 1], _GEN[2, 1, 0] = -1.0, 1.0
-_GEN = _GEN.reshape(3, 9)
+# Levi-Civita symbol ε_ijk, for the axial vector of a batch of matrices
 _EPS = np.zeros((3, 3, 3))
 _EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
 _EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` row by row for (n, 3) or (3,) arrays: ``numpy.cross`` with less overhead on
-    the tiny arrays of one control step (one ``einsum`` with the Levi-Civita symbol)."""
-    return np.einsum("ijk,...j,...k->...i", _EPS, a, b)
+    """``a × b = S(a) b`` row by row for (n, 3) or (3,) arrays (broadcasting).
+
+    Written with :func:`loadid_cli.frames.skew`: ``numpy.cross`` costs several times more on
+    the tiny arrays of one control step.
+    """
+    return (skew(a) @ np.asarray(b)[..., None])[..., 0]
 
 
 def axial(m: np.ndarray) -> np.ndarray:
@@ -49,16 +48,10 @@ def axial(m: np.ndarray) -> np.ndarray:
     return -0.5 * np.einsum("ijk,njk->ni", _EPS, m)
 
 
-def skew_many(v: np.ndarray) -> np.ndarray:
-    """``S(v)`` of every row of ``v`` (n, 3), shape (n, 3, 3) (as ``frames.skew``)."""
-    return (v @ _GEN).reshape(v.shape[0], 3, 3)
-
-
 def orthonormalize(rot: np.ndarray) -> np.ndarray:
     """The nearest rotation matrices (polar factor ``U Vᵀ`` of the SVD), shape (..., 3, 3)."""
     u, _, vt = np.linalg.svd(rot)
     return u @ vt
-
 
 
 @dataclass(frozen=True)
@@ -206,7 +199,7 @@ class ConstrainedDynamics:
         self._ji = self._mi[:, 3:, 3:]
         # T_i = [[I, −S(r_i⁰)], [0, I]]: twist of the load's centre of mass → of arm i
         t = np.tile(np.eye(6), (n, 1, 1))
-        t[:, :3, 3:] = -skew_many(self._grasp_pos)
+        t[:, :3, 3:] = -skew(self._grasp_pos)
         self._tmat = t
         self._tt = t.transpose(0, 2, 1)
         self._ttm = self._tt @ self._mi
@@ -216,7 +209,9 @@ class ConstrainedDynamics:
         # the composite inertia M₀ + Σ T_iᵀ M_i T_i of the Schur complement (see evaluate)
         self._composite_inv = np.linalg.inv(m0 + (self._ttm @ t).sum(axis=0))
 
-    def evaluate(self, state: BodyState, control: np.ndarray) -> Evaluation:
+    def evaluate(
+        self, state: BodyState, control: np.ndarray, external: np.ndarray | None = None
+    ) -> Evaluation:
         """Constrained accelerations and interaction wrenches.
 
         Parameters
@@ -224,6 +219,9 @@ class ConstrainedDynamics:
         state : BodyState
         control : ndarray, shape (N, 6)
             Control wrench ``h_i^Σ`` on each end-effector at its origin, world axes.
+        external : ndarray, shape (6,), optional
+            An external (contact) wrench ``(f, τ)`` on the load, world axes, acting at the
+            load's point that coincides with the origin of {1} (the first grasp).
 
         Notes
         -----
@@ -250,21 +248,27 @@ class ConstrainedDynamics:
         r0 = 0.5 * r0 @ (3.0 * np.eye(3) - r0.T @ r0)
         # world vectors → load axes in one product: ω of all bodies, grasp offsets and their
         # rates, the control wrenches and gravity (row vectors: x_b = x_w R₀)
-        world = np.concatenate([
-            state.w, state.p[1:] - state.p[0], state.v[1:] - state.v[0],
-            control.reshape(2 * n, 3), self._gravity[None],
-        ])
-        loc = world @ r0
+        parts = [state.w, state.p[1:] - state.p[0], state.v[1:] - state.v[0],
+                 control.reshape(2 * n, 3), self._gravity[None]]
+        if external is not None:
+            parts.append(np.reshape(external, (2, 3)))
+        loc = np.concatenate(parts) @ r0
         w = loc[:n + 1]
         w0 = w[0]
         dp, dv = loc[n + 1:2 * n + 1], loc[2 * n + 1:3 * n + 1]
         hs = loc[3 * n + 1:5 * n + 1].reshape(n, 6)
-        g = loc[-1]
+        g = loc[5 * n + 1]
         r = self._grasp_pos
         # load at its centre of mass: h₀^Σ = (m g, −ω × (I ω)) (2.1)
         h0 = np.empty(6)
         h0[:3] = self._mass * g
         h0[3:] = -cross(w0, self._inertia @ w0)
+        if external is not None:
+            # the contact wrench moved from the origin of {1} (r_1 from the centre of mass)
+            # to the centre of mass: (f, τ + r_1 × f)
+            f_ext, tau_ext = loc[5 * n + 2], loc[5 * n + 3]
+            h0[:3] += f_ext
+            h0[3:] += tau_ext + cross(r[0], f_ext)
         # end-effectors (2.31): h_i^Σ = control − (0, ω_i × (J_i ω_i))
         we = w[1:]
         hs[:, 3:] -= cross(we, (self._ji @ we[:, :, None])[:, :, 0])
@@ -294,17 +298,20 @@ class ConstrainedDynamics:
         )
 
     def rk4_step(
-        self, state: BodyState, control: np.ndarray, dt: float, first: Evaluation | None = None
+        self, state: BodyState, control: np.ndarray, dt: float, first: Evaluation | None = None,
+        external: np.ndarray | None = None,
     ) -> BodyState:
         """One classical fourth-order Runge–Kutta step with the control held (zero-order hold).
 
         The rotation matrices are integrated in ℝ^{3×3} by ``Ṙ = S(ω) R`` (world-axes ω) and
         projected back onto SO(3) (:func:`orthonormalize`) after the step; the projection
-        changes them by the order of the step's truncation error, O(Δt⁵).
+        changes them by the order of the step's truncation error, O(Δt⁵). ``first`` is the
+        evaluation at ``state`` if already known; ``external`` (see :meth:`evaluate`) is held
+        like the control.
         """
         def deriv(s: BodyState, ev: Evaluation | None = None):
-            ev = ev or self.evaluate(s, control)
-            return (s.v, skew_many(s.w) @ s.R, ev.linear_acceleration, ev.angular_acceleration)
+            ev = ev or self.evaluate(s, control, external)
+            return (s.v, skew(s.w) @ s.R, ev.linear_acceleration, ev.angular_acceleration)
 
         def shifted(s: BodyState, d, h: float) -> BodyState:
             return BodyState(s.p + h * d[0], s.R + h * d[1], s.v + h * d[2], s.w + h * d[3])

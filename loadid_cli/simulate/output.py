@@ -7,13 +7,28 @@ from pathlib import Path
 
 from .._atomic import write_text_atomic
 from .._json import to_jsonable
+from ..errors import OutputError
 from ..io import write_csv
-from .engine import SimulationResult
+from .engine import SimulationResult, SimulationTruth
 from .scenario import ScenarioError
 
-__all__ = ["write_log", "write_truth", "LOG_SUFFIXES"]
+__all__ = ["write_log", "write_truth", "check_log_path", "LOG_SUFFIXES"]
 
 LOG_SUFFIXES = (".csv", ".mcap")
+
+
+def check_log_path(path: str | Path) -> None:
+    """Refuse a log path whose suffix is not a format that :func:`write_log` writes.
+
+    Raises
+    ------
+    OutputError
+        Naming the path, its suffix and the formats expected.
+    """
+    suffix = Path(path).suffix.lower()
+    if suffix not in LOG_SUFFIXES:
+        raise OutputError(f"{path}: unknown output format {suffix or '(none)'!r}; expected "
+                          f"{' or '.join(LOG_SUFFIXES)}")
 
 
 def write_log(
@@ -35,14 +50,14 @@ def write_log(
 
     Raises
     ------
+    OutputError
+        An unknown suffix (:func:`check_log_path`).
     ScenarioError
-        An unknown suffix, or rates asked for a CSV file.
+        Rates asked for a CSV file.
     """
     path = Path(path)
+    check_log_path(path)
     suffix = path.suffix.lower()
-    if suffix not in LOG_SUFFIXES:
-        raise ScenarioError(f"{path}: unknown output format {suffix or '(none)'!r}; expected "
-                            f"{' or '.join(LOG_SUFFIXES)}")
     if suffix == ".csv":
         if rates:
             raise ScenarioError(f"{path}: per-stream rates need an .mcap output; a CSV log "
@@ -57,6 +72,8 @@ def write_log(
             raise ScenarioError(f"{path}: {err}") from err
 
 
-def write_truth(result: SimulationResult, path: str | Path) -> None:
-    """Write the truth JSON (keys of ``loadid estimate --json`` and the scenario), atomically."""
-    write_text_atomic(path, json.dumps(to_jsonable(result.truth), indent=2) + "\n")
+def write_truth(result: SimulationResult | SimulationTruth, path: str | Path) -> None:
+    """Write the truth JSON (:meth:`SimulationTruth.to_dict`: the keys of ``loadid estimate
+    --json``, the contacts and the scenario), atomically."""
+    truth = result.truth if isinstance(result, SimulationResult) else result
+    write_text_atomic(path, json.dumps(to_jsonable(truth.to_dict()), indent=2) + "\n")

@@ -18,7 +18,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from ..frames import wrench_transform
+from ..errors import ConfigError
+from ..frames import skew, wrench_transform
+from ..models import INERTIA_INDEX, inertia_about_origin
 from ..types import OFFSET_AXES, PARAMETER_NAMES, STANDARD_GRAVITY, Recording, SensorStream
 
 __all__ = [
@@ -56,7 +58,7 @@ class RigidLoad:
         object.__setattr__(self, "com", np.asarray(self.com, dtype=float).reshape(3))
         object.__setattr__(self, "inertia", np.asarray(self.inertia, dtype=float).reshape(3, 3))
         if not self.mass > 0:
-            raise ValueError(f"mass must be positive, not {self.mass}")
+            raise ConfigError(f"load mass must be positive, not {self.mass}")
 
 
 @dataclass(frozen=True)
@@ -154,7 +156,7 @@ class PrescribedMotion:
     def __post_init__(self) -> None:
         for name in ("angular_axes", "linear_axes"):
             if getattr(self, name) not in AXES:
-                raise ValueError(f"{name} must be one of {AXES}, not {getattr(self, name)!r}")
+                raise ConfigError(f"{name} must be one of {AXES}, not {getattr(self, name)!r}")
         object.__setattr__(
             self, "initial_position", np.asarray(self.initial_position, dtype=float).reshape(3)
         )
@@ -211,41 +213,30 @@ class PrescribedResult:
     truth: PrescribedTruth
 
 
-def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product of scalar-last quaternions (scipy's storage order)."""
-    px, py, pz, pw = p
-    qx, qy, qz, qw = q
-    return np.array([
-        pw * qx + qw * px + py * qz - pz * qy,
-        pw * qy + qw * py + pz * qx - px * qz,
-        pw * qz + qw * pz + px * qy - py * qx,
-        pw * qw - px * qx - py * qy - pz * qz,
-    ])
-
-
 def _integrate(motion: PrescribedMotion, t: np.ndarray) -> tuple[Rotation, np.ndarray]:
     """Orientation and position of {o} at the times ``t`` (t[0] is the initial time)."""
+    world = motion.angular_axes == "world"
 
     def rhs(time: float, state: np.ndarray) -> np.ndarray:
-        q = state[:4] / np.linalg.norm(state[:4])
-        w = motion.angular.value(time)
-        wq = np.concatenate([w, [0.0]])
-        # Ṙ = S(ω_w) R  ⇔  q̇ = ½ ω_w ⊗ q ;  Ṙ = R S(ω_b)  ⇔  q̇ = ½ q ⊗ ω_b
-        dq = 0.5 * (_qmul(wq, q) if motion.angular_axes == "world" else _qmul(q, wq))
+        rot = state[:9].reshape(3, 3)
+        s_w = skew(motion.angular.value(time))
+        # Ṙ = S(ω_w) R (world axes) or Ṙ = R S(ω_b) (body axes)
+        d_rot = s_w @ rot if world else rot @ s_w
         v = motion.linear.value(time)
         if motion.linear_axes == "body":
-            v = Rotation.from_quat(q).apply(v)
-        return np.concatenate([dq, v])
+            v = rot @ v
+        return np.concatenate([d_rot.ravel(), v])
 
-    y0 = np.concatenate([motion.initial_rotation.as_quat(), motion.initial_position])
+    y0 = np.concatenate([motion.initial_rotation.as_matrix().ravel(), motion.initial_position])
     if t.size == 1:
-        return Rotation.from_quat(y0[None, :4]), y0[None, 4:]
+        return Rotation.from_matrix(y0[None, :9].reshape(1, 3, 3)), y0[None, 9:]
     sol = solve_ivp(rhs, (t[0], t[-1]), y0, method="DOP853", t_eval=t, rtol=1e-12,
                     atol=1e-12)
     if not sol.success:  # pragma: no cover - smooth right-hand side
         raise RuntimeError(f"orientation integration failed: {sol.message}")
-    q = sol.y[:4].T
-    return Rotation.from_quat(q / np.linalg.norm(q, axis=1, keepdims=True)), sol.y[4:].T
+    # Rotation.from_matrix projects the integrated matrices onto SO(3) (their drift from it
+    # is of the order of the tolerance)
+    return Rotation.from_matrix(sol.y[:9].T.reshape(-1, 3, 3)), sol.y[9:].T
 
 
 def _offsets_array(offsets, names: list[str]) -> np.ndarray:
@@ -258,7 +249,9 @@ def _offsets_array(offsets, names: list[str]) -> np.ndarray:
     return np.broadcast_to(np.asarray(offsets, dtype=float), (n, 6)).copy()
 
 
-def simulate_prescribed(
+def simulate_prescribed(  # noqa: PLR0913 - keyword-only settings with defaults, one per
+    # physical effect (gravity, noise, offsets, internal wrench) that study.py and the tests
+    # pass by name; a settings object would only move them
     load: RigidLoad,
     grasp: list[GraspPoint] | tuple[GraspPoint, ...],
     motion: PrescribedMotion,
@@ -306,8 +299,9 @@ def simulate_prescribed(
     Notes
     -----
     With ``R`` the orientation of {o}, the orientation is integrated from
-    ``Ṙ = S(ω_w) R`` (world axes) or ``Ṙ = R S(ω_b)`` (body axes) as a unit quaternion by an
-    8th-order Runge–Kutta method (tolerance 1e-12). The angular acceleration in world axes is
+    ``Ṙ = S(ω_w) R`` (world axes) or ``Ṙ = R S(ω_b)`` (body axes) as a 3×3 matrix by an
+    8th-order Runge–Kutta method (tolerance 1e-12), then projected onto SO(3) by
+    ``Rotation.from_matrix``. The angular acceleration in world axes is
     ``ω̇_w`` or ``R ω̇_b`` (the term ``ω_w × R ω_b`` vanishes). A point at ``ρ = R r`` from the
     origin has ``v = v_o + ω × ρ`` and ``a = a_o + ω̇ × ρ + ω × (ω × ρ)``; for body-axis linear
     velocity ``a_o = ω × v_o + R v̇_b``.
@@ -324,13 +318,14 @@ def simulate_prescribed(
     ``(I − G₁⁺G₁) h_int``.
     """
     if not (duration > 0 and rate > 0):
-        raise ValueError("duration and rate must be positive")
+        raise ConfigError(f"duration and rate must be positive, not {duration!r} s and "
+                          f"{rate!r} Hz")
     grasp = list(grasp)
     if not grasp:
-        raise ValueError("at least one grasp point is needed")
+        raise ConfigError("at least one grasp point is needed")
     names = [gp.name for gp in grasp]
     if len(set(names)) != len(names):
-        raise ValueError(f"sensor names must be unique, not {names}")
+        raise ConfigError(f"sensor names must be unique, not {names}")
     g_w = STANDARD_GRAVITY.copy() if gravity is None else np.asarray(gravity, float).reshape(3)
     n = int(np.floor(duration * rate + 1e-9)) + 1
     t = np.arange(n) / rate
@@ -402,9 +397,9 @@ def simulate_prescribed(
     com1 = r1.apply(load.com - ref.position)
     rm = r1.as_matrix()
     ic1 = rm @ load.inertia @ rm.T
-    io1 = ic1 + load.mass * (com1 @ com1 * np.eye(3) - np.outer(com1, com1))
+    io1 = inertia_about_origin(load.mass, com1, ic1)
     theta = np.concatenate([[load.mass], load.mass * com1,
-                            io1[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]])
+                            [io1[i, j] for i, j in INERTIA_INDEX]])
     truth = PrescribedTruth(
         reference=names[0], theta=theta, mass=float(load.mass), com=com1, inertia_com=ic1,
         inertia_origin=io1, offsets={s: offs[k].copy() for k, s in enumerate(names)},

@@ -22,7 +22,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import LoadidError
+from ..errors import ConfigError
+from ..types import STANDARD_GRAVITY
+from .trajectory import Trajectory, read_trajectory
 
 __all__ = [
     "ScenarioError",
@@ -32,16 +34,19 @@ __all__ = [
     "MotionSpec",
     "ControlSpec",
     "OutputSpec",
+    "Contact",
     "Scenario",
-    "PRESETS",
+    "Overrides",
+    "SCENARIO_PRESETS",
     "EXCITATIONS",
     "preset_path",
     "load_scenario",
     "scenario_from_dict",
 ]
 
-#: Names of the built-in presets (``loadid_cli/simulate/presets/<name>.toml``).
-PRESETS: tuple[str, ...] = ("thesis-sim", "thesis-experiment")
+#: Names of the built-in scenario presets (``loadid_cli/simulate/presets/<name>.toml``); the
+#: excitation study's presets are :data:`loadid_cli.study.PRESETS`.
+SCENARIO_PRESETS: tuple[str, ...] = ("thesis-sim", "thesis-experiment")
 #: The excitation cases of the report's study (2.3.1): which axes of ω^d keep their sinusoid.
 EXCITATIONS: dict[str, tuple[bool, bool, bool]] = {
     "xyz": (True, True, True),
@@ -50,10 +55,13 @@ EXCITATIONS: dict[str, tuple[bool, bool, bool]] = {
     "none": (False, False, False),
 }
 _AXES = ("x", "y", "z")
+#: Column prefixes of the log that an arm may not take as its name.
+_RESERVED_NAMES = ("t", "obj", "est", "internal", "contact")
+_MAX_ARMS = 4
 
 
-class ScenarioError(LoadidError):
-    """A scenario file or preset is malformed (exit code 2)."""
+class ScenarioError(ConfigError):
+    """A scenario file, preset or override is malformed (exit code 2)."""
 
 
 @dataclass(frozen=True)
@@ -146,12 +154,16 @@ class MotionSpec:
         "geometric centre"), whose desired linear velocity is ``linear``.
     linear, angular : tuple of three Sine
         Desired linear velocity of the point and angular velocity of the load, world axes.
+    trajectory : Trajectory or None
+        When given, the desired motion of {1} read from a file, followed instead of the
+        sinusoids (``motion.trajectory``, ``loadid simulate --trajectory``).
     """
 
     start: float
     point: np.ndarray
     linear: tuple[Sine, Sine, Sine]
     angular: tuple[Sine, Sine, Sine]
+    trajectory: Trajectory | None = None
 
 
 @dataclass(frozen=True)
@@ -213,6 +225,29 @@ class OutputSpec:
 
 
 @dataclass(frozen=True)
+class Contact:
+    """An external wrench on the load, unknown to the controller, during ``[start, end)``.
+
+    Attributes
+    ----------
+    start, end : float
+        The time window (s).
+    force, torque : ndarray, shape (3,)
+        World axes, acting at the origin of the load frame {1} (N, N·m).
+    """
+
+    start: float
+    end: float
+    force: np.ndarray
+    torque: np.ndarray
+
+    def active(self, t: np.ndarray) -> np.ndarray:
+        """Whether the contact acts at each of the times ``t``."""
+        t = np.asarray(t, dtype=float)
+        return (t >= self.start) & (t < self.end)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One complete simulation set-up (see the module docstring).
 
@@ -237,6 +272,8 @@ class Scenario:
     output : OutputSpec
     spec : dict
         The scenario as a plain TOML-like dictionary, after overrides (for the truth file).
+    contacts : tuple of Contact
+        External wrenches on the load (``[[contacts]]``, ``loadid simulate --contact``).
     """
 
     name: str
@@ -252,6 +289,7 @@ class Scenario:
     control: ControlSpec
     output: OutputSpec
     spec: dict
+    contacts: tuple[Contact, ...] = ()
 
     @property
     def reference(self) -> str:
@@ -266,67 +304,123 @@ class Scenario:
 
 def preset_path(name: str) -> Path:
     """The TOML file of the built-in preset ``name``."""
-    if name not in PRESETS:
-        raise ScenarioError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
+    if name not in SCENARIO_PRESETS:
+        raise ScenarioError(f"unknown preset {name!r}; expected one of "
+                            f"{', '.join(SCENARIO_PRESETS)}")
     return Path(str(resources.files("loadid_cli.simulate") / "presets" / f"{name}.toml"))
 
 
+@dataclass(frozen=True)
+class Overrides:
+    """Command-line changes to a scenario (``None``: keep the scenario's value).
+
+    Attributes
+    ----------
+    duration : float, optional
+        ``duration`` (s). With a trajectory, at most its duration (the default).
+    seed : int, optional
+        ``seed``.
+    excite : {'xyz', 'yz', 'z', 'none'}, optional
+        Keep the angular sinusoids on these axes only (:data:`EXCITATIONS`).
+    estimator : bool, optional
+        ``control.estimator``.
+    nominal_error : float, optional
+        ``control.nominal_error``.
+    output_rate : float, optional
+        ``output.rate`` (Hz).
+    contacts : tuple of dict
+        Appended to ``[[contacts]]``: tables ``{"t": [t0, t1], "force": [..], "torque": [..]}``.
+    trajectory : str or Path, optional
+        A trajectory CSV file (:mod:`loadid_cli.simulate.trajectory`) followed instead of the
+        sinusoids (``motion.trajectory``).
+    """
+
+    duration: float | None = None
+    seed: int | None = None
+    excite: str | None = None
+    estimator: bool | None = None
+    nominal_error: float | None = None
+    output_rate: float | None = None
+    contacts: tuple[dict, ...] = ()
+    trajectory: str | Path | None = None
+
+
 def load_scenario(
-    source: str | Path,
-    *,
-    duration: float | None = None,
-    seed: int | None = None,
-    excite: str | None = None,
-    estimator: bool | None = None,
-    nominal_error: float | None = None,
+    source: str | Path, overrides: Overrides | None = None, /, **changes: Any
 ) -> Scenario:
     """Read a scenario TOML file or a preset name and apply the command-line overrides.
 
     Parameters
     ----------
     source : str or Path
-        A preset name (:data:`PRESETS`) or the path of a TOML file.
-    duration, seed : optional
-        Override ``duration`` and ``seed``.
-    excite : {'xyz', 'yz', 'z', 'none'}, optional
-        Keep the angular sinusoids on these axes only (:data:`EXCITATIONS`).
-    estimator : bool, optional
-        Override ``control.estimator``.
-    nominal_error : float, optional
-        Override ``control.nominal_error``.
+        A preset name (:data:`SCENARIO_PRESETS`) or the path of a TOML file.
+    overrides : Overrides, optional
+        The changes to apply.
+    **changes
+        Fields of :class:`Overrides` given as keywords instead (``duration=2.0``).
+
+    Returns
+    -------
+    Scenario
+        With a trajectory, the run lasts the trajectory's duration unless ``duration`` is
+        given.
 
     Raises
     ------
     ScenarioError
-        The file is missing, not TOML, or a key is missing or has the wrong type.
+        The file is missing, not TOML, a key is missing or has the wrong type, or the
+        overrides contradict each other.
+    DataFormatError
+        The trajectory file cannot be read.
     """
+    ov = overrides if overrides is not None else Overrides(**changes)
     text_src = str(source)
-    path = preset_path(text_src) if text_src in PRESETS else Path(source)
+    path = preset_path(text_src) if text_src in SCENARIO_PRESETS else Path(source)
+    raw = copy.deepcopy(_read_toml(path))
+    traj = _apply_overrides(raw, ov)
+    return scenario_from_dict(raw, source=str(path), trajectory=traj)
+
+
+def _apply_overrides(raw: dict, ov: Overrides) -> Trajectory | None:
+    """Write ``ov`` into the TOML dictionary ``raw``; the trajectory read, if any."""
+    if ov.duration is not None:
+        raw["duration"] = float(ov.duration)
+    if ov.seed is not None:
+        raw["seed"] = int(ov.seed)
+    for key, value in (("estimator", ov.estimator), ("nominal_error", ov.nominal_error)):
+        if value is not None:
+            raw.setdefault("control", {})[key] = value
+    if ov.output_rate is not None:
+        raw.setdefault("output", {})["rate"] = float(ov.output_rate)
+    if ov.contacts:
+        raw["contacts"] = [*raw.get("contacts", []), *ov.contacts]
+    if ov.excite is not None:
+        if ov.excite not in EXCITATIONS:
+            raise ScenarioError(f"excitation {ov.excite!r} is not one of "
+                                f"{', '.join(EXCITATIONS)}")
+        if ov.trajectory is not None:
+            raise ScenarioError("--excite selects axes of the scenario's sinusoids; it does "
+                                "not apply to --trajectory")
+        raw.setdefault("motion", {})["excite"] = ov.excite
+    if ov.trajectory is None:
+        return None
+    traj = read_trajectory(ov.trajectory)
+    raw.setdefault("motion", {})["trajectory"] = str(ov.trajectory)
+    if ov.duration is None:
+        raw["duration"] = traj.duration
+    return traj
+
+
+def _read_toml(path: Path) -> dict:
     try:
         with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError as err:
         raise ScenarioError(f"{path}: no such scenario file") from err
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"{path}: not a valid TOML scenario ({err})") from err
     except OSError as err:
         raise ScenarioError(f"{path}: cannot read the scenario ({err})") from err
-    raw = copy.deepcopy(raw)
-    if duration is not None:
-        raw["duration"] = float(duration)
-    if seed is not None:
-        raw["seed"] = int(seed)
-    if estimator is not None:
-        raw.setdefault("control", {})["estimator"] = bool(estimator)
-    if nominal_error is not None:
-        raw.setdefault("control", {})["nominal_error"] = float(nominal_error)
-    if excite is not None:
-        if excite not in EXCITATIONS:
-            raise ScenarioError(
-                f"excitation {excite!r} is not one of {', '.join(EXCITATIONS)}"
-            )
-        raw.setdefault("motion", {})["excite"] = excite
-    return scenario_from_dict(raw, source=str(path))
 
 
 class _Reader:
@@ -441,9 +535,7 @@ def _check_inertia(source: str, inertia: np.ndarray) -> None:
                             f"{ev.round(6).tolist()} violate the triangle inequality")
 
 
-def scenario_from_dict(raw: dict, source: str = "<scenario>") -> Scenario:
-    """Build a :class:`Scenario` from a parsed TOML dictionary (see :func:`load_scenario`)."""
-    top = _Reader(raw, "", source)
+def _parse_load(top: _Reader, source: str) -> LoadSpec:
     load_t = top.sub("load")
     load = LoadSpec(
         mass=load_t.number("mass", positive=True),
@@ -451,36 +543,43 @@ def scenario_from_dict(raw: dict, source: str = "<scenario>") -> Scenario:
         inertia_com=load_t.matrix("inertia_com"),
     )
     _check_inertia(source, load.inertia_com)
+    return load
+
+
+def _parse_arm(r: _Reader) -> ArmSpec:
+    name = r.string("name")
+    if not name or any(c in name for c in ". ,") or name in _RESERVED_NAMES:
+        raise r.fail("name", f"a name without dots, commas or spaces, not one of "
+                             f"{', '.join(_RESERVED_NAMES)}, not {name!r}")
+    if "noise_variance" in r.table:
+        std = np.sqrt(r.vector("noise_variance", 6, nonneg=True, broadcast=True))
+    else:
+        std = r.vector("noise_std", 6, default=0.0, nonneg=True, broadcast=True)
+    arm = ArmSpec(
+        name=name,
+        position=r.vector("position", 3, default=[0.0, 0.0, 0.0]),
+        rotation=r.rotation("rotation"),
+        inertia=r.vector("inertia", 6, broadcast=True),
+        damping=r.vector("damping", 6, nonneg=True, broadcast=True),
+        stiffness=r.vector("stiffness", 6, nonneg=True, broadcast=True),
+        offset=r.vector("offset", 6, default=0.0, broadcast=True),
+        noise_std=std,
+    )
+    if np.any(arm.inertia <= 0):
+        raise r.fail("inertia", "6 positive numbers (kg, kg, kg, kg·m², kg·m², kg·m²)")
+    return arm
+
+
+def _parse_arms(raw: dict, top: _Reader, source: str) -> tuple[ArmSpec, ...]:
     arms_raw = raw.get("arms")
-    if not isinstance(arms_raw, list) or not 1 <= len(arms_raw) <= 4:
-        raise ScenarioError(f"{source}: key arms: expected 1 to 4 [[arms]] tables")
+    if not isinstance(arms_raw, list) or not 1 <= len(arms_raw) <= _MAX_ARMS:
+        raise ScenarioError(f"{source}: key arms: expected 1 to {_MAX_ARMS} [[arms]] tables")
     defaults = top.sub("arm_defaults")
     arms = []
     for i, table in enumerate(arms_raw):
         if not isinstance(table, dict):
             raise ScenarioError(f"{source}: arms[{i}] must be a table")
-        merged = {**defaults.table, **table}
-        r = _Reader(merged, f"arms[{i}]", source)
-        name = r.string("name")
-        if not name or any(c in name for c in ". ,") or name in ("t", "obj", "est", "internal"):
-            raise r.fail("name", f"a name without dots, commas or spaces, not {name!r}")
-        if "noise_variance" in merged:
-            std = np.sqrt(r.vector("noise_variance", 6, nonneg=True, broadcast=True))
-        else:
-            std = r.vector("noise_std", 6, default=0.0, nonneg=True, broadcast=True)
-        arm = ArmSpec(
-            name=name,
-            position=r.vector("position", 3, default=[0.0, 0.0, 0.0]),
-            rotation=r.rotation("rotation"),
-            inertia=r.vector("inertia", 6, broadcast=True),
-            damping=r.vector("damping", 6, nonneg=True, broadcast=True),
-            stiffness=r.vector("stiffness", 6, nonneg=True, broadcast=True),
-            offset=r.vector("offset", 6, default=0.0, broadcast=True),
-            noise_std=std,
-        )
-        if np.any(arm.inertia <= 0):
-            raise r.fail("inertia", "6 positive numbers (kg, kg, kg, kg·m², kg·m², kg·m²)")
-        arms.append(arm)
+        arms.append(_parse_arm(_Reader({**defaults.table, **table}, f"arms[{i}]", source)))
     names = [a.name for a in arms]
     if len(set(names)) != len(names):
         raise ScenarioError(f"{source}: key arms: names must be unique, got {names}")
@@ -489,20 +588,31 @@ def scenario_from_dict(raw: dict, source: str = "<scenario>") -> Scenario:
             f"{source}: key arms[0]: the reference arm defines frame {{1}}; its position and "
             "rotation must be zero"
         )
-    init = top.sub("initial")
+    return tuple(arms)
+
+
+def _parse_motion(top: _Reader, arms: tuple[ArmSpec, ...], source: str,
+                  trajectory: Trajectory | None) -> MotionSpec:
     motion_t = top.sub("motion")
     excite = motion_t.string("excite", "xyz", choices=tuple(EXCITATIONS))
-    start = motion_t.number("start", 0.0, nonneg=True)
+    if trajectory is None and "trajectory" in motion_t.table:
+        name = motion_t.string("trajectory")
+        where = Path(source).parent if Path(source).is_file() else Path.cwd()
+        trajectory = read_trajectory(Path(name) if Path(name).is_absolute() else where / name)
     if "point" in motion_t.table:
         point = motion_t.vector("point", 3)
     else:
         point = np.mean([a.position for a in arms], axis=0)
-    motion = MotionSpec(
-        start=start,
+    return MotionSpec(
+        start=motion_t.number("start", 0.0, nonneg=True),
         point=point,
         linear=_sines(motion_t.sub("linear"), (True, True, True)),
         angular=_sines(motion_t.sub("angular"), EXCITATIONS[excite]),
+        trajectory=trajectory,
     )
+
+
+def _parse_control(top: _Reader) -> ControlSpec:
     ctl = top.sub("control")
     control = ControlSpec(
         rate=ctl.number("rate", 1000.0, positive=True),
@@ -520,6 +630,10 @@ def scenario_from_dict(raw: dict, source: str = "<scenario>") -> Scenario:
         raise ctl.fail("forgetting", "0 < λ <= 1")
     if not -1.0 < control.nominal_error < 1.0:
         raise ctl.fail("nominal_error", "a fraction between -1 and 1 (0.2 = 20 % low)")
+    return control
+
+
+def _parse_output(top: _Reader, control: ControlSpec) -> OutputSpec:
     out_t = top.sub("output")
     rates_t = out_t.sub("rates")
     rate = out_t.number("rate", 100.0, positive=True)
@@ -537,21 +651,78 @@ def scenario_from_dict(raw: dict, source: str = "<scenario>") -> Scenario:
     ratio = control.rate / output.rate
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise out_t.fail("rate", f"a divisor of the control rate {control.rate:g} Hz")
+    return output
+
+
+def _parse_contacts(raw: dict, source: str) -> tuple[Contact, ...]:
+    items = raw.get("contacts", [])
+    if not isinstance(items, list):
+        raise ScenarioError(f"{source}: key contacts: expected [[contacts]] tables")
+    out = []
+    for i, table in enumerate(items):
+        r = _Reader(table, f"contacts[{i}]", source)
+        span = r.vector("t", 2)
+        if not 0.0 <= span[0] < span[1]:
+            raise r.fail("t", f"[t0, t1] with 0 <= t0 < t1, not {span.tolist()}")
+        if "force" not in r.table and "torque" not in r.table:
+            raise r.fail("force", "a force or a torque (3 numbers, world axes)")
+        out.append(Contact(start=float(span[0]), end=float(span[1]),
+                           force=r.vector("force", 3, default=[0.0, 0.0, 0.0]),
+                           torque=r.vector("torque", 3, default=[0.0, 0.0, 0.0])))
+    return tuple(out)
+
+
+def _parse_seed(raw: dict, top: _Reader) -> int:
     seed = raw.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise top.fail("seed", f"a non-negative integer, not {seed!r}")
+    return seed
+
+
+def _parse_duration(top: _Reader, motion: MotionSpec) -> float:
+    traj = motion.trajectory
+    if traj is None:
+        return top.number("duration", positive=True)
+    duration = top.number("duration", traj.duration, positive=True)
+    if duration > traj.duration * (1 + 1e-12) + 1e-9:
+        raise top.fail("duration", f"at most the trajectory's {traj.duration:g} s "
+                                   f"({traj.source}), not {duration:g}")
+    return duration
+
+
+def scenario_from_dict(raw: dict, source: str = "<scenario>",
+                       trajectory: Trajectory | None = None) -> Scenario:
+    """Build a :class:`Scenario` from a parsed TOML dictionary (see :func:`load_scenario`).
+
+    ``trajectory``, when given, is the already read ``motion.trajectory``; otherwise that key
+    names a file relative to the scenario file's folder.
+    """
+    top = _Reader(raw, "", source)
+    load = _parse_load(top, source)
+    arms = _parse_arms(raw, top, source)
+    motion = _parse_motion(top, arms, source, trajectory)
+    control = _parse_control(top)
+    init = top.sub("initial")
+    if motion.trajectory is not None:
+        # the trajectory's first pose is where the run starts
+        initial_position = motion.trajectory.position[0].copy()
+        initial_rotation = motion.trajectory.rotation[0].as_matrix()
+    else:
+        initial_position = init.vector("position", 3, default=[0.0, 0.0, 1.0])
+        initial_rotation = init.rotation("rotation")
     return Scenario(
         name=top.string("name", Path(source).stem),
         description=top.string("description", ""),
-        duration=top.number("duration", positive=True),
-        seed=seed,
-        gravity=top.vector("gravity", 3, default=[0.0, 0.0, -9.81]),
-        initial_position=init.vector("position", 3, default=[0.0, 0.0, 1.0]),
-        initial_rotation=init.rotation("rotation"),
+        duration=_parse_duration(top, motion),
+        seed=_parse_seed(raw, top),
+        gravity=top.vector("gravity", 3, default=STANDARD_GRAVITY.tolist()),
+        initial_position=initial_position,
+        initial_rotation=initial_rotation,
         load=load,
-        arms=tuple(arms),
+        arms=arms,
         motion=motion,
         control=control,
-        output=output,
+        output=_parse_output(top, control),
         spec=raw,
+        contacts=_parse_contacts(raw, source),
     )

@@ -69,7 +69,7 @@ def test_stacked_and_segment(log):
     path, _ = log
     r = run("estimate", path, "--model", "stacked", "--segment", "5:15", "--json")
     assert r.exit_code == 0, r.output
-    d = json.loads(r.output)
+    d = json.loads(r.stdout)
     assert d["model"] == "stacked" and set(d["offsets"]) == {"arm1", "arm2"}
     assert 5.0 <= d["t_span"][0] and d["t_span"][1] < 15.0
 
@@ -86,7 +86,7 @@ def test_static_segment_reports_unobservable_as_null(tmp_path, rng):
                              with_acceleration=False), p)
     r = run("estimate", p, "--no-offsets", "--json")
     assert r.exit_code == 0, r.output
-    d = json.loads(r.output)
+    d = json.loads(r.stdout)
     assert "mc_z" in d["unobservable"] and d["theta"]["mc_z"] is None
     assert d["com"][2] is None and d["theta"]["m"] is not None
     r = run("estimate", p, "--no-offsets")
@@ -99,7 +99,7 @@ def test_static_segment_reports_unobservable_as_null(tmp_path, rng):
         (lambda df: df.drop(columns=["arm1.fx"]), "missing column(s) arm1.fx"),
         (lambda df: df.assign(t=df["t"][::-1].to_numpy()), "goes backwards"),
         (lambda df: df.assign(**{"arm1.qw": 2.0}), "not a unit quaternion"),
-        (lambda df: df.iloc[:1], "expected at least"),
+        (lambda df: df.iloc[:1], "at least"),
     ],
 )
 def test_bad_input_one_line_exit_2(log, tmp_path, mutate, message):

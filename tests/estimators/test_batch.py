@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from loadid_cli.errors import EstimationError
+from loadid_cli.errors import EstimationError, OptionError
 from loadid_cli.estimators.base import inertial_quantities, make_problem, physical_consistency
-from loadid_cli.estimators.batch import BatchLeastSquares, channel_noise
+from loadid_cli.estimators.batch import BatchLeastSquares
+from loadid_cli.estimators.core import channel_noise
 from tests.helpers.newton_euler import (
     make_recording,
     random_load,
@@ -161,21 +162,27 @@ def test_inertial_quantities_parallel_axis():
 
 
 def test_physical_consistency_flags_impossible_inertia():
-    assert physical_consistency(1.0, np.diag([1.0, 1.0, 1.5]))["ok"] is True
+    assert physical_consistency(1.0, np.diag([1.0, 1.0, 1.5])).ok is True
     bad = physical_consistency(1.0, np.diag([0.1, 0.1, 1.0]))
-    assert bad["ok"] is False and bad["checks"]["triangle_inequalities"] is False
-    assert physical_consistency(-1.0, np.eye(3))["checks"]["mass_positive"] is False
+    assert bad.ok is False and bad.checks.triangle_inequalities is False
+    assert bad.failed == ("triangle_inequalities",)
+    assert physical_consistency(-1.0, np.eye(3)).checks.mass_positive is False
+    unknown = physical_consistency(float("nan"), np.full((3, 3), np.nan))
+    assert unknown.ok is None and unknown.principal_moments is None
 
 
-def test_fit_does_not_mutate_estimator(rng):
+def test_fit_leaves_its_input_alone_and_is_repeatable(rng):
     load = random_load(rng, 1)
     t = np.arange(100) * 0.01
     rec = make_recording(load, t, *random_states(rng, t))
+    force = rec.sensors[0].force.copy()
     est = BatchLeastSquares(threshold=0.5)
-    before = repr(est)
-    est.fit(make_problem(rec))
-    assert repr(est) == before
-    with pytest.raises(ValueError):
+    prob = make_problem(rec)
+    a, b = est.fit(prob), est.fit(prob)
+    np.testing.assert_array_equal(rec.sensors[0].force, force)
+    np.testing.assert_array_equal(a.theta, b.theta)
+    np.testing.assert_array_equal(a.covariance, b.covariance)
+    with pytest.raises(OptionError):
         BatchLeastSquares(threshold=-1)
 
 
@@ -190,11 +197,11 @@ def test_stacked_is_checked_against_net_on_the_bundled_logs():
     data = Path(__file__).resolve().parents[2] / "data"
     exp = read_csv(data / "thesis-experiment.csv")
     stacked = BatchLeastSquares().fit(make_problem(exp, model="stacked"))
-    assert stacked.details["internal_wrench_rms"] < stacked.details["internal_wrench_noise"]
-    assert stacked.details["stacked_vs_net_max_z"] > 4
+    assert stacked.details.internal_wrench_rms < stacked.details.internal_wrench_noise
+    assert stacked.details.stacked_vs_net_max_z > 4
     assert any("stacked and net estimates" in w and "--model net" in w
                for w in stacked.warnings)
     sim = read_csv(data / "thesis-sim.csv")
     ok = BatchLeastSquares().fit(make_problem(sim, model="stacked"))
-    assert ok.details["stacked_vs_net_max_z"] < 4
+    assert ok.details.stacked_vs_net_max_z < 4
     assert not any("stacked and net estimates" in w for w in ok.warnings)

@@ -39,12 +39,15 @@ def test_gradient_converges_and_is_slower_than_rls(one_arm):
     assert g.resets == ()
 
 
-def test_gradient_fit_does_not_mutate(one_arm):
+def test_gradient_fit_leaves_its_initial_estimate_alone(one_arm):
     prob, _ = one_arm
-    est = GradientEstimator(gain=0.3)
+    theta0 = np.full(prob.model.n_parameters, 0.1)
+    est = GradientEstimator(gain=0.3, theta0=theta0)
     sub = prob.restrict(0.0, 1.0)
-    np.testing.assert_array_equal(est.fit(sub).theta, est.fit(sub).theta)
-    assert est.gain == 0.3
+    first = est.fit(sub)
+    np.testing.assert_array_equal(theta0, np.full(prob.model.n_parameters, 0.1))
+    np.testing.assert_array_equal(first.theta, est.fit(sub).theta)
+    assert not np.allclose(first.theta_free, theta0)  # it moved: the test can fail
 
 
 @pytest.mark.parametrize("kwargs", [{"gain": 0.0}, {"gain": 2.0}, {"every": 0.0},

@@ -7,12 +7,12 @@ import pytest
 
 from loadid_cli.errors import EstimationError
 from loadid_cli.estimators.base import make_problem
-from loadid_cli.estimators.batch import BatchLeastSquares, channel_noise
+from loadid_cli.estimators.batch import BatchLeastSquares
+from loadid_cli.estimators.core import channel_noise, load_scales
 from loadid_cli.estimators.recursive import (
     OnlineRLS,
     RecursiveLeastSquares,
     ResetPolicy,
-    prior_scales,
     textbook_rls,
 )
 from loadid_cli.estimators.sequences import (
@@ -60,7 +60,7 @@ def test_lambda_one_diffuse_start_ends_at_batch(sim6, weighting):
     batch = BatchLeastSquares(weighting=weighting).fit(prob)
     assert batch.unobservable == ()
     rls = RecursiveLeastSquares(p0=1e10, weighting=weighting).fit(prob)
-    scale = prior_scales(prob)
+    scale = load_scales(prob)
     rel = np.abs(rls.theta - batch.theta) / np.maximum(np.abs(batch.theta), scale * 1e-3)
     assert rel.max() < 1e-8
     # the reported standard errors are those of the same problem (classical covariance)
@@ -74,7 +74,7 @@ def test_block_replay_is_the_per_sample_recursion(sim6):
     phi, y = prob.model.system(prob.recording, prob.kinematics, prob.index)
     sigma = channel_noise(y)
     phi_w, y_w = phi / sigma[None, :, None], y / sigma[None, :]
-    scales = prior_scales(prob)
+    scales = load_scales(prob)
     for kwargs, lam in [({"forgetting": 0.995}, 0.995), ({"memory": 0.2}, np.exp(-1e-3 / 0.2))]:
         rp = RecursiveLeastSquares(p0=1.0, block=0.007, every=0.021, **kwargs).replay(prob)
         online = OnlineRLS(phi.shape[2], forgetting=lam, p0=scales**2)
@@ -82,7 +82,10 @@ def test_block_replay_is_the_per_sample_recursion(sim6):
         for k in range(phi.shape[0]):
             rows[k] = online.update(phi_w[k], y_w[k])
         idx = np.round((rp.trajectory.t - prob.t[0]) * 1000).astype(int)
-        assert len(idx) == 1500 // 21 + 1  # one row per 3 blocks of 7 samples, and the last
+        # a row at t0, one every 3 blocks of 7 samples after it (on the grid of ``every``),
+        # and the last
+        assert len(idx) == (1500 - 1) // 21 + 2
+        assert np.all(idx[:-1] % 21 == 0)
         ref = np.array([rows[i] for i in idx])
         # rounding is negligible against each row's own uncertainty …
         assert np.max(np.abs(rp.trajectory.theta - ref) / rp.trajectory.std) < 1e-7
@@ -124,7 +127,7 @@ def test_forgetting_099_with_weak_excitation_stays_spd():
         0.5 * (cov_tb + cov_tb.T))[0] < 0
     p0 = 1.0
     rp = RecursiveLeastSquares(forgetting=0.99, p0=p0).replay(prob)
-    scales = prior_scales(prob)
+    scales = load_scales(prob)
     assert np.all(np.isfinite(rp.trajectory.std))
     # no direction is less certain than the prior: the covariance stays below P₀
     assert np.all(rp.trajectory.std <= np.sqrt(p0) * scales * (1 + 1e-9))
@@ -149,8 +152,8 @@ def test_payload_change_is_detected_and_tracked():
     before_change = (tr.t > 5.0) & (tr.t < 30.0)
     assert np.all(np.abs(m[before_change] - before["mass"]) <= 0.02 * before["mass"])
     assert tr.resets[-1] == len(rp.resets)
-    assert rp.estimate.details["n_resets"] == len(rp.resets)
-    assert rp.estimate.details["resets"][0]["reason"] == "detect"
+    assert rp.estimate.details.n_resets == len(rp.resets)
+    assert rp.estimate.details.resets[0].reason == "detect"
     np.testing.assert_allclose(rp.estimate.theta[0], after["mass"], rtol=2e-3)
 
 
@@ -189,7 +192,7 @@ def test_static_and_dynamic_sequences():
     assert set(batch_s.unobservable) <= set(est_s.unobservable) | {"mc_z"}
     assert {"I_xx", "I_yy", "I_zz"} <= set(est_s.unobservable)
     assert est_d.unobservable == ()
-    assert np.isnan(est_s.to_dict()["theta"]["I_xx"])
+    assert est_s.to_dict()["theta"]["I_xx"] is None
 
 
 @pytest.mark.parametrize("policy", ["trace:1e-3", "eig:1e-8"])
@@ -304,7 +307,7 @@ def test_adaptive_control_range_is_stable(sim6, lam, mass_tol):
     rp = RecursiveLeastSquares(forgetting=lam, p0=p0).replay(prob)
     tr = rp.trajectory
     assert np.all(np.isfinite(tr.theta)) and np.all(np.isfinite(tr.std))
-    assert np.all(tr.std <= np.sqrt(p0) * prior_scales(prob) * (1 + 1e-9))
+    assert np.all(tr.std <= np.sqrt(p0) * load_scales(prob) * (1 + 1e-9))
     if mass_tol is not None:  # the mass, the best excited parameter, stays near the truth
         m = tr.column("m")[tr.t > 1.0]
         assert np.median(np.abs(m - truth["mass"])) < mass_tol * truth["mass"]
@@ -318,7 +321,7 @@ def test_resets_follow_the_per_sample_recursion(sim6):
     assert len(rp.resets) >= 2
     phi, y = prob.model.system(prob.recording, prob.kinematics, prob.index)
     sigma = channel_noise(y)
-    scales = prior_scales(prob)
+    scales = load_scales(prob)
     online = OnlineRLS(phi.shape[2], forgetting=0.999, p0=scales**2)
     reset_at = {int(round((r.t - prob.t[0]) * 1000)) for r in rp.resets}
     rows = {}

@@ -35,7 +35,7 @@ def test_rls_json_has_the_batch_keys_and_convergence(log):
     r = run("estimate", path, "--model", "stacked", "--method", "rls", "--json",
             "--segment", "2:")
     assert r.exit_code == 0, r.output
-    d = json.loads(r.output)
+    d = json.loads(r.stdout)
     for key in ("model", "reference", "n_samples", "mass", "com", "inertia_com",
                 "inertia_origin", "offsets", "std", "theta", "unobservable", "warnings",
                 "convergence", "convergence_reference", "convergence_tolerances"):
@@ -70,7 +70,7 @@ def test_sequences_side_by_side_for_every_method(log):
         r = run("estimate", path, "--model", "stacked", "--method", method, "--json",
                 "--sequence", "static=0:2", "--sequence", "dynamic=2:")
         assert r.exit_code == 0, r.output
-        d = json.loads(r.output)
+        d = json.loads(r.stdout)
         seq = d["sequences"]
         assert list(seq) == ["static", "dynamic"]
         assert {"I_xx", "I_yy", "I_zz"} <= set(seq["static"]["unobservable"])
@@ -89,7 +89,7 @@ def test_truth_and_tolerances(log):
     r = run("estimate", path, "--model", "stacked", "--method", "rls", "--json",
             "--segment", "2:", "--truth", truth_path, "--tolerance", "mass=0.01,com=0.005")
     assert r.exit_code == 0, r.output
-    d = json.loads(r.output)
+    d = json.loads(r.stdout)
     assert d["convergence_reference"] == "truth"
     assert d["convergence_tolerances"]["com"] == 0.005
     assert d["convergence"]["m"] is not None and d["convergence"]["m"] < 2.0
@@ -100,7 +100,7 @@ def test_gradient_reports_no_standard_errors(log):
     r = run("estimate", path, "--model", "stacked", "--method", "gradient", "--json",
             "--segment", "2:")
     assert r.exit_code == 0, r.output
-    d = json.loads(r.output)
+    d = json.loads(r.stdout)
     assert d["method"] == "gradient"
     assert all(v is None for v in d["theta_std"].values())
 

@@ -12,7 +12,7 @@ from loadid_cli.errors import DataFormatError, MappingError
 from loadid_cli.estimators.base import make_problem
 from loadid_cli.estimators.batch import BatchLeastSquares
 from loadid_cli.io import load, load_mapping, read_csv, write_csv
-from loadid_cli.io.csv import find_sensors
+from loadid_cli.io.csv import EXTRA_PREFIXES, find_sensors
 from tests.helpers.newton_euler import make_recording, random_load, random_states, smooth_motion
 
 
@@ -161,7 +161,9 @@ def test_mapping_errors(tmp_path):
         load_mapping(m)
 
 
-_names = st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_", min_size=1, max_size=8)
+# sensor names: the simulator's extra-column prefixes (obj, contact, ...) are never sensors
+_names = st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_", min_size=1,
+                 max_size=8).filter(lambda n: n not in EXTRA_PREFIXES)
 
 
 @settings(max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture])

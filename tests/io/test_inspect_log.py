@@ -60,7 +60,7 @@ def test_inspect_cli_text_and_json(tmp_path, rng):
     assert "arms: arm1" in r.output
     r = CliRunner().invoke(main, ["inspect", str(p), "--json"])
     assert r.exit_code == 0
-    d = json.loads(r.output)
+    d = json.loads(r.stdout)
     assert d["arms"] == ["arm1"]
     assert {s["name"] for s in d["streams"]} == {"/arm1/wrench", "/arm1/pose", "/arm1/twist",
                                                 "/arm1/accel"}

@@ -10,7 +10,8 @@ import pytest
 from ingest_helpers import make_recording, mcap_write, ros_messages
 
 from loadid_cli.errors import DataFormatError
-from loadid_cli.io.mcap import read_mcap, scan_mcap
+from loadid_cli.io.mcap import read_mcap
+from loadid_cli.io.mcap_container import scan_mcap
 
 
 @pytest.fixture(scope="module")

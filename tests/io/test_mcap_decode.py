@@ -10,8 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 
-from loadid_cli.io.mcap import decode_cdr, normalise_type
+from loadid_cli.errors import DataFormatError
+from loadid_cli.io.decode_cdr import decode_cdr
 from loadid_cli.io.mcap_write import MSGDEFS, encode_stamped
+from loadid_cli.io.messages import normalise_type
 
 
 @functools.cache
@@ -88,6 +90,8 @@ def test_wrench_twist_accel_match_generic_decoder(items):
                                            getattr(part, a).z]
             assert out[kb][i].tolist() == [getattr(part, b).x, getattr(part, b).y,
                                            getattr(part, b).z]
+            if body == "wrench":  # the frame is kept, to check it against the mapped frame
+                assert out["frame_id"][i].decode() == m.header.frame_id
 
 
 @settings(max_examples=30, deadline=None)
@@ -191,7 +195,7 @@ def test_writer_payloads_decode_with_generic_decoder(items, frame):
 
 
 def test_stamps_past_int32_seconds_are_refused():
-    with pytest.raises(ValueError, match="int32"):
+    with pytest.raises(DataFormatError, match="int32"):
         encode_stamped(np.array([2**31 * 10**9]), "a", np.zeros((1, 6)))
 
 
@@ -212,7 +216,7 @@ def test_short_payload_is_an_error():
     payloads, _ = _build("geometry_msgs/msg/WrenchStamped", [
         {"header": _header((1, 2), "a"), "wrench": {"force": _v3([1, 2, 3]),
                                                      "torque": _v3([4, 5, 6])}}])
-    with pytest.raises(ValueError, match="too short"):
+    with pytest.raises(DataFormatError, match="too short"):
         decode_cdr("geometry_msgs/WrenchStamped", *_concat([payloads[0][:-8]]))
 
 
@@ -236,3 +240,47 @@ def test_equal_and_mixed_payload_lengths_agree_with_generic_decoder(rng, frames)
                         m.twist.angular.x, m.twist.angular.y, m.twist.angular.z] for m in ref])
     np.testing.assert_array_equal(np.hstack([out["linear"], out["angular"]]), expect)
     assert out["stamp"].tolist() == [_stamp_ns(m.header) for m in ref]
+
+
+_joint_names = st.lists(st.text(alphabet="abcdefghij_0123456789", min_size=1, max_size=9),
+                        min_size=0, max_size=5, unique=True)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(_stamp, _frames, _joint_names, st.booleans(), st.data()),
+                min_size=1, max_size=6))
+def test_joint_state_matches_generic_decoder(items):
+    typ = "sensor_msgs/msg/JointState"
+    msgs = []
+    for s, f, names, with_vel, data in items:
+        pos = data.draw(st.lists(_f, min_size=len(names), max_size=len(names)))
+        vel = data.draw(st.lists(_f, min_size=len(names), max_size=len(names))) \
+            if with_vel else []
+        msgs.append({"header": _header(s, f), "name": names, "position": pos,
+                     "velocity": vel, "effort": []})
+    payloads, ref = _build(typ, msgs)
+    out = decode_cdr(typ, *_concat(payloads))
+    row = 0
+    for i, m in enumerate(ref):
+        for j, name in enumerate(m.name):
+            assert out["message"][row] == i and out["joint"][row].decode() == name
+            assert out["stamp"][row] == _stamp_ns(m.header)
+            assert out["position"][row] == m.position[j]
+            if len(m.velocity):
+                assert out["velocity"][row] == m.velocity[j]
+            else:
+                assert np.isnan(out["velocity"][row])
+            row += 1
+    assert row == out["joint"].size
+
+
+def test_joint_state_counts_past_the_payload_are_errors():
+    typ = "sensor_msgs/msg/JointState"
+    (payload,), _ = _build(typ, [{"header": _header((1, 2), "x"), "name": ["a", "b"],
+                                  "position": [1.0, 2.0], "velocity": [], "effort": []}])
+    bad = bytearray(payload)
+    at = 20  # encapsulation 4, stamp 8, frame_id length 4 and "x\0", aligned to 4: the count
+    assert int.from_bytes(bad[at:at + 4], "little") == 2
+    bad[at:at + 4] = (2**31).to_bytes(4, "little")
+    with pytest.raises(DataFormatError, match="too short"):
+        decode_cdr(typ, *_concat([bytes(bad)]))

@@ -399,7 +399,7 @@ def test_twist_is_differentiated_from_the_pose_when_missing(tmp_path, rng):
 
 def test_pose_angular_velocity_about_a_fixed_axis():
     from loadid_cli.frames import DerivativeSettings
-    from loadid_cli.io.mcap import pose_angular_velocity
+    from loadid_cli.io.assemble import pose_angular_velocity
 
     t = np.arange(0, 4, 1e-3)
     axis = np.array([1.0, 2.0, -2.0]) / 3.0

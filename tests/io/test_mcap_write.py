@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from ingest_helpers import make_recording
 
+from loadid_cli.errors import DataFormatError
 from loadid_cli.io import load_mapping
 from loadid_cli.io.mcap import read_mcap
 from loadid_cli.io.mcap_write import write_mcap
@@ -94,11 +95,11 @@ def test_write_is_atomic(tmp_path, rng, monkeypatch):
 
 def test_bad_options(tmp_path, rng):
     rec = make_recording(rng, n_arms=1, n=20, accel=False)
-    with pytest.raises(ValueError, match="compression"):
+    with pytest.raises(DataFormatError, match="compression"):
         write_mcap(rec, tmp_path / "a.mcap", compression="bz2")
-    with pytest.raises(ValueError, match="no accelerations"):
+    with pytest.raises(DataFormatError, match="no accelerations"):
         write_mcap(rec, tmp_path / "a.mcap", accel=True)
-    with pytest.raises(ValueError, match="rate"):
+    with pytest.raises(DataFormatError, match="rate"):
         write_mcap(rec, tmp_path / "a.mcap", rates={"pose": 0})
     write_mcap(rec, tmp_path / "a.mcap")
     assert "/arm1/accel" not in _generic(tmp_path / "a.mcap")

@@ -58,3 +58,12 @@ def logs(tmp_path_factory):
         "static": _log(tmp, "static", static_until=1e9, extras=False, duration=6.0),
         "mixed": _log(tmp, "mixed", static_until=6.0, extras=False, duration=14.0),
     }
+
+
+#: Folders of the browser tests' screenshots and PDFs (outside the repository), printed at the end.
+ARTIFACTS: list[str] = []
+
+
+def pytest_terminal_summary(terminalreporter):
+    for folder in ARTIFACTS:
+        terminalreporter.write_line(f"browser screenshots and PDF: {folder}")

@@ -60,3 +60,48 @@ def test_pe_figure_shades_the_unexciting_stretch():
     assert len(shaded) == 1
     assert fig.axes[0].get_yscale() == "log"
     assert "not persistently exciting" in fig.get_supxlabel()
+
+
+def _legend_is_above_the_data(fig):
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        leg = ax.get_legend()
+        if leg is None:
+            continue
+        assert leg.get_window_extent(renderer).y0 >= ax.get_window_extent(renderer).y1 - 1
+
+
+def test_pe_figure_is_linear_over_less_than_a_decade_and_keeps_legends_off_the_data():
+    t = np.arange(0.5, 10, 1.0)
+    lam = np.linspace(1e-3, 3e-3, t.size)  # a factor 3: a log axis would show nothing more
+    o = np.linspace(1.2, 1.7, t.size)
+    fig = F.pe_figure(t, lam, o, [], threshold=2e-3, window=1.0)
+    assert [ax.get_yscale() for ax in fig.axes] == ["linear", "linear"]
+    _legend_is_above_the_data(fig)
+    # a threshold four decades below the data needs the log axis again
+    fig = F.pe_figure(t, lam, o, [], threshold=1e-7, window=1.0)
+    assert [ax.get_yscale() for ax in fig.axes] == ["log", "linear"]
+    assert fig.axes[1].get_ylabel() == "$O$ (raw SI units)"
+
+
+def test_every_figure_labels_its_axes_with_units(rng):
+    t = np.linspace(0, 10, 200)
+    figs = [
+        F.time_series_figure([_panel(t, 3 + 0.01 * rng.normal(size=t.size),
+                                     np.full(t.size, 0.01), truth=3.0)]),
+        F.excitation_figure(t, rng.normal(size=(t.size, 3)), rng.normal(size=(t.size, 3)),
+                            "arm1"),
+        F.pe_figure(t, np.full(t.size, 1e-3), np.full(t.size, 1.5), [], threshold=1e-4),
+        F.tracking_figure([("run", t, np.zeros((t.size, 3)), np.ones((t.size, 3)))]),
+    ]
+    for fig in figs:
+        for ax in fig.axes:
+            label = ax.get_ylabel()
+            assert "(" in label and label.endswith(")"), label
+        assert fig.axes[-1].get_xlabel() == "time $t$ (s)"
+        _legend_is_above_the_data(fig)
+    # the truth is dashed and the ±2σ band is drawn
+    ax = figs[0].axes[0]
+    assert any(ln.get_linestyle() == "--" for ln in ax.get_lines())
+    assert ax.collections  # the fill_between band

@@ -227,7 +227,7 @@ def test_report_of_the_bundled_log(tmp_path):
     r = run("report", log, "--truth", truth, "--segment", "0:8", "-o", out, "--quiet")
     assert r.exit_code == 0, r.output
     assert {p.name for p in out.iterdir()} == {"index.html", "figures", "results.json",
-                                               "payload.urdf.xml"}
+                                               "payload.urdf.xml", ".loadid-report.json"}
     res = _results(out)
     html = (out / "index.html").read_text()
     for f in res["report"]["figures"]:
@@ -257,3 +257,54 @@ def test_mcap_log_lists_its_topics_and_rates(logs, tmp_path):
     for s in streams:
         assert f"<td>{s['topic']}</td>" in html
     assert {k: v for k, v in _results(out).items() if k != "report"} == estimate_json(log)
+
+
+class _Terminal:
+    """A stderr that says it is a terminal, and keeps what is written to it."""
+
+    def __init__(self):
+        self.text = ""
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return True
+
+
+def test_progress_bar_on_a_terminal_only(monkeypatch):
+    from loadid_cli.cli import report as cli_report
+
+    term = _Terminal()
+    monkeypatch.setattr(cli_report.sys, "stderr", term)
+    with cli_report._progress(True) as bar:
+        for k, stage in enumerate(cli_report.STEPS):
+            bar(stage, k, len(cli_report.STEPS))
+        bar("writing figures", 3, 12)
+    assert "report" in term.text and "writing figures 3/12" in term.text
+    assert "\r" in term.text or "\x1b" in term.text  # redrawn in place
+    with cli_report._progress(False) as bar:  # --quiet
+        assert bar is None
+    monkeypatch.setattr(term, "isatty", lambda: False)
+    with cli_report._progress(True) as bar:  # a pipe or a file
+        assert bar is None
+
+
+def test_pdf_without_a_browser_is_one_line_exit_2(logs, tmp_path, monkeypatch):
+    log, *_ = logs["static"]
+    empty = tmp_path / "bin"
+    empty.mkdir()
+    monkeypatch.setenv("PATH", str(empty))
+    monkeypatch.delenv("LOADID_BROWSER", raising=False)
+    out = tmp_path / "out"
+    r = run("report", log, "-o", out, "--pdf")
+    assert r.exit_code == 2
+    (line,) = r.stderr.strip().splitlines()
+    assert "--pdf" in line and "apt-get install chromium" in line
+    assert not out.exists()
+    monkeypatch.setenv("LOADID_BROWSER", "no-such-browser")
+    r = run("report", log, "-o", out, "--pdf")
+    assert r.exit_code == 2 and "LOADID_BROWSER=no-such-browser" in r.stderr

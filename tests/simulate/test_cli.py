@@ -96,3 +96,33 @@ def test_bad_scenario_key_is_one_line(tmp_path):
     assert res.exit_code == 2
     assert res.output.strip().count("\n") == 0
     assert "bad.toml: key load.mass: expected a positive number" in res.output
+
+
+@pytest.mark.parametrize(
+    ("output", "truth", "message"),
+    [
+        ("out.txt", None, "out.txt: unknown output format '.txt'; expected .csv or .mcap"),
+        ("out", None, "unknown output format '(none)'"),
+        ("afile/out.csv", None, "afile is a file, not a folder"),
+        ("out.csv", "out.csv", "given for two outputs"),
+    ],
+)
+def test_outputs_are_checked_before_the_run(output, truth, message, tmp_path, monkeypatch):
+    """Issue 12: a bad output is refused at once, not after the (30 s) simulation."""
+    import loadid_cli.simulate.engine as engine
+
+    def never(*args, **kwargs):
+        raise AssertionError("the simulation ran before the outputs were checked")
+
+    monkeypatch.setattr(engine, "simulate", never)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(preset_path("thesis-sim").read_text())
+    before = scenario.read_bytes()
+    args = ["simulate", str(scenario), "-o", output] + (["--truth", truth] if truth else [])
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 2, res.output
+    assert message in res.output
+    assert "Traceback" not in res.output
+    assert scenario.read_bytes() == before

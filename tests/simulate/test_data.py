@@ -30,6 +30,10 @@ def test_bundled_logs_are_small_and_match_their_scenario(name):
     rec = read_csv(log)
     assert rec.sensor_names == ("arm1", "arm2")
     assert rec.t[-1] == pytest.approx(truth["scenario"]["duration"])
+    # the truth file states the rate of the log it describes (issue 12: it said 200 Hz for the
+    # 100 Hz thesis-sim log)
+    assert 1.0 / np.median(np.diff(rec.t)) == pytest.approx(truth["scenario"]["output"]["rate"])
+    assert truth["contacts"] == []
 
 
 def test_thesis_sim_log_gives_back_its_truth():

@@ -17,7 +17,6 @@ from loadid_cli.simulate.dynamics import (
     MultiBody,
     cross,
     orthonormalize,
-    skew_many,
 )
 from loadid_cli.simulate.scenario import MotionSpec, Sine
 
@@ -28,7 +27,9 @@ finite = st.floats(-1e3, 1e3, allow_nan=False)
 @given(arrays(float, (4, 3), elements=finite), arrays(float, (4, 3), elements=finite))
 def test_cross_and_skew_match_numpy(a, b):
     np.testing.assert_allclose(cross(a, b), np.cross(a, b), rtol=1e-12, atol=1e-9)
-    np.testing.assert_allclose(skew_many(a), skew(a), rtol=0, atol=0)
+    np.testing.assert_allclose(cross(a[0], b), np.cross(a[0], b), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(skew(a) @ b[..., None], np.cross(a, b)[..., None],
+                               rtol=1e-12, atol=1e-9)
 
 
 def test_orthonormalize_is_the_nearest_rotation(rng):

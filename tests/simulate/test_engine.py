@@ -21,7 +21,7 @@ def _newton_euler_residual(result):
     logged kinematics, the wrenches are moved to the com in world axes one by one.
     """
     rec = result.recording
-    truth = result.truth
+    truth = result.truth.to_dict()
     m = truth["mass"]
     ref = rec.reference_stream
     r1 = ref.rotation.as_matrix()
@@ -56,8 +56,8 @@ def test_logged_wrench_is_true_wrench_plus_offset_and_noise(run_adaptive):
     rec = run_adaptive.recording
     for i, s in enumerate(rec.sensors):
         e = s.wrench - run_adaptive.true_wrench[:, i]
-        offset = np.asarray(run_adaptive.truth["offsets"][s.name])
-        std = np.asarray(run_adaptive.truth["sensors"][s.name]["noise_std"])
+        offset = np.asarray(run_adaptive.truth.to_dict()["offsets"][s.name])
+        std = np.asarray(run_adaptive.truth.to_dict()["sensors"][s.name]["noise_std"])
         sem = std / np.sqrt(e.shape[0])
         assert np.all(np.abs(e.mean(axis=0) - offset) < 5 * sem)
         assert np.all(np.abs(e.std(axis=0) / std - 1) < 0.15)
@@ -108,8 +108,8 @@ def test_round_trip_recovers_the_truth(run_adaptive, tmp_path):
     rec = read_csv(path)
     assert rec.sensor_names == ("arm1", "arm2")  # the extras are not taken for sensors
     est = _estimate(rec, "net")
-    _check_truth(est, run_adaptive.truth)
-    np.testing.assert_allclose(est["offsets"]["lumped"], run_adaptive.truth["offsets"]["lumped"],
+    _check_truth(est, run_adaptive.truth.to_dict())
+    np.testing.assert_allclose(est["offsets"]["lumped"], run_adaptive.truth.lumped_offset,
                                atol=0.05)
 
 
@@ -120,19 +120,19 @@ def test_stacked_and_net_agree(run_adaptive):
     stacked = _estimate(run_adaptive.recording, "stacked", (1.0, np.inf))
     assert not [w for w in stacked["warnings"] if "internal" in w]
     for key in ("mass", "com", "inertia_com"):
-        err = np.abs(np.subtract(stacked[key], run_adaptive.truth[key]))
+        err = np.abs(np.subtract(stacked[key], run_adaptive.truth.to_dict()[key]))
         assert np.all(err < 4 * np.asarray(stacked["std"][key]) + 1e-12), key
         diff = np.abs(np.subtract(net[key], stacked[key]))
         bar = 4 * np.hypot(np.asarray(net["std"][key]), np.asarray(stacked["std"][key]))
         assert np.all(diff < bar + 1e-12), key
     for name in ("arm1", "arm2"):
-        err = np.subtract(stacked["offsets"][name], run_adaptive.truth["offsets"][name])
+        err = np.subtract(stacked["offsets"][name], run_adaptive.truth.to_dict()["offsets"][name])
         assert np.all(np.abs(err) < 4 * np.asarray(stacked["std"]["offsets"][name])), name
 
 
 def test_estimator_converges_in_the_loop(run_adaptive):
     final = run_adaptive.final_estimate
-    truth = run_adaptive.truth["theta"]
+    truth = run_adaptive.truth.parameters()
     assert abs(final["m"] - truth["m"]) < 0.01 * truth["m"]
     assert abs(final["mc_x"] - truth["mc_x"]) < 0.005 * 3
     est_m = run_adaptive.recording.extras["est.m"]
@@ -189,7 +189,7 @@ def test_single_arm_and_three_arms_run():
 
 def test_estimate_refresh_every_k_steps_still_adapts():
     r = simulate(scenario(duration=1.0, control__estimator_every=10))
-    truth = r.truth["theta"]
+    truth = r.truth.parameters()
     assert abs(r.final_estimate["m"] - truth["m"]) < 0.01 * truth["m"]
     est = r.recording.extras["est.m"]  # logged at 200 Hz: every 5 control steps
     # θ̂ changes only at multiples of 10 control steps, i.e. every other logged sample

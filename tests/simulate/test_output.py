@@ -9,6 +9,7 @@ import stat
 import numpy as np
 import pytest
 
+from loadid_cli.errors import OutputError
 from loadid_cli.io import load
 from loadid_cli.simulate.engine import simulate
 from loadid_cli.simulate.output import write_log, write_truth
@@ -38,7 +39,7 @@ def test_mcap_streams_at_different_rates(short, tmp_path):
 def test_csv_refuses_stream_rates_and_unknown_suffixes(short, tmp_path):
     with pytest.raises(ScenarioError, match="per-stream rates need an .mcap"):
         write_log(short, tmp_path / "a.csv", rates={"pose": 100.0})
-    with pytest.raises(ScenarioError, match="unknown output format"):
+    with pytest.raises(OutputError, match="a.bag: unknown output format '.bag'"):
         write_log(short, tmp_path / "a.bag")
     assert not list(tmp_path.iterdir())
 

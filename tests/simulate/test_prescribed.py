@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from loadid_cli.errors import ConfigError
 from loadid_cli.frames import reference_kinematics
 from loadid_cli.models import build_model
 from loadid_cli.simulate.prescribed import (
@@ -172,10 +173,12 @@ def test_sinusoids_rate_is_the_derivative(amp, freq, phase):
     np.testing.assert_allclose(fd, s.rate(t), atol=1e-6 * max(1.0, amp * freq * 10))
 
 
-def test_bad_arguments():
-    with pytest.raises(ValueError):
+def test_bad_arguments_are_loadid_errors():
+    with pytest.raises(ConfigError, match="angular_axes must be one of"):
         PrescribedMotion(angular_axes="sensor")
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigError, match="mass must be positive"):
         RigidLoad(mass=0.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigError, match="names must be unique"):
         simulate_prescribed(LOAD, [GRASP[0], GRASP[0]], PrescribedMotion(), duration=1, rate=10)
+    with pytest.raises(ConfigError, match="duration and rate must be positive"):
+        simulate_prescribed(LOAD, GRASP, PrescribedMotion(), duration=0.0, rate=10)

@@ -7,7 +7,7 @@ import pytest
 
 from loadid_cli.simulate.scenario import (
     EXCITATIONS,
-    PRESETS,
+    SCENARIO_PRESETS,
     ScenarioError,
     load_scenario,
     scenario_from_dict,
@@ -16,7 +16,7 @@ from loadid_cli.simulate.scenario import (
 from .conftest import preset_dict
 
 
-@pytest.mark.parametrize("name", PRESETS)
+@pytest.mark.parametrize("name", SCENARIO_PRESETS)
 def test_presets_load_with_non_aligned_sensor_frames(name):
     sc = load_scenario(name)
     assert len(sc.arms) == 2

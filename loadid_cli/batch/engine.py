@@ -1,0 +1,176 @@
+"""Run the tasks of a batch: in this process, on a local process pool, or on a Dask cluster.
+
+Every engine runs the same task function (:func:`~loadid_cli.batch.jobs.run_job`) on the same
+arguments and yields the results as they complete, so the results of a log do not depend on the
+engine. Dask (``dask.distributed``) is the existing distributed engine; it is an optional extra,
+``pip install 'loadid[dask]'``, imported only when asked for.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Any
+
+from ..errors import LoadidError
+from .jobs import LogJob, LogResult, run_job
+
+__all__ = ["Progress", "EngineError", "run_jobs", "dask_client"]
+
+#: ``--dask local`` starts this many single-threaded workers (one per core of a laptop).
+LOCAL_DASK_WORKERS = 2
+# The thread-count variables of OpenBLAS, MKL, OpenMP and numexpr.
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                "NUMEXPR_NUM_THREADS")
+#: How long to wait for a remote scheduler before giving up (Dask's own syntax).
+SCHEDULER_TIMEOUT = "10s"
+
+
+class EngineError(LoadidError):
+    """The requested engine cannot run (Dask not installed, scheduler unreachable)."""
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Counts after a task completes, for a progress bar."""
+
+    done: int
+    failed: int
+    running: int
+    total: int
+
+
+def _serial(jobs: list[LogJob]) -> Iterator[LogResult]:
+    for job in jobs:
+        yield run_job(job)
+
+
+@contextmanager
+def _single_threaded_children() -> Iterator[None]:
+    """Environment for worker processes: one BLAS/OpenMP thread each.
+
+    N processes that each start a BLAS pool as wide as the machine oversubscribe it (on two
+    cores, ``--jobs 2`` ran slower than one process). The variables are read when a child
+    loads numpy, so the children are spawned, not forked from a parent whose BLAS is loaded.
+    Dask's nanny sets the same variables for its workers.
+    """
+    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update(dict.fromkeys(_THREAD_VARS, "1"))
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _pool(jobs: list[LogJob], n: int,
+          running: Callable[[int], None]) -> Iterator[LogResult]:
+    with _single_threaded_children(), ProcessPoolExecutor(
+            max_workers=n, mp_context=get_context("spawn")) as pool:
+        pending = {pool.submit(run_job, job) for job in jobs}
+        while pending:
+            running(min(n, len(pending)))
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                yield fut.result()
+
+
+def dask_client(address: str) -> Any:
+    """A ``dask.distributed.Client``: ``local`` starts a :class:`LocalCluster` of two workers.
+
+    Raises
+    ------
+    EngineError
+        When ``dask.distributed`` is not installed or the scheduler cannot be reached.
+    """
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError as err:
+        raise EngineError("--dask needs dask.distributed: pip install 'loadid[dask]'") from err
+    try:
+        if address == "local":
+            cluster = LocalCluster(n_workers=LOCAL_DASK_WORKERS, threads_per_worker=1,
+                                   processes=True, dashboard_address=None)
+            return Client(cluster)
+        return Client(address, timeout=SCHEDULER_TIMEOUT)
+    except (OSError, TimeoutError) as err:
+        raise EngineError(f"--dask {address}: cannot reach the scheduler ({err})") from err
+
+
+def _dask(jobs: list[LogJob], client: Any,
+          running: Callable[[int], None]) -> Iterator[LogResult]:
+    from dask.distributed import as_completed
+
+    # pure=False: a task is a file read that the cluster must not deduplicate by arguments.
+    futures = client.map(run_job, jobs, pure=False)
+    workers = max(1, len(client.scheduler_info().get("workers", {})))
+    left = len(futures)
+    for fut in as_completed(futures):
+        left -= 1
+        running(min(workers, left))
+        yield fut.result()
+
+
+def run_jobs(
+    jobs: list[LogJob],
+    *,
+    jobs_n: int = 1,
+    dask: str | None = None,
+    on_progress: Callable[[LogResult, Progress], None] | None = None,
+) -> Iterator[LogResult]:
+    """Run ``jobs``, yielding each :class:`LogResult` as it completes (not in input order).
+
+    Parameters
+    ----------
+    jobs : list of LogJob
+    jobs_n : int
+        Processes of the local pool; 1 runs in this process.
+    dask : str, optional
+        A scheduler address (``tcp://host:8786``) or ``local``. The workers read the logs
+        themselves, so the paths must be visible to them under the same names.
+    on_progress : callable, optional
+        Called after every result with the counts so far.
+
+    Raises
+    ------
+    EngineError
+        When the engine cannot run.
+    """
+    if jobs_n < 1:
+        raise EngineError(f"--jobs {jobs_n}: expected a whole number >= 1")
+    state = {"done": 0, "failed": 0, "running": 0}
+
+    def running(n: int) -> None:
+        state["running"] = n
+
+    if dask is not None:
+        client = dask_client(dask)
+        source = _dask(jobs, client, running)
+    elif jobs_n == 1 or len(jobs) <= 1:
+        client = None
+        state["running"] = 1 if jobs else 0
+        source = _serial(jobs)
+    else:
+        client = None
+        source = _pool(jobs, jobs_n, running)
+    try:
+        for result in source:
+            state["done" if result.ok else "failed"] += 1
+            if on_progress is not None:
+                left = len(jobs) - state["done"] - state["failed"]
+                on_progress(result, Progress(state["done"], state["failed"],
+                                             min(state["running"], left), len(jobs)))
+            yield result
+    finally:
+        if client is not None:
+            cluster = getattr(client, "cluster", None)
+            client.close()
+            if cluster is not None:
+                cluster.close()

@@ -1,0 +1,629 @@
+"""The MCAP container: a streaming scan of the records of a file into per-channel arrays.
+
+The file is read in one pass, as a stream: top-level records are taken from a bounded buffer,
+each chunk is decompressed, scanned and dropped, and only the decoded arrays are kept
+(messages are decoded by :mod:`~loadid_cli.io.decode_cdr` or
+:mod:`~loadid_cli.io.decode_json`). The scan knows nothing of arms or roles; the MCAP reader
+(:mod:`loadid_cli.io.mcap`) and ``inspect`` build on it.
+
+Damage
+------
+Every length field (of a record, a string, a chunk, a message index) is checked against the
+bytes that exist, in the file or in the decompressed chunk, before it is used: a length that
+runs past the end is damage. What lies before the damage is kept and a warning says where it
+starts; nothing is ever allocated by a declared length.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import DataFormatError
+from .decode_cdr import decode_cdr, gather
+from .decode_json import decode_json
+from .messages import SUPPORTED_TYPES, normalise_type, printable
+
+__all__ = ["MAGIC", "ChannelData", "McapScan", "scan_mcap", "concat_fields", "merge_channels"]
+
+MAGIC = b"\x89MCAP0\r\n"
+_BLOCK = 8 << 20  # bytes read at a time from the file
+_REC = struct.Struct("<BQ")
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_CHUNK_HEAD = struct.Struct("<QQQI")
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
+_OP_MESSAGE_INDEX, _OP_DATA_END = 7, 15
+_OP_STATISTICS = 11  # summary: its first field is the file's message count (uint64)
+# a Message record: opcode (1) + length (8), then channel id (2), sequence (4), log time (8),
+# publish time (8); its payload follows
+_MSG_HEAD = 22
+_REC_HEAD = 9
+
+
+class _Damaged(Exception):
+    """A length field inside a record runs past the record's end."""
+
+
+def _string(buf: bytes, p: int, end: int) -> tuple[str, int]:
+    """The MCAP string at ``buf[p]`` (uint32 length, bytes) that must end by ``end``."""
+    if p + 4 > end:
+        raise _Damaged
+    n = _U32.unpack_from(buf, p)[0]
+    if p + 4 + n > end:
+        raise _Damaged
+    return printable(bytes(buf[p + 4:p + 4 + n]).decode("utf-8", "replace")), p + 4 + n
+
+
+@dataclass
+class ChannelData:
+    """What one channel of the file gave.
+
+    Attributes
+    ----------
+    id, topic, schema, encoding
+        From the Channel and Schema records; ``schema`` is the normalised type name.
+    count : int
+        Messages seen.
+    log_time : ndarray of int64
+        MCAP log time of each message (ns).
+    fields : dict of str to ndarray
+        Decoded arrays (see :func:`decode_cdr`), empty when the channel was not decoded.
+    """
+
+    id: int
+    topic: str
+    schema: str
+    encoding: str
+    count: int = 0
+    log_time: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+    _parts: list = field(default_factory=list, repr=False)
+    _times: list = field(default_factory=list, repr=False)
+
+
+@dataclass
+class McapScan:
+    """The result of :func:`scan_mcap`: channels by topic, the damage found, and counts."""
+
+    path: str
+    channels: dict[str, ChannelData]
+    messages: int
+    warnings: list[str]
+    truncated_at: int | None = None
+    crc_errors: int = 0
+
+
+class _Scanner:
+    """One pass over the records of a file (see the module docstring for the damage rules)."""
+
+    def __init__(self, path: Path, decode: Callable[[str, str], bool]) -> None:
+        self.path = path
+        self.src = str(path)
+        self.decode_wanted = decode
+        self.schemas: dict[int, tuple[str, str]] = {}
+        self.channels: dict[int, ChannelData] = {}
+        self.messages = 0
+        self.warnings: list[str] = []
+        self.crc_errors = 0
+        self.truncated_at: int | None = None
+        self.footer = False
+        self.summary_messages: int | None = None  # the Statistics record's message count
+        self._pending: tuple[bytes, int] | None = None
+        self._pending_index: list[bytes] = []
+        self.crc = 0
+        self._crc_from = 0
+        self.base = 0
+        self.buf = b""
+        self.file_size = 0
+        self._chunk_at: int | None = None  # file offset of the chunk being scanned
+
+    def _where(self, rec: int, in_chunk: bool) -> str:
+        if in_chunk and self._chunk_at is not None:
+            return f"byte {rec} of the chunk at byte {self._chunk_at}"
+        return f"byte {self.base + rec}"
+
+    # -- records other than messages ----------------------------------------------------------
+    def _schema(self, buf: bytes, p: int, end: int) -> None:
+        if p + 2 > end:
+            raise _Damaged
+        sid = _U16.unpack_from(buf, p)[0]
+        name, p = _string(buf, p + 2, end)
+        enc, _ = _string(buf, p, end)
+        self.schemas[sid] = (normalise_type(name), enc)
+
+    def _channel(self, buf: bytes, p: int, end: int) -> None:
+        if p + 4 > end:
+            raise _Damaged
+        cid, sid = struct.unpack_from("<HH", buf, p)
+        topic, p = _string(buf, p + 4, end)
+        enc, _ = _string(buf, p, end)
+        if cid not in self.channels:
+            schema = self.schemas.get(sid, ("", ""))[0] if sid else ""
+            self.channels[cid] = ChannelData(id=cid, topic=topic, schema=schema, encoding=enc)
+
+    def _definition(self, op: int, buf: bytes, body: int, length: int, rec: int,
+                    in_chunk: bool) -> None:
+        """A Schema or Channel record; one whose strings run past its end is skipped."""
+        try:
+            (self._schema if op == _OP_SCHEMA else self._channel)(buf, body, body + length)
+        except _Damaged:
+            kind = "Schema" if op == _OP_SCHEMA else "Channel"
+            self.warnings.append(
+                f"{self.src}: the {kind} record at {self._where(rec, in_chunk)} declares a "
+                "string longer than the record; it was skipped"
+            )
+
+    def _data_end(self, buf: bytes, body: int, length: int, rec: int) -> None:
+        self.crc = zlib.crc32(memoryview(buf)[self._crc_from:rec], self.crc)
+        self._crc_from = rec
+        stored = _U32.unpack_from(buf, body)[0] if length >= 4 else 0
+        if stored and stored != self.crc:
+            self.crc_errors += 1
+            self.warnings.append(
+                f"{self.src}: data section CRC mismatch (stored {stored:#010x}, computed "
+                f"{self.crc:#010x}); some bytes before offset {self.base + rec} are damaged"
+            )
+
+    def _other(self, op: int, buf: bytes, body: int, length: int, rec: int,
+               in_chunk: bool) -> bool:
+        """Handle a non-message record; True stops the scan (footer)."""
+        if not in_chunk:
+            if op == _OP_MESSAGE_INDEX and self._pending is not None:
+                self._pending_index.append(bytes(buf[body:body + length]))
+                return False
+            if self._pending is not None:
+                self._flush_chunk()
+        if op in (_OP_SCHEMA, _OP_CHANNEL):
+            self._definition(op, buf, body, length, rec, in_chunk)
+        elif in_chunk:
+            return False
+        elif op == _OP_CHUNK:
+            raw = self._chunk_data(buf, body, length, rec, partial=False)
+            if raw is not None:
+                # its message indexes follow; wait for them
+                self._pending, self._pending_index = (raw, self.base + rec), []
+        elif op == _OP_DATA_END:
+            self._data_end(buf, body, length, rec)
+        elif op == _OP_STATISTICS and length >= 8:
+            self.summary_messages = struct.unpack_from("<Q", buf, body)[0]
+        elif op == _OP_FOOTER:
+            self.footer = True
+            return True
+        return False
+
+    # -- chunks ---------------------------------------------------------------------------------
+    def _chunk_head(self, buf: bytes, body: int, end: int) -> tuple[int, int, str, int, int]:
+        """``(usize, ucrc, compression, records start, records length)`` of a Chunk record."""
+        if body + _CHUNK_HEAD.size > end:
+            raise _Damaged
+        _, _, usize, ucrc = _CHUNK_HEAD.unpack_from(buf, body)
+        compression, p = _string(buf, body + _CHUNK_HEAD.size, end)
+        if p + 8 > end:
+            raise _Damaged
+        rlen = struct.unpack_from("<Q", buf, p)[0]
+        return usize, ucrc, compression, p + 8, rlen
+
+    def _chunk_data(self, buf: bytes, body: int, length: int, rec: int,
+                    partial: bool) -> bytes | None:
+        """The decompressed records of one chunk, or None (with a warning) if damaged."""
+        where = self.base + rec
+        end = min(body + length, len(buf))
+        try:
+            usize, ucrc, compression, p, rlen = self._chunk_head(buf, body, end)
+            if not partial and p + rlen > end:
+                raise _Damaged
+        except _Damaged:
+            self.crc_errors += 1
+            self.warnings.append(
+                f"{self.src}: the chunk at byte {where} has a damaged header (a length that "
+                "runs past the chunk); its messages were skipped"
+            )
+            return None
+        data = memoryview(buf)[p:min(p + rlen, end)]
+        try:
+            raw = _decompress(compression, data, usize, partial)
+        except DataFormatError:
+            raise
+        except Exception as err:  # a damaged compressed stream
+            self.warnings.append(
+                f"{self.src}: chunk at byte {where} cannot be decompressed ({err}); its "
+                "messages were skipped"
+            )
+            self.crc_errors += 1
+            return None
+        if not partial and ucrc and zlib.crc32(raw) != ucrc:
+            self.crc_errors += 1
+            self.warnings.append(
+                f"{self.src}: CRC error in the chunk at byte {where} (stored {ucrc:#010x}, "
+                f"computed {zlib.crc32(raw):#010x}); its messages were skipped"
+            )
+            return None
+        return raw
+
+    def _chunk(self, buf: bytes, body: int, length: int, rec: int, partial: bool = False) -> int:
+        """Decompress and scan one chunk now; returns the messages it gave."""
+        raw = self._chunk_data(buf, body, length, rec, partial)
+        if raw is None:
+            return 0
+        before = self.messages
+        self._chunk_at = self.base + rec
+        end = self._scan(raw, 0, len(raw), in_chunk=True)
+        self._chunk_at = None
+        if end < len(raw) and not partial:
+            self._damaged_chunk(self.base + rec, end)
+        return self.messages - before
+
+    def _damaged_chunk(self, where: int, at: int) -> None:
+        self.warnings.append(
+            f"{self.src}: the chunk at byte {where} has a damaged record at its byte {at}; "
+            "the rest of the chunk was skipped"
+        )
+
+    @staticmethod
+    def _index_offsets(index: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
+        """Message offsets and their channel ids from the Message Index records of a chunk."""
+        offs, chans = [], []
+        for rec in index:
+            if len(rec) < 6:
+                continue
+            ch = _U16.unpack_from(rec, 0)[0]
+            n = _U32.unpack_from(rec, 2)[0]
+            pairs = np.frombuffer(rec, dtype="<u8", count=min(n, len(rec) - 6) // 8, offset=6)
+            offs.append(pairs[1::2])
+            chans.append(np.full(pairs[1::2].size, ch, dtype=np.int64))
+        if not offs:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        off = np.concatenate(offs)
+        chan = np.concatenate(chans)
+        order = np.argsort(off, kind="stable")
+        return off[order], chan[order]
+
+    @staticmethod
+    def _index_agrees(u8: np.ndarray, off: np.ndarray, chan: np.ndarray) -> np.ndarray | None:
+        """The end of each indexed message when the bytes confirm the index, else None."""
+        size = u8.size
+        # compare as unsigned first: a damaged offset may not fit in int64
+        if off.size == 0 or off[-1] > size - (_REC_HEAD + _MSG_HEAD):
+            return None
+        off = off.astype(np.int64)
+        length = gather(u8, off + 1, 8).view("<u8").ravel()
+        if not np.all((length >= _MSG_HEAD) & (length <= size)):
+            return None
+        ends = off + _REC_HEAD + length.astype(np.int64)
+        cid = gather(u8, off + _REC_HEAD, 2).view("<u2").ravel()
+        ok = (np.all(u8[off] == _OP_MESSAGE) and np.all(cid == chan) and ends[-1] <= size
+              and np.all(ends[:-1] <= off[1:]))
+        return ends if ok else None
+
+    def _flush_chunk(self) -> None:
+        """Decode the pending chunk, locating its messages with its message indexes.
+
+        Notes
+        -----
+        A Message Index lists the offset of every message of one channel in the chunk, so
+        the records are found with numpy instead of walking them one by one. The index is
+        trusted only where the bytes agree: each offset must hold a message record of that
+        channel, the records must not overlap, and the bytes between them are walked as
+        usual (which also finds any message that the index left out).
+        """
+        raw, where = self._pending
+        index, self._pending, self._pending_index = self._pending_index, None, []
+        self._chunk_at = where
+        try:
+            self._scan_indexed(raw, where, index)
+        finally:
+            self._chunk_at = None
+
+    def _scan_indexed(self, raw: bytes, where: int, index: list[bytes]) -> None:
+        size = len(raw)
+        off, chan = self._index_offsets(index)
+        u8 = np.frombuffer(raw, dtype=np.uint8)
+        ends = self._index_agrees(u8, off, chan) if off.size else None
+        if ends is None:
+            end = self._scan(raw, 0, size, in_chunk=True)
+            if end < size:
+                self._damaged_chunk(where, end)
+            return
+        off = off.astype(np.int64)
+        # walk what lies between the indexed messages (schemas, channels, ...)
+        starts = np.concatenate([[0], ends])
+        stops = np.concatenate([off, [size]])
+        for a, b in zip(starts[starts < stops].tolist(), stops[starts < stops].tolist(),
+                        strict=True):
+            if self._scan(raw, a, b, in_chunk=True) != b:
+                self._damaged_chunk(where, a)
+                return
+        self._decode(raw, {ch: off[chan == ch] for ch in np.unique(chan).tolist()})
+
+    # -- the hot loop -------------------------------------------------------------------------
+    def _scan(self, buf: bytes, pos: int, end: int, in_chunk: bool) -> int:
+        """Scan records in ``buf[pos:end]``; decode the messages found; return where it stopped.
+
+        It stops at the first record that does not fit (more bytes are needed) or after the
+        footer.
+        """
+        positions: dict[int, list[int]] = {}
+        unpack, u16 = _REC.unpack_from, _U16.unpack_from
+        other = self._other
+        while pos + _REC_HEAD <= end:
+            op, length = unpack(buf, pos)
+            nxt = pos + _REC_HEAD + length
+            if nxt > end:
+                break
+            if op == _OP_MESSAGE:
+                if length < _MSG_HEAD:
+                    break
+                ch = u16(buf, pos + _REC_HEAD)[0]
+                lst = positions.get(ch)
+                if lst is None:
+                    lst = positions[ch] = []
+                lst.append(pos)
+            elif other(op, buf, pos + _REC_HEAD, length, pos, in_chunk):
+                pos = nxt
+                break
+            pos = nxt
+        if positions:
+            self._decode(buf, positions)
+        return pos
+
+    def _decode(self, buf: bytes, positions: dict[int, Any]) -> None:
+        u8 = np.frombuffer(buf, dtype=np.uint8)
+        for ch, lst in positions.items():
+            rec = np.asarray(lst, dtype=np.int64)
+            info = self.channels.get(ch)
+            if info is None:
+                info = self.channels[ch] = ChannelData(id=ch, topic=f"<channel {ch}>",
+                                                       schema="", encoding="")
+            length = gather(u8, rec + 1, 8).view("<u8").ravel().astype(np.int64)
+            body = rec + _REC_HEAD
+            info._times.append(gather(u8, body + 6, 8).view("<u8").ravel().astype(np.int64))
+            info.count += rec.size
+            self.messages += rec.size
+            if not self.decode_wanted(info.topic, info.schema):
+                continue
+            part = self._decode_payloads(info, buf, u8, body + _MSG_HEAD, length - _MSG_HEAD)
+            if "message" in part:  # TFMessage: the log time of each transform's message
+                part["log_time"] = info._times[-1][part.pop("message")]
+            info._parts.append(part)
+
+    def _decode_payloads(self, info: ChannelData, buf: bytes, u8: np.ndarray,
+                         data_off: np.ndarray, data_len: np.ndarray) -> dict[str, np.ndarray]:
+        if info.encoding not in ("json", "cdr"):
+            raise DataFormatError(
+                f"{self.src}: topic {info.topic} has message encoding {info.encoding!r}; "
+                "expected cdr or json"
+            )
+        try:
+            if info.encoding == "json":
+                payloads = [bytes(buf[o:o + n]) for o, n in zip(data_off.tolist(),
+                                                               data_len.tolist(), strict=True)]
+                return decode_json(info.schema, payloads)
+            return decode_cdr(info.schema, u8, data_off, data_len)
+        except DataFormatError as err:
+            raise DataFormatError(
+                f"{self.src}: topic {info.topic}: messages cannot be decoded as "
+                f"{info.schema} ({err})"
+            ) from err
+
+    # -- the file -------------------------------------------------------------------------------
+    def run(self) -> None:
+        with open(self.path, "rb") as fh:
+            self.file_size = os.fstat(fh.fileno()).st_size
+            head = fh.read(len(MAGIC))
+            if head != MAGIC:
+                raise DataFormatError(f"{self.src}: not an MCAP file (no MCAP magic bytes)")
+            self.buf = head + fh.read(_BLOCK)
+            pos, self.base = len(MAGIC), 0
+            while True:
+                pos = self._scan(self.buf, pos, len(self.buf), in_chunk=False)
+                if self.footer:
+                    break
+                need = self._bytes_needed(pos)
+                if need is None:  # a record that declares more bytes than the file has
+                    self._past_end(fh, pos)
+                    break
+                more = fh.read(need)
+                if not more:
+                    if self._pending is not None:
+                        self._flush_chunk()
+                    self._end_of_file(pos)
+                    break
+                self.crc = zlib.crc32(memoryview(self.buf)[self._crc_from:pos], self.crc)
+                self.base += pos
+                self.buf = self.buf[pos:] + more
+                pos, self._crc_from = 0, 0
+        self.buf = b""
+
+    def _bytes_needed(self, pos: int) -> int | None:
+        """Bytes to read for the record at ``pos``; None when it runs past the end of file."""
+        rem = len(self.buf) - pos
+        if rem < _REC_HEAD:
+            return _BLOCK
+        length = _REC.unpack_from(self.buf, pos)[1]
+        if self.base + pos + _REC_HEAD + length > self.file_size:
+            return None
+        return max(_BLOCK, _REC_HEAD + length - rem)
+
+    def _past_end(self, fh: Any, pos: int) -> None:
+        """The record at ``pos`` declares a length past the end of the file: damage."""
+        if self._pending is not None:
+            self._flush_chunk()
+        op, length = _REC.unpack_from(self.buf, pos)
+        if op == _OP_CHUNK:  # read the bytes that do exist, to recover the messages in them
+            self.buf = self.buf + fh.read(max(0, self.file_size - self.base - len(self.buf)))
+        self._end_of_file(pos, note=f" (a record there declares {length} bytes, more than the "
+                                    f"{self.file_size - self.base - pos} left in the file)")
+
+    def _end_of_file(self, pos: int, note: str = "") -> None:
+        """The file ended before the footer: recover what a partial chunk holds, and say so."""
+        where = self.base + pos
+        rem = len(self.buf) - pos
+        if rem >= _REC_HEAD:
+            op, _ = _REC.unpack_from(self.buf, pos)
+            if op == _OP_CHUNK:
+                got = self._chunk(self.buf, pos + _REC_HEAD, rem - _REC_HEAD, pos, partial=True)
+                note += f" inside a chunk ({got} of its messages recovered)"
+        self.truncated_at = where
+        self.warnings.append(
+            f"{self.src}: file is truncated or damaged at byte {where}{note}; recovered "
+            f"{self.messages} complete messages before the damage (the file has no footer, "
+            "so no summary was used)"
+        )
+
+
+_PIECE = 1 << 24  # bytes decompressed at a time, so that output grows only with real data
+
+
+def _zstd(data: bytes, usize: int, partial: bool) -> bytes:
+    import zstandard
+
+    if partial:
+        return zstandard.ZstdDecompressor().decompressobj().decompress(data)
+    out = bytearray()
+    with zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True) as r:
+        while len(out) <= usize:
+            piece = r.read(min(_PIECE, usize + 1 - len(out)))
+            if not piece:
+                break
+            out += piece
+    return bytes(out)
+
+
+def _lz4(data: bytes, usize: int, partial: bool) -> bytes:
+    import lz4.frame
+
+    dec = lz4.frame.LZ4FrameDecompressor()
+    if partial:
+        return dec.decompress(data)
+    out = bytearray(dec.decompress(data, max_length=min(_PIECE, usize + 1)))
+    while not dec.eof and not dec.needs_input and len(out) <= usize:
+        out += dec.decompress(b"", max_length=min(_PIECE, usize + 1 - len(out)))
+    return bytes(out)
+
+
+def _decompress(compression: str, data: memoryview, usize: int, partial: bool) -> bytes:
+    """The records of a chunk; never more than its declared size ``usize`` (unless partial).
+
+    A stream that gives more or fewer bytes than declared is damage (``ValueError``).
+    """
+    if compression == "":
+        out = bytes(data)
+    elif compression == "zstd":
+        out = _zstd(bytes(data), usize, partial)
+    elif compression == "lz4":
+        out = _lz4(bytes(data), usize, partial)
+    else:
+        raise DataFormatError(f"chunk compression {compression!r} is not supported (expected "
+                              "none, zstd or lz4)")
+    if not partial and len(out) != usize:
+        raise ValueError(f"it gives {'more' if len(out) > usize else len(out)} bytes, "
+                         f"declared {usize}")
+    return out
+
+
+def scan_mcap(path: str | Path, decode: Callable[[str, str], bool] | None = None) -> McapScan:
+    """Read every message of an MCAP file once, decoding the channels that ``decode`` picks.
+
+    Parameters
+    ----------
+    path : str or Path
+    decode : callable, optional
+        ``decode(topic, schema) -> bool``; default: every channel of a supported type.
+
+    Returns
+    -------
+    McapScan
+        The channels by topic with their log times and decoded arrays, the total message
+        count, and warnings about damage (truncation with the byte offset where it starts,
+        CRC errors).
+
+    Raises
+    ------
+    DataFormatError
+        Not an MCAP file, or a channel that cannot be decoded.
+    """
+    path = Path(path)
+    decode = decode or (lambda topic, schema: schema in SUPPORTED_TYPES)
+    sc = _Scanner(path, decode)
+    try:
+        sc.run()
+    except OSError as err:
+        raise DataFormatError(f"{path}: cannot be read ({err})") from err
+    chans: dict[str, ChannelData] = {}
+    warnings = list(sc.warnings)
+    if sc.summary_messages is not None and sc.messages < sc.summary_messages and not warnings:
+        # the records that held the others were damaged past recognition (e.g. a flipped
+        # opcode): say so, the result is partial
+        warnings.append(f"{path}: the summary counts {sc.summary_messages} messages but only "
+                        f"{sc.messages} could be read; the file is damaged")
+    for info in sc.channels.values():
+        first = chans.get(info.topic)
+        if first is None:
+            chans[info.topic] = info
+        elif first.schema == info.schema and first.encoding == info.encoding:
+            # one topic recorded on several channels (e.g. two publishers): one stream
+            first._times.extend(info._times)
+            first._parts.extend(info._parts)
+            first.count += info.count
+        else:
+            warnings.append(f"{path}: topic {info.topic} appears with two types "
+                            f"({first.schema}, {info.schema}); kept the first")
+    for info in chans.values():
+        info.log_time = (np.concatenate(info._times) if info._times
+                         else np.zeros(0, np.int64))
+        if info._parts:
+            info.fields = concat_fields(info._parts)
+        info._parts, info._times = [], []
+    return McapScan(path=str(path), channels=chans, messages=sc.messages,
+                    warnings=warnings, truncated_at=sc.truncated_at,
+                    crc_errors=sc.crc_errors)
+
+
+def concat_fields(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Decoded arrays of several parts of one channel, joined in order."""
+    out: dict[str, np.ndarray] = {}
+    for key in parts[0]:
+        vals = [p[key] for p in parts]
+        if vals[0].dtype.kind == "S":
+            width = max(v.dtype.itemsize for v in vals)
+            vals = [v.astype(f"S{width}") for v in vals]
+        out[key] = np.concatenate(vals)
+    return out
+
+
+def merge_channels(scans: list[McapScan], source: str) -> McapScan:
+    """One scan of several files of one log (a split bag), their messages in file order.
+
+    Channels of the same topic are joined (the readers sort the stamps afterwards); a topic
+    with another type in a later file is left out with a warning.
+    """
+    chans: dict[str, ChannelData] = {}
+    warnings = [w for sc in scans for w in sc.warnings]
+    for sc in scans:
+        for topic, ch in sc.channels.items():
+            first = chans.get(topic)
+            if first is None:
+                chans[topic] = ChannelData(id=ch.id, topic=topic, schema=ch.schema,
+                                           encoding=ch.encoding, count=ch.count,
+                                           log_time=ch.log_time, fields=dict(ch.fields))
+            elif first.schema != ch.schema:
+                warnings.append(f"{source}: topic {topic} appears with two types "
+                                f"({first.schema}, {ch.schema}); kept the first")
+            else:
+                first.count += ch.count
+                first.log_time = np.concatenate([first.log_time, ch.log_time])
+                if ch.fields:
+                    first.fields = concat_fields([p for p in (first.fields, ch.fields) if p])
+    return McapScan(path=source, channels=chans, messages=sum(sc.messages for sc in scans),
+                    warnings=warnings,
+                    truncated_at=next((sc.truncated_at for sc in scans
+                                       if sc.truncated_at is not None), None),
+                    crc_errors=sum(sc.crc_errors for sc in scans))

@@ -1,0 +1,252 @@
+"""The estimation core: scales, solves, covariance paths, and invariances of the estimate."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from loadid_cli import identifiability as ident_mod
+from loadid_cli.estimators import batch as batch_mod
+from loadid_cli.estimators.base import make_problem
+from loadid_cli.estimators.batch import BatchLeastSquares
+from loadid_cli.estimators.core import (
+    MIN_LENGTH_SCALE,
+    MIN_MASS_SCALE,
+    load_scales,
+    long_run_variance_factor,
+)
+from loadid_cli.estimators.recursive import OnlineRLS, RecursiveLeastSquares
+from loadid_cli.models import inertia_about_com, inertia_about_origin, inertia_matrix
+from loadid_cli.types import Recording, SensorStream
+from tests.helpers.newton_euler import make_recording, random_load, random_states, truth
+
+
+def _log(seed: int, n: int = 300, n_sensors: int = 1, noise: float = 0.01, offsets=True):
+    rng = np.random.default_rng(seed)
+    load = random_load(rng, n_sensors)
+    t = np.arange(n) * 0.001
+    off = rng.normal(scale=0.5, size=(n_sensors, 6)) if offsets else None
+    rec = make_recording(load, t, *random_states(rng, t), offsets=off, noise_std=noise,
+                         rng=rng)
+    return rec, load
+
+
+# -- scales ------------------------------------------------------------------------------------
+
+
+def test_load_scales_follow_the_weight_and_the_rough_com():
+    rec, load = _log(1, n_sensors=1)
+    prob = make_problem(rec, model="single")
+    s0 = load_scales(prob)
+    weight = np.linalg.norm(np.mean(rec.sensors[0].force, axis=0)) / 9.81
+    assert s0[0] == pytest.approx(max(weight, MIN_MASS_SCALE))
+    assert s0[1] == pytest.approx(s0[0] * MIN_LENGTH_SCALE)  # no rough c: the floor
+    th = np.r_[load.mass, load.mass * np.array([2.0, 0.0, 0.0]), np.zeros(6)]
+    s1 = load_scales(prob, th)
+    assert s1[1] == pytest.approx(max(load.mass, s0[0]) * 2.0)
+    # a rough com beyond 5 m is a failed solve, not a payload
+    far = load_scales(prob, np.r_[1.0, 100.0, 0, 0, np.zeros(6)])
+    assert far[1] / far[0] == pytest.approx(5.0)
+
+
+def test_long_run_variance_factor():
+    assert long_run_variance_factor(np.ones(1)) == 1.0
+    # ρ = (1, 0.5, 0.2): 1 + 2(0.5·2/3 + 0.2·1/3)
+    assert long_run_variance_factor(np.array([1.0, 0.5, 0.2])) == pytest.approx(
+        1 + 2 * (0.5 * 2 / 3 + 0.2 / 3))
+    assert long_run_variance_factor(np.array([1.0, -0.5, -0.5])) == 1.0
+
+
+# -- parallel axis ---------------------------------------------------------------------------
+
+
+@given(st.floats(0.1, 10.0), st.lists(st.floats(-1, 1), min_size=3, max_size=3))
+def test_parallel_axis_round_trip(m, c):
+    c = np.array(c)
+    ic = np.diag([0.3, 0.2, 0.25])
+    io = inertia_about_origin(m, c, ic)
+    np.testing.assert_allclose(inertia_about_com(m, c, io), ic, atol=1e-12)
+    # independent: I_o = I_c + m (|c|² I − c cᵀ) gives the moment about an axis u through the
+    # origin as uᵀ I_c u + m |u × c|²
+    u = np.array([0.6, 0.0, 0.8])
+    assert u @ io @ u == pytest.approx(u @ ic @ u + m * np.linalg.norm(np.cross(u, c)) ** 2)
+    np.testing.assert_array_equal(inertia_matrix([1, 2, 3, 4, 5, 6])[1, 2], 5)
+
+
+# -- batch solve paths -----------------------------------------------------------------------
+
+
+def test_qr_fallback_gives_the_qr_solution(monkeypatch):
+    rec, _ = _log(2, n=400)
+    prob = make_problem(rec, model="single")
+    gram = BatchLeastSquares(solver="gram").fit(prob)
+    qr = BatchLeastSquares(solver="qr").fit(prob)
+    assert gram.details.solver == "gram" and qr.details.solver == "qr"
+    monkeypatch.setattr(batch_mod, "QR_FALLBACK_CONDITION", 1.0)  # every problem falls back
+    auto = BatchLeastSquares(solver="auto").fit(prob)
+    assert auto.details.solver == "qr"
+    assert auto.details.refinement_step is None  # the QR path needs no refinement
+    np.testing.assert_allclose(auto.theta, qr.theta, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(auto.theta, gram.theta, rtol=1e-9, atol=1e-12)
+
+
+def _correlated(rec: Recording, rng, scale: float, width: int) -> Recording:
+    """The same log with low-passed noise (a moving average) added to every wrench."""
+    kernel = np.ones(width) / np.sqrt(width)
+    out = []
+    for s in rec.sensors:
+        def lp(a):
+            noise = rng.normal(scale=scale, size=(a.shape[0] + width - 1, 3))
+            return a + np.stack([np.convolve(noise[:, j], kernel, "valid") for j in range(3)],
+                                axis=1)
+        out.append(replace(s, force=lp(s.force), torque=lp(s.torque)))
+    return replace(rec, sensors=tuple(out))
+
+
+def test_rank_drops_when_the_inflated_noise_hides_a_direction(rng, monkeypatch):
+    """A direction kept against the white-noise level but undetermined against the inflated
+    one is dropped after the covariance correction, and the solution restricted to the rest."""
+    base, _ = _log(3, n=3000, noise=0.0)
+    rec = _correlated(base, rng, 0.05, 25)
+    prob = make_problem(rec, model="single")
+    white = BatchLeastSquares(robust_covariance=False).fit(prob)
+    robust = BatchLeastSquares().fit(prob)
+    assert robust.details.variance_inflation > 4  # strongly correlated residuals
+    sv = white.singular_values
+    s_white, s_eff = white.details.effective_noise, robust.details.effective_noise
+    # an undetermined bound between the weakest direction's white and inflated errors
+    bound = float(np.sqrt(s_white / sv[-1] * s_eff / sv[-1]))
+    monkeypatch.setattr(ident_mod, "UNDETERMINED_STD", bound)
+    w2 = BatchLeastSquares(robust_covariance=False).fit(prob)
+    r2 = BatchLeastSquares().fit(prob)
+    p = prob.model.n_parameters
+    assert w2.details.rank == p
+    # the weakest direction(s) are dropped after the inflation
+    assert 0 < r2.details.rank < p
+    assert len(r2.unobservable) > 0
+    obs = r2.observable
+    assert np.all(np.isfinite(r2.theta[obs])) and np.all(np.isnan(r2.theta[~obs]))
+    # no information is left along the dropped directions
+    rank = np.linalg.matrix_rank(r2.information, tol=1e-9 * np.abs(r2.information).max())
+    assert rank == r2.details.rank
+
+
+def test_information_and_theta_free_match_the_covariance():
+    rec, _ = _log(4, n=500)
+    est = BatchLeastSquares().fit(make_problem(rec, model="single"))
+    assert est.unobservable == ()
+    np.testing.assert_allclose(est.information @ est.covariance, np.eye(16), atol=1e-8)
+    np.testing.assert_array_equal(est.theta_free, est.theta)
+    # a still log: rank deficient; the free solution is a number everywhere
+    rng = np.random.default_rng(5)
+    load = random_load(rng, 1)
+    t = np.arange(400) * 0.001
+    rot = Rotation.from_rotvec(np.tile(rng.normal(size=3), (t.size, 1)))
+    z = np.zeros((t.size, 3))
+    still = make_recording(load, t, rot, z, z, z, noise_std=0.01, rng=rng)
+    est = BatchLeastSquares().fit(make_problem(still, model="single"))
+    assert est.unobservable
+    assert np.all(np.isfinite(est.theta_free))
+    obs = est.observable
+    np.testing.assert_array_equal(est.theta_free[obs], est.theta[obs])
+    # no information along the directions the data leave open, full information elsewhere
+    info = est.information
+    w = np.linalg.eigvalsh(info / np.abs(info).max())
+    assert w.min() > -1e-12
+    assert np.sum(w > 1e-12) == est.details.rank < 16
+    assert np.all(np.isfinite(est.covariance[np.ix_(obs, obs)]))
+
+
+# -- RLS replay ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kwargs", [{"forgetting": 0.999}, {"memory": 0.3}, {}])
+def test_replay_carries_partial_blocks_across_chunks(kwargs):
+    """Chunks that end in the middle of a block give the same trajectory as one chunk."""
+    rec, _ = _log(6, n=1000)
+    prob = make_problem(rec, model="single")
+    one = RecursiveLeastSquares(block=0.01, every=0.02, chunk_size=20000, **kwargs).replay(prob)
+    many = RecursiveLeastSquares(block=0.01, every=0.02, chunk_size=37, **kwargs).replay(prob)
+    np.testing.assert_array_equal(one.trajectory.t, many.trajectory.t)
+    np.testing.assert_allclose(many.trajectory.theta, one.trajectory.theta, rtol=1e-9,
+                               atol=1e-12)
+    np.testing.assert_allclose(many.estimate.theta, one.estimate.theta, rtol=1e-9, atol=1e-12)
+
+
+@settings(max_examples=40)
+@given(p=st.integers(1, 6), r=st.integers(1, 3), t=st.integers(1, 12),
+       lam=st.floats(0.8, 1.0), seed=st.integers(0, 2**31 - 1))
+def test_update_many_equals_repeated_update(p, r, t, lam, seed):
+    rng = np.random.default_rng(seed)
+    phi = rng.normal(size=(t, r, p))
+    y = rng.normal(size=(t, r))
+    a = OnlineRLS(p, forgetting=lam, p0=10.0)
+    b = OnlineRLS(p, forgetting=lam, p0=10.0)
+    for k in range(t):
+        a.update(phi[k], y[k])
+    b.update_many(phi, y)
+    np.testing.assert_allclose(b.theta, a.theta, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(b.covariance, a.covariance, rtol=1e-8, atol=1e-10)
+    assert a.n_updates == b.n_updates == t
+
+
+# -- invariance of the estimate ---------------------------------------------------------------
+
+
+def _move_world(rec: Recording, q: Rotation, shift: np.ndarray) -> Recording:
+    """The same log seen from another world frame: x' = q x + shift."""
+    sensors = []
+    for s in rec.sensors:
+        sensors.append(SensorStream(
+            name=s.name, force=s.force, torque=s.torque,
+            position=q.apply(s.position) + shift, rotation=q * s.rotation,
+            linear_velocity=q.apply(s.linear_velocity),
+            angular_velocity=q.apply(s.angular_velocity),
+            linear_acceleration=q.apply(s.linear_acceleration),
+            angular_acceleration=q.apply(s.angular_acceleration),
+        ))
+    return replace(rec, sensors=tuple(sensors), gravity=q.apply(rec.gravity))
+
+
+_quat = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
+    lambda v: np.linalg.norm(v) > 0.1)
+
+
+@settings(max_examples=15)
+@given(quat=_quat, shift=st.lists(st.floats(-5, 5), min_size=3, max_size=3),
+       seed=st.integers(0, 1000))
+def test_estimate_does_not_depend_on_the_world_frame(quat, shift, seed):
+    rec, _ = _log(seed, n=200, n_sensors=2)
+    moved = _move_world(rec, Rotation.from_quat(quat), np.array(shift))
+    a = BatchLeastSquares().fit(make_problem(rec, model="net"))
+    b = BatchLeastSquares().fit(make_problem(moved, model="net"))
+    assert a.unobservable == b.unobservable
+    scale = np.nan_to_num(a.std) + 1e-12
+    np.testing.assert_allclose(b.theta, a.theta, rtol=0, atol=1e-6 * scale.max())
+    np.testing.assert_allclose(b.std, a.std, rtol=1e-6)
+
+
+@settings(max_examples=10)
+@given(seed=st.integers(0, 1000))
+def test_estimate_does_not_depend_on_the_reference_sensor(seed):
+    """Mass, the centre of mass in the world and the inertia about it are the same whichever
+    sensor is the reference (the parameters are only expressed in another frame)."""
+    rec, load = _log(seed, n=300, n_sensors=2, noise=0.0, offsets=False)
+    a = BatchLeastSquares().fit(make_problem(rec, model="net", offsets=False))
+    b = BatchLeastSquares().fit(make_problem(rec.with_reference("arm2"), model="net",
+                                             offsets=False))
+    qa, qb = a.quantities()["values"], b.quantities()["values"]
+    assert float(qb["mass"]) == pytest.approx(float(qa["mass"]), rel=1e-8)
+    s1, s2 = rec.sensor("arm1"), rec.sensor("arm2")
+    r1, r2 = s1.rotation[0].as_matrix(), s2.rotation[0].as_matrix()
+    np.testing.assert_allclose(s2.position[0] + r2 @ qb["com"], s1.position[0] + r1 @ qa["com"],
+                               atol=1e-8)
+    np.testing.assert_allclose(r2 @ qb["inertia_com"] @ r2.T, r1 @ qa["inertia_com"] @ r1.T,
+                               atol=1e-7)
+    # and both are the truth (an independent Newton–Euler log)
+    np.testing.assert_allclose(qa["com"], truth(load)["com"], atol=1e-8)
