@@ -48,7 +48,7 @@ from .frames import (
     grasp_geometry,
     reference_kinematics,
 )
-from .models import MODEL_KINDS, regressor
+from .models import MODEL_KINDS, inertial_vector, regressor
 from .types import OFFSET_AXES, PARAMETER_NAMES, STANDARD_GRAVITY, Recording
 
 __all__ = [
@@ -57,6 +57,7 @@ __all__ = [
     "read_parameters",
     "Compensation",
     "compensate_recording",
+    "ignored_reference",
     "predicted_net_wrench",
     "compensate",
     "Compensator",
@@ -154,12 +155,14 @@ class PayloadParameters:
         if model is not None and model not in MODEL_KINDS:
             raise DataFormatError(f"{source}: key model is {model!r}; expected one of "
                                   f"{', '.join(MODEL_KINDS)} (or no key)")
-        return cls(theta=theta, offsets=offsets,
-                   reference=None if ref is None else str(ref),
-                   model=None if model is None else str(model),
-                   sensors=sensors, source=source,
-                   combinations=_combinations(data.get("identifiable_combinations", []),
-                                              source))
+        out = cls(theta=theta, offsets=offsets,
+                  reference=None if ref is None else str(ref),
+                  model=None if model is None else str(model),
+                  sensors=sensors, source=source,
+                  combinations=_combinations(data.get("identifiable_combinations") or [],
+                                             source))
+        _check_combination_names(out)
+        return out
 
     def values(self) -> dict[str, float]:
         """Every parameter by name: θ, then the offsets (``<owner>/f_x`` …)."""
@@ -239,8 +242,23 @@ def _combinations(items: Any, src: str) -> tuple[tuple[dict[str, float], float],
             raise DataFormatError(f"{src}: {key} must be an object with weights and value")
         weights = {str(n): _number(w, src, f"{key}.weights.{n}") for n, w in
                    c["weights"].items()}
-        out.append((weights, _number(c.get("value"), src, f"{key}.value")))
+        value = _number(c.get("value"), src, f"{key}.value")
+        if not (weights and all(map(math.isfinite, weights.values()))
+                and math.isfinite(value)):
+            raise DataFormatError(f"{src}: {key} must have numeric weights and a numeric value "
+                                  "(a combination that the data determine)")
+        out.append((weights, value))
     return tuple(out)
+
+
+def _check_combination_names(params: PayloadParameters) -> None:
+    known = params.values()
+    for k, (weights, _) in enumerate(params.combinations):
+        unknown = [n for n in weights if n not in known]
+        if unknown:
+            raise DataFormatError(
+                f"{params.source}: identifiable_combinations[{k}] weighs {', '.join(unknown)}, "
+                f"which is not a parameter; expected names of theta ({', '.join(known)})")
 
 
 def _offsets_from_theta(theta_d: _MappingABC[str, Any], src: str) -> dict[str, np.ndarray]:
@@ -260,9 +278,8 @@ def _offsets_from_theta(theta_d: _MappingABC[str, Any], src: str) -> dict[str, n
 
 
 def _theta10(mass: float, com: np.ndarray, inertia_com: np.ndarray) -> np.ndarray:
-    # parallel-axis theorem (2.2): I_o = I_c + m (cᵀc I₃ − c cᵀ)
-    io = inertia_com + mass * (com @ com * np.eye(3) - np.outer(com, com))
-    return np.r_[mass, mass * com, io[0, 0], io[0, 1], io[0, 2], io[1, 1], io[1, 2], io[2, 2]]
+    # parallel-axis theorem (2.2), in models
+    return inertial_vector(mass, com, inertia_com)
 
 
 def _matrix3(v: Any, src: str, key: str) -> np.ndarray:
@@ -464,6 +481,31 @@ class Compensation:
     warnings: tuple[str, ...] = ()
 
 
+def ignored_reference(params: PayloadParameters, reference: str | None) -> list[str]:
+    """A warning when a ``--reference`` differs from the parameters' reference sensor.
+
+    θ is about the parameters' reference sensor, so that sensor stays the reference
+    (:func:`compensate_recording`); the option cannot apply.
+    """
+    if reference is None or params.reference in (None, reference):
+        return []
+    return [f"{params.source}: θ is expressed in the frame of {params.reference}; "
+            f"--reference {reference} ignored"]
+
+
+def _left_out(recording: Recording, params: PayloadParameters) -> list[str]:
+    """A warning when the log has sensors that the (multi-sensor) parameters do not name."""
+    if params.model == "single" or not params.sensors:
+        return []
+    extra = [s for s in recording.sensor_names if s not in params.sensors]
+    if not extra:
+        return []
+    return [f"{recording.source}: sensor(s) {', '.join(extra)} are not in {params.source} "
+            f"(sensors: {', '.join(params.sensors)}) and are left out; if they hold the "
+            "load too, the payload's wrench is not balanced by the sensors used (parameters "
+            "of another setup?)"]
+
+
 def _used_recording(recording: Recording, params: PayloadParameters) -> Recording:
     names = recording.sensor_names
     ref = params.reference or recording.reference
@@ -514,7 +556,7 @@ def _offsets(params: PayloadParameters, grasp: GraspGeometry
         bad = [n for n, v in per_out.items() if not np.all(np.isfinite(v))]
     if bad:
         raise EstimationError(
-            f"{params.source}: offsets of {', '.join(bad)} are unobservable (null); compensation "
+            f"{params.source}: offsets of {', '.join(bad)} are unobservable (null); the prediction "
             "needs them (estimate them on a log that determines them)")
     return np.asarray(lumped, dtype=float), per_out, warns
 
@@ -597,7 +639,8 @@ def compensate_recording(
     rec = _used_recording(recording, params)
     theta = _check_theta(params, static_only)
     grasp = grasp_geometry(rec)
-    warns = list(rec.warnings) + (grasp.slips() if len(grasp.names) > 1 else []) + fill_warn
+    warns = (list(rec.warnings) + _left_out(recording, params)
+             + (grasp.slips() if len(grasp.names) > 1 else []) + fill_warn)
     lumped, per_off, w_off = _offsets(params, grasp)
     warns += w_off
     ref = rec.reference_stream
@@ -774,7 +817,7 @@ class Compensator:
     __slots__ = ("_m", "_mc", "_inertia", "_off", "_g", "_static")
 
     def __init__(self, params: PayloadParameters | _MappingABC[str, Any], *,
-                 gravity: Any = (0.0, 0.0, -9.81), static_only: bool = False,
+                 gravity: Any = tuple(STANDARD_GRAVITY), static_only: bool = False,
                  offset: Any = None) -> None:
         p = _as_params(params)
         theta = _check_theta(p, static_only)

@@ -28,6 +28,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import PriorError
+from .models import inertial_vector
 
 __all__ = [
     "DEFAULT_WEIGHT",
@@ -48,6 +49,8 @@ _TOML_KEYS = ("mass", "com", "inertia", "weight")
 _TOML_ALIASES = {"inertia_com": "inertia"}
 #: Sides of a box prior, m: a payload between a tenth of a millimetre and a kilometre.
 _BOX_RANGE = (1e-4, 1e3)
+#: Mass of a prior, kg.
+_MASS_RANGE = (1e-6, 1e6)
 
 
 @dataclass(frozen=True)
@@ -89,11 +92,8 @@ class InertialPrior:
         The inertia about the reference origin follows from the parallel-axis theorem,
         ``I_o = I_c + m (cᵀc I₃ − c cᵀ)``.
         """
-        m = float(self.mass)
-        c = np.asarray(self.com, float)
-        ic = 0.5 * (np.asarray(self.inertia_com, float) + np.asarray(self.inertia_com, float).T)
-        io = ic + m * (c @ c * np.eye(3) - np.outer(c, c))
-        return np.r_[m, m * c, io[0, 0], io[0, 1], io[0, 2], io[1, 1], io[1, 2], io[2, 2]]
+        ic = np.asarray(self.inertia_com, float)
+        return inertial_vector(float(self.mass), np.asarray(self.com, float), 0.5 * (ic + ic.T))
 
 
 @dataclass(frozen=True)
@@ -305,9 +305,15 @@ def _check_body(mass: float, com: np.ndarray, ic: np.ndarray, source: str) -> No
     """A prior must be a rigid body that can exist: m > 0, positive definite second moment."""
     if not (np.isfinite(mass) and mass > 0):
         raise PriorError(f"{source}: mass {mass!r}; expected a positive mass in kg")
+    if not _MASS_RANGE[0] <= mass <= _MASS_RANGE[1]:
+        raise PriorError(f"{source}: mass {mass:g} kg; expected a payload between "
+                         f"{_MASS_RANGE[0]:g} and {_MASS_RANGE[1]:g} kg")
     if com.shape != (3,) or ic.shape != (3, 3) or not (np.all(np.isfinite(com))
                                                         and np.all(np.isfinite(ic))):
         raise PriorError(f"{source}: expected a finite centre of mass (3) and inertia (3×3)")
+    if not np.max(np.abs(com)) <= _BOX_RANGE[1]:
+        raise PriorError(f"{source}: centre of mass {com.tolist()} m; expected within "
+                         f"{_BOX_RANGE[1]:g} m of the reference sensor")
     sym = 0.5 * (ic + ic.T)
     # second moment about the com, Σ_c = ½ tr(I) E − I: positive definite ⇔ the body exists
     sigma = 0.5 * np.trace(sym) * np.eye(3) - sym
@@ -317,3 +323,10 @@ def _check_body(mass: float, com: np.ndarray, ic: np.ndarray, source: str) -> No
         raise PriorError(f"{source}: inertia with principal moments {moments} kg m² is not "
                          "that of a solid body; expected positive moments that satisfy the "
                          "strict triangle inequalities (I1 + I2 > I3)")
+    lo, hi = (mass * x ** 2 / 12.0 for x in _BOX_RANGE)
+    if not (lo <= w[0] and w[-1] <= hi):
+        # the second moments of a body between the box limits: beyond them the consistent
+        # fit's pseudo-inertia under- or overflows
+        raise PriorError(f"{source}: second moments {w[0]:.3g} to {w[-1]:.3g} kg m² for "
+                         f"{mass:g} kg; expected a body {_BOX_RANGE[0]:g} to "
+                         f"{_BOX_RANGE[1]:g} m across ({lo:.3g} to {hi:.3g} kg m²)")

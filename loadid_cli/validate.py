@@ -399,9 +399,9 @@ def holdout_validation(problem: Any, estimate: Any, held: np.ndarray, *, fractio
     """
     from ._json import to_jsonable
 
-    params = PayloadParameters.from_dict(to_jsonable(estimate.to_dict()),
-                                         source=f"{problem.recording.source} (fit set)")
     try:
+        params = PayloadParameters.from_dict(to_jsonable(estimate.to_dict()),
+                                             source=f"{problem.recording.source} (fit set)")
         val = validate_recording(problem.recording, params, model=problem.model.kind,
                                  index=held, derivative=derivative)
     except LoadidError as err:

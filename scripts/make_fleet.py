@@ -23,6 +23,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from loadid_cli.errors import LoadidError  # noqa: E402
+from loadid_cli.report.browser import screenshot  # noqa: E402
 from loadid_cli.simulate.fleet import make_demo_fleet  # noqa: E402
 
 DOC = ROOT / "docs" / "batch.md"
@@ -70,12 +72,21 @@ def main() -> None:
         qs = ", ".join(f"{q} ({z:g}σ)" for q, z in zip(f["quantities"], f["z"], strict=True))
         lines.append(f"| {f['kind']} | {f['robot']} | `{rel}` | {qs} |")
     figure = fleet / "figures" / f"fleet_{events.change_robot}.png"
-    lines += ["", f"![The fleet page's figure of {events.change_robot}: estimates per log with "
-              f"±2σ bars, the flagged change dashed](figures/batch_fleet.png)"]
+    lines += ["", "The top of `fleet/index.html` in headless Chromium:", "",
+              "![The fleet page: the flagged logs, then each robot's estimates over time]"
+              "(figures/batch_fleet_page.png)", "",
+              f"The figure of {events.change_robot} on that page:", "",
+              f"![{events.change_robot}: estimates per log with ±2σ bars, the flagged change "
+              "dashed](figures/batch_fleet.png)"]
     text = "\n".join(lines)
     print(text)
     if not args.no_docs:
         shutil.copy(figure, ROOT / "docs" / "figures" / "batch_fleet.png")
+        try:
+            screenshot(fleet / "index.html", ROOT / "docs" / "figures" / "batch_fleet_page.png",
+                       width=1100, height=1400)
+        except LoadidError as err:
+            print(f"no screenshot of the fleet page: {err}", file=sys.stderr)
         doc = DOC.read_text(encoding="utf-8")
         doc = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END),
                      lambda _: f"{BEGIN}\n{text}\n{END}", doc, flags=re.S)

@@ -260,6 +260,28 @@ def test_malformed_values_are_named(tmp_path, text, match):
         read_parameters(p)
 
 
+@pytest.mark.parametrize("combination, match", [
+    # an unknown name was a KeyError (internal error) under --fill-unobservable
+    ({"weights": {"bogus": 1.0, "I_yy": 1.0}, "value": 3.0},
+     r"identifiable_combinations\[0\] weighs bogus, which is not a parameter"),
+    # a null value gave NaN fills and "unobservable ... (or --fill-unobservable)" although
+    # the option was given
+    ({"weights": {"I_yy": 1.0}, "value": None}, "must have numeric weights and a numeric value"),
+    ({"weights": {"I_yy": 1.0}}, "must have numeric weights and a numeric value"),
+])
+def test_malformed_combinations_are_named(tmp_path, combination, match):
+    d = json.loads(SIM_TRUTH.read_text())
+    d["theta"]["I_yy"] = None
+    d["identifiable_combinations"] = [combination]
+    p = tmp_path / "p.json"
+    p.write_text(json.dumps(d))
+    with pytest.raises(DataFormatError, match=match):
+        read_parameters(p)
+    r = CliRunner().invoke(main, ["compensate", str(SIM), "--params", str(p), "-o",
+                                  str(tmp_path / "x.csv"), "--fill-unobservable"])
+    assert r.exit_code == 2 and "internal error" not in r.output, r.output
+
+
 def test_prior_toml_is_read_as_parameters(tmp_path):
     # the keys of a --prior TOML (inertia as six entries, weight) give the same θ
     (tmp_path / "a.toml").write_text('mass = 2.0\ncom = [0.1, 0, 0]\n'

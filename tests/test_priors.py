@@ -72,6 +72,43 @@ def test_toml_prior_matrix_and_vector_forms(tmp_path):
     assert pa.weight == 4.0 and pb.weight == 1.0
 
 
+def test_params_toml_key_inertia_com_is_read(tmp_path):
+    # a `loadid compensate --params` TOML names the tensor inertia_com: the same prior
+    a = tmp_path / "a.toml"
+    a.write_text("mass = 3.4\ncom = [0.0, -0.23, -0.02]\n"
+                 "inertia_com = [[0.2, 0.01, 0.0], [0.01, 0.007, 0.0], [0.0, 0.0, 0.204]]\n")
+    b = tmp_path / "b.toml"
+    b.write_text("mass = 3.4\ncom = [0.0, -0.23, -0.02]\n"
+                 "inertia = [0.2, 0.01, 0.0, 0.007, 0.0, 0.204]\n")
+    np.testing.assert_allclose(read_prior(a).inertia_com, read_prior(b).inertia_com)
+    c = tmp_path / "c.toml"
+    c.write_text("mass = 3.4\ncom = [0, 0, 0]\ninertia = [1, 0, 0, 1, 0, 1]\n"
+                 "inertia_com = [1, 0, 0, 1, 0, 1]\n")
+    with pytest.raises(PriorError, match="give 'inertia' or 'inertia_com'"):
+        read_prior(c)
+
+
+@pytest.mark.parametrize("text", ["box:1e300,1,1", "box:1e-300,1e-300,1e-300",
+                                  "box:0.1,2000,0.1"])
+def test_box_sides_out_of_range(text):
+    # these under- or overflowed the consistent fit (an internal LinAlgError)
+    with pytest.raises(PriorError, match="expected a length between 0.0001 and 1000 m"):
+        parse_prior(text)
+
+
+@pytest.mark.parametrize("mass, inertia, message", [
+    ("1e-200", "1e-200", "mass 1e-200 kg; expected a payload between"),
+    ("1e200", "1e200", r"mass 1e\+200 kg; expected a payload between"),
+    ("1", "1e9", "expected a body 0.0001 to 1000 m across"),
+])
+def test_prior_bodies_out_of_range(tmp_path, mass, inertia, message):
+    f = tmp_path / "p.urdf"
+    f.write_text(f'<inertial><mass value="{mass}"/><inertia ixx="{inertia}" ixy="0" ixz="0" '
+                 f'iyy="{inertia}" iyz="0" izz="{inertia}"/></inertial>')
+    with pytest.raises(PriorError, match=message):
+        parse_prior(str(f))
+
+
 def test_box_prior():
     box = parse_prior("box:0.12,0.84,0.10")
     assert isinstance(box, BoxPrior)

@@ -53,14 +53,15 @@ LAYERS: dict[str, int] = {
     "errors": 0, "_version": 0,
     "types": 1, "_json": 1, "_fmt": 1, "_atomic": 1,
     "<root>": 2, "frames": 2,
-    "models": 3, "io": 3, "identifiability": 3, "priors": 3,
-    "estimators": 4,
-    "observability": 5, "compensate": 5,
-    "simulate": 6, "validate": 6,
-    "study": 7, "excite": 7, "batch": 7,
-    "report": 8,
-    "cli": 9,
-    "__main__": 10,
+    "models": 3, "io": 3, "identifiability": 3,
+    "priors": 4,  # payload priors, built with the models' rigid-body identities
+    "estimators": 5,
+    "observability": 6, "compensate": 6,
+    "simulate": 7, "validate": 7,
+    "study": 8, "excite": 8, "batch": 8,
+    "report": 9,
+    "cli": 10,
+    "__main__": 11,
 }
 
 #: edges that the layers would allow but the design forbids, with the reason

@@ -104,7 +104,12 @@ def format_consistent(d: dict[str, Any]) -> str:
     lines.append("  active constraints: " + ("; ".join(active) if active else "none"))
     flat = [d["mass"], *d["com"], *(x for row in d["inertia_com"] for x in row)]
     if any(x is None or not math.isfinite(x) for x in flat):
-        hint = ("a stronger prior (TOML weight)" if prior is not None
-                else "--prior FILE or --prior box:LX,LY,LZ")
+        if prior is None:
+            hint = "--prior FILE or --prior box:LX,LY,LZ"
+        elif str(prior.get("source", "")).startswith("box:"):
+            # a box is a shape prior of fixed weight: only a full body can say more
+            hint = "a full prior body (a URDF, or a TOML file with mass, com, inertia, weight)"
+        else:
+            hint = "a stronger prior (TOML weight)"
         lines.append(f"  incomplete: the data leave some of it open; {hint} completes the model")
     return "\n".join(lines)

@@ -11,6 +11,7 @@ from ..compensate import (
     WRENCH_AXES,
     compensate_recording,
     external_columns,
+    ignored_reference,
     read_parameters,
     write_compensated_csv,
     write_compensated_mcap,
@@ -125,7 +126,7 @@ def compensate(log, params_path, output, static_only, fill_unobservable, mapping
     settings = derivative_settings(m, sg_window, sg_order)
     comp = compensate_recording(rec, params, static_only=static_only, derivative=settings,
                                 fill_unobservable=fill_unobservable)
-    warns = list(comp.warnings)
+    warns = ignored_reference(params, reference) + list(comp.warnings)
     if suffix == ".mcap":
         signs = {n: -1.0 if m.conventions(n).wrench == "on-sensor" else 1.0
                  for n in comp.sensors}

@@ -10,7 +10,15 @@ import numpy as np
 
 from ..models import MODEL_KINDS
 from ..simulate.scenario import SCENARIO_PRESETS
-from ._common import POSITIVE, check_output, dumps, echo_warnings, read_truth, run_guarded
+from ._common import (
+    POSITIVE,
+    check_output,
+    dumps,
+    echo_warnings,
+    load_options,
+    read_truth,
+    run_guarded,
+)
 
 __all__ = ["excite"]
 
@@ -59,10 +67,16 @@ def _load(nominal, mass, com, inertia, box, scenario):
     base_m = base_c = base_i = None
     if scenario is not None:
         base_m, base_c, base_i = scenario.load.mass, scenario.load.com, scenario.load.inertia_com
-    if nominal is not None:
+    if nominal is not None and Path(nominal).suffix.lower() in (".urdf", ".xml", ".toml"):
+        from ..priors import read_prior
+
+        # a CAD model's URDF <inertial> or a prior TOML file: the same reader as --prior
+        body = read_prior(nominal)
+        base_m, base_c, base_i = body.mass, body.com, body.inertia_com
+    elif nominal is not None:
         data = read_truth(nominal, required=("mass",))
         try:
-            base_m = float(data["mass"])
+            base_m = float("nan") if data["mass"] is None else float(data["mass"])
             base_c = np.asarray(data.get("com", [0.0, 0.0, 0.0]), dtype=float).reshape(3)
             base_i = (None if data.get("inertia_com") is None
                       else np.asarray(data["inertia_com"], dtype=float).reshape(3, 3))
@@ -168,8 +182,10 @@ def _summary(label: str, pred) -> str:
               help="Folder for trajectory.csv, trajectory.<arm>.csv, plan.json, excite.png.")
 @click.option("--compare", type=click.Path(), default=None,
               help="Predict the standard errors of this log's motion (the reference).")
+@load_options
 @click.option("--nominal", type=click.Path(dir_okay=False), default=None,
-              help="Nominal load from JSON (loadid estimate --json or a truth file).")
+              help="Nominal load: JSON (loadid estimate --json or a truth file), a URDF "
+                   "<inertial> or a TOML file (mass, com, inertia), as for --prior.")
 @click.option("--mass", type=POSITIVE, default=None, help="Nominal mass (kg).")
 @click.option("--com", type=_Numbers(3), default=None, help="Nominal com in {1} (m): X,Y,Z.")
 @click.option("--inertia", type=_Numbers(3, 6), default=None,
@@ -204,7 +220,8 @@ def _summary(label: str, pred) -> str:
               help="Log rate the prediction assumes (Hz) [default: the scenario's or log's].")
 @click.option("--json", "as_json", is_flag=True, help="Print plan.json (or the prediction).")
 @run_guarded
-def excite(scenario, preset, from_log, output, compare, nominal, mass, com, inertia, box,
+def excite(scenario, preset, from_log, output, compare, mapping, reference, gravity, drop_nan,
+           nominal, mass, com, inertia, box,
            model, offsets, max_angle, max_omega, max_alpha, max_displacement, max_velocity,
            max_acceleration, duration, period, harmonics, criterion, starts, seed, rate,
            sample_rate, as_json):
@@ -224,7 +241,7 @@ def excite(scenario, preset, from_log, output, compare, nominal, mass, com, iner
       loadid excite --preset thesis-experiment --compare data/thesis-experiment.csv
     """
     from .. import excite as ex
-    from ..io import load
+    from ..io import load, load_mapping
     from ..simulate.scenario import load_scenario
 
     if sum(x is not None for x in (scenario, preset, from_log)) > 1:
@@ -236,11 +253,18 @@ def excite(scenario, preset, from_log, output, compare, nominal, mass, com, iner
     if output is None and compare is None:
         raise click.UsageError("give -o DIR to design a plan, or --compare LOG to predict one")
     if output is not None:
-        check_output(output, [p for p in (scenario, from_log, compare, nominal) if p],
+        check_output(output, [p for p in (scenario, from_log, compare, nominal, mapping) if p],
                      folder=True)
     sc = rec = None
+    # a recorded log is read as every command reads it: the same --map, reference and gravity
+    m = load_mapping(mapping)
+    sensor = reference  # `reference` names the reference motion below
+
+    def read(path):
+        return load(path, m, reference=sensor, gravity=gravity, drop_nan=drop_nan)
+
     if from_log is not None:
-        rec = load(from_log)
+        rec = read(from_log)
         theta = _load(nominal, mass, com, inertia, box, None)
         setup = ex.setup_from_recording(rec, theta, kind=model, offsets=offsets,
                                         rate=sample_rate)
@@ -252,7 +276,7 @@ def excite(scenario, preset, from_log, output, compare, nominal, mass, com, iner
                                        rate=sample_rate)
         reference, ref_label = ex.scenario_motion(sc, setup.rate), f"{sc.name} motion"
     if compare is not None and compare != from_log:
-        rec = load(compare)
+        rec = read(compare)
         reference, ref_label = ex.recording_motion(rec), Path(compare).name
     if rec is not None:
         echo_warnings(rec.warnings)

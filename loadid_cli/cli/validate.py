@@ -7,7 +7,7 @@ from typing import Any
 import click
 import numpy as np
 
-from ..compensate import read_parameters
+from ..compensate import ignored_reference, read_parameters
 from ..errors import ValidationFailed
 from ..io import load, load_mapping
 from ..validate import RATIO_LIMIT, validate_recording
@@ -115,6 +115,7 @@ def validate(log, params_path, mapping, reference, gravity, drop_nan, model, seg
                              ratio_limit=RATIO_LIMIT if require_ratio is None else require_ratio,
                              fill_unobservable=fill_unobservable)
     d = val.to_dict()
+    d["warnings"] = ignored_reference(params, reference) + d["warnings"]
     emit(dumps(d) if as_json else format_validation(d), output)
     echo_warnings(d["warnings"])
     if require_ratio is not None:

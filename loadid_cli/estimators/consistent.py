@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..errors import EstimationError
+from ..errors import EstimationError, LoadidError
 from ..identifiability import GRAVITY_NORM, physical_scales
 from ..priors import BoxPrior, PriorSpec, box_inertia
 from .base import Estimate, Problem, inertial_quantities
@@ -601,7 +601,9 @@ def fit_consistent(
     try:
         return _fit_consistent(theta_hat, information, parameter_names, prior, scales,
                                threshold)
-    except np.linalg.LinAlgError as err:
+    except LoadidError:
+        raise
+    except (np.linalg.LinAlgError, ValueError) as err:  # ValueError: non-finite in a solver
         # a prior or an estimate far outside the payload's scale (under- or overflowing
         # second moments) is the user's input, not an internal failure
         what = "the unconstrained estimate" if prior is None else f"the prior {prior.source}"

@@ -19,9 +19,9 @@ from ..estimators.base import inertial_quantities, make_problem
 from ..estimators.core import load_scales, parameter_scales
 from ..frames import GraspGeometry, ReferenceKinematics, wrench_transform
 from ..identifiability import DEFAULT_THRESHOLD, PARTICIPATION_TOLERANCE, judge_directions
-from ..models import MODEL_KINDS, LinearModel
+from ..models import MODEL_KINDS, LinearModel, inertial_vector
 from ..observability import observability_index
-from ..types import Recording, SensorStream
+from ..types import STANDARD_GRAVITY, Recording, SensorStream
 from .fourier import MotionSamples
 
 __all__ = [
@@ -50,11 +50,7 @@ def theta_from_load(mass: float, com: np.ndarray, inertia_com: np.ndarray) -> np
     -----
     Parallel-axis theorem: ``I_O = I_c + m (cᵀc I₃ − c cᵀ)``.
     """
-    c = np.asarray(com, dtype=float)
-    ic = np.asarray(inertia_com, dtype=float)
-    io = ic + mass * (c @ c * np.eye(3) - np.outer(c, c))
-    return np.array([mass, *(mass * c), io[0, 0], io[0, 1], io[0, 2], io[1, 1], io[1, 2],
-                     io[2, 2]])
+    return inertial_vector(mass, com, inertia_com)
 
 
 def box_inertia(mass: float, size: np.ndarray) -> np.ndarray:
@@ -172,7 +168,7 @@ def make_setup(  # noqa: PLR0913 - the grasp arrays, then keyword-only settings
     if not np.all(np.isfinite(noise_std)) or np.any(noise_std <= 0):
         raise ExcitationError(f"{source}: the noise deviation of every wrench axis must be "
                               "positive; a noise-free sensor has no finite standard error")
-    gravity = np.array([0.0, 0.0, -9.81]) if gravity is None else np.asarray(gravity, float)
+    gravity = STANDARD_GRAVITY.copy() if gravity is None else np.asarray(gravity, float)
     p0, r0 = pose0 if pose0 is not None else (np.zeros(3), np.eye(3))
     p0, r0 = np.asarray(p0, dtype=float), np.asarray(r0, dtype=float)
     rec = _static_recording(names, positions, rotations, theta, gravity, (p0, r0), rate,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import html
 import math
+import os
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -81,6 +82,19 @@ def fleet_figure(robot: str, group: pd.DataFrame, flags: list[Flag]):
     return fig
 
 
+def _common_root(paths: list[str]) -> str:
+    """The folder that every log lies in, so that the tables show short paths."""
+    folders = [os.path.dirname(os.path.abspath(p)) for p in paths]
+    try:
+        return os.path.commonpath(folders) if folders else ""
+    except ValueError:  # paths on different drives
+        return ""
+
+
+def _rel(path: str, root: str) -> str:
+    return os.path.relpath(os.path.abspath(path), root) if root else path
+
+
 def _table(headers: list[str], rows: list[list[str]], caption: str) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
@@ -102,7 +116,8 @@ body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; 
 table { border-collapse: collapse; margin: 1em 0; font-size: 0.85em; }
 caption { text-align: left; font-weight: 600; padding: 0.3em 0; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.5em; text-align: left;
-         overflow-wrap: anywhere; }
+         white-space: nowrap; }
+td:last-child { white-space: normal; overflow-wrap: anywhere; }
 figure { margin: 1.5em 0; break-inside: avoid; }
 img { max-width: 100%; height: auto; }
 .flag-change { color: #d62728; } .flag-drift { color: #ff7f0e; }
@@ -125,6 +140,7 @@ def write_fleet_page(frame: pd.DataFrame, flags: list[Flag] | tuple[Flag, ...],
     folder = Path(folder)
     written: list[Path] = []
     whole = frame[frame["sequence"] == ""] if not frame.empty else frame
+    root = _common_root(list(whole["path"])) if not whole.empty else ""
     good = whole[whole["error"] == ""] if not whole.empty else whole
     sections = []
     for robot, group in (good.groupby("robot", sort=True) if not good.empty else []):
@@ -147,21 +163,22 @@ def write_fleet_page(frame: pd.DataFrame, flags: list[Flag] | tuple[Flag, ...],
             f'log over time with 2-sigma bars; flagged logs marked by dashed lines">'
             f"<figcaption>{len(group)} logs of {html.escape(str(robot))}.</figcaption></figure>"
             + _table(["quantity", "latest log", "unit"], latest,
-                     f"{robot}: the latest log, {last['path']}"))
-    flag_rows = [[f.robot, f.kind, f.start_time, f.path,
+                     f"{robot}: the latest log, {_rel(last['path'], root)}"))
+    flag_rows = [[f.robot, f.kind, f.start_time, _rel(f.path, root),
                   ", ".join(f"{q} ({z:g}σ)" for q, z in zip(f.quantities, f.z, strict=True))]
                  for f in flags]
     failed = whole[whole["error"] != ""] if not whole.empty else whole
-    failed_rows = [[r.robot, r.path, r.error] for r in failed.itertuples()]
+    failed_rows = [[r.robot, _rel(r.path, root), r.error] for r in failed.itertuples()]
     slow = whole.sort_values("elapsed", ascending=False).head(SLOWEST) if not whole.empty \
         else whole
-    slow_rows = [[r.robot, r.path, f"{r.elapsed:.2f}"] for r in slow.itertuples()]
+    slow_rows = [[r.robot, _rel(r.path, root), f"{r.elapsed:.2f}"] for r in slow.itertuples()]
     n_logs = len(whole)
     page = (
         f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
         f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>"
         f"<h1>{html.escape(title)}</h1>"
-        f"<p>{n_logs} logs, {len(failed)} failed, {len(flags)} flagged. A change is a jump "
+        f"<p>{n_logs} logs under <code>{html.escape(root or '.')}</code>, {len(failed)} failed, "
+        f"{len(flags)} flagged. A change is a jump "
         f"between consecutive logs of one robot beyond 4 combined standard errors; a drift is "
         f"a departure from the mean of the robot's first logs since its last change beyond "
         f"4 standard errors on two logs in a row.</p>"

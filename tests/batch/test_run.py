@@ -157,3 +157,29 @@ def test_cli_batch_dask_without_a_scheduler_is_one_line(fleet, tmp_path, monkeyp
     assert "cannot reach the scheduler" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert os.path.isdir(tmp_path / "o")
+
+
+def test_cli_batch_bad_map_is_one_error_before_any_log(fleet, tmp_path):
+    # a --map applies to every log: a bad one was a warning per log and exit 0
+    folder, _ = fleet
+    bad = tmp_path / "map.toml"
+    bad.write_text("mass = 3\n")
+    out = tmp_path / "fleet"
+    result = CliRunner().invoke(main, ["batch", str(folder), "-o", str(out), "--map",
+                                       str(bad), "--quiet"])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {bad}: unknown key")
+    assert not out.exists()
+
+
+def test_cli_batch_failure_warning_names_the_log_once(tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    (logs / "damaged.csv").write_text("t,arm1.fx\n0,1\n")
+    result = CliRunner().invoke(main, ["batch", str(logs), "-o", str(tmp_path / "o"),
+                                       "--quiet", "--json"])
+    assert result.exit_code == 0, result.output
+    json.loads(result.stdout)  # stdout is only the JSON
+    warning = [ln for ln in result.stderr.splitlines() if ln.startswith("warning:")]
+    assert len(warning) == 1 and warning[0].count("damaged.csv") == 1, warning

@@ -180,3 +180,35 @@ def test_nan_in_params_is_not_called_unobservable(tmp_path):
     p.write_text(json.dumps(d))
     _one_line_error(run("compensate", SIM, "--params", p, "-o", tmp_path / "x.csv"),
                     "key theta.m is nan; expected a finite number, or null")
+
+
+def test_conflicting_reference_is_a_warning_not_silence(tmp_path):
+    # θ of the truth file is about arm1: --reference arm2 cannot apply and was silently ignored
+    r = run("compensate", SIM, "--params", TRUTH, "--reference", "arm2", "-o",
+            tmp_path / "x.csv", "--json")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["reference"] == "arm1"
+    assert "--reference arm2 ignored" in r.stderr and any(
+        "--reference arm2 ignored" in w for w in d["warnings"])
+    r = run("validate", SIM, "--params", TRUTH, "--reference", "arm2", "--json")
+    assert r.exit_code == 0, r.output
+    assert "θ is expressed in the frame of arm1; --reference arm2 ignored" in r.stderr
+    assert json.loads(r.stdout)["warnings"][0].endswith("--reference arm2 ignored")
+
+
+def test_sensors_the_params_do_not_name_are_a_warning(tmp_path):
+    # parameters of a setup with fewer arms: the extra arm was left out silently, and its
+    # share of the payload appeared as a large "external" wrench or misfit
+    d = json.loads(TRUTH.read_text())
+    d.update(sensors=["arm1"], model="net")
+    p = tmp_path / "p.json"
+    p.write_text(json.dumps(d))
+    r = run("compensate", SIM, "--params", p, "-o", tmp_path / "x.csv", "--json")
+    assert r.exit_code == 0, r.output
+    assert "sensor(s) arm2 are not in" in r.stderr and "left out" in r.stderr
+    assert json.loads(r.stdout)["sensors"] == ["arm1"]
+    r = run("validate", SIM, "--params", p, "--json")
+    assert r.exit_code == 0 and "sensor(s) arm2 are not in" in r.stderr
+    r = run("compensate", SIM, "--params", TRUTH, "-o", tmp_path / "y.csv")
+    assert r.exit_code == 0 and "left out" not in r.stderr

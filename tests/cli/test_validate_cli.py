@@ -78,14 +78,14 @@ def test_few_samples_give_no_motion_r2_but_a_warning(halves):
     # 20 samples cannot tell a residual that follows 19 kinematic signals from noise: the
     # motion R² was printed as 1.000 (and "limit 9.5"); now null, with a warning on stderr
     first, _ = halves
-    r = run("validate", SIM, "--params", first, "--segment", "20:20.1", "--json")
+    r = run("validate", SIM, "--params", first, "--segment", "20:20.2", "--json")
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
     assert d["n_samples"] == 20
     assert all(v is None for v in d["motion_r2"].values())
     assert "too few to tell a residual that follows the motion" in r.stderr
     assert all(v is not None and v > 0 for v in d["ratio"].values())
-    r = run("validate", SIM, "--params", first, "--segment", "20:20.1")
+    r = run("validate", SIM, "--params", first, "--segment", "20:20.2")
     assert r.exit_code == 0 and "n/a" in r.stdout and "nan" not in r.stdout
 
 
@@ -109,5 +109,5 @@ def test_holdout_on_a_short_log_says_why(tmp_path):
     pd.read_csv(SIM).iloc[:10].to_csv(short, index=False)
     r = run("estimate", short, "--holdout", "0.2")
     assert r.exit_code == 2 and "Traceback" not in r.output
-    assert "leaves no sample to fit on (10 samples over 0.045 s" in r.stderr
+    assert "leaves no sample to fit on (10 samples over 0.09 s" in r.stderr
     assert "--sg-window" in r.stderr

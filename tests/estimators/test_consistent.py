@@ -28,6 +28,7 @@ from loadid_cli.estimators.consistent import (
     theta_to_log_cholesky,
 )
 from loadid_cli.priors import BoxPrior, InertialPrior, box_inertia
+from loadid_cli.types import PARAMETER_NAMES
 from tests.helpers.newton_euler import Load, make_recording, random_states, truth
 
 
@@ -295,6 +296,20 @@ def test_bad_inputs_raise_estimation_errors(rng):
         fit_consistent(np.r_[np.nan, th[1:]], np.eye(10), [f"p{k}" for k in range(10)])
 
 
+def test_a_prior_that_breaks_the_numerics_is_an_estimation_error():
+    # a BoxPrior built in code bypasses parse_prior's range check: the fit's own linear
+    # algebra failure must still be the user's error, not an internal one
+    import warnings
+
+    th = np.r_[3.0, -1.5, 0, 0, 10.75, 0, 0, 10.75, 0, 10.0]
+    info = np.diag([1e4] * 4 + [1e-6] * 6)
+    names = list(PARAMETER_NAMES)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        with pytest.raises(EstimationError, match="numerically singular"):
+            fit_consistent(th, info, names, prior=BoxPrior((1e300, 1.0, 1.0)))
+
+
 def test_adapter_from_a_batch_estimate(rng):
     load = _random_body(rng)
     rec = _dynamic(rng, load, offsets=rng.normal(size=(1, 6)))
@@ -326,6 +341,19 @@ def test_cli_consistent_equals_plain_on_the_simulated_log():
     assert c["source"]["mass"] == "data"
 
 
+def test_cli_incomplete_hint_fits_the_prior():
+    # the static start of the experiment leaves the inertia open; a box prior has no weight
+    # to raise, so the hint must not suggest "a stronger prior (TOML weight)"
+    base = ["estimate", "data/thesis-experiment.csv", "--segment", ":40"]
+    plain = _cli([*base, "--consistent"])
+    assert plain.exit_code == 0, plain.output
+    assert "--prior FILE or --prior box:LX,LY,LZ completes the model" in plain.stdout
+    box = _cli([*base, "--prior", "box:0.1,0.5,0.1"])
+    assert box.exit_code == 0, box.output
+    assert "incomplete:" in box.stdout and "TOML weight" not in box.stdout
+    assert "a full prior body (a URDF, or a TOML file" in box.stdout
+
+
 def test_cli_box_prior_on_the_experiment_is_positive_definite_and_near_the_truth():
     truth_d = json.loads(open("data/thesis-experiment.truth.json").read())
     res = _cli(["estimate", "data/thesis-experiment.csv", "--prior", "box:0.12,0.84,0.10",
@@ -346,6 +374,8 @@ def test_cli_box_prior_on_the_experiment_is_positive_definite_and_near_the_truth
     ("box:0.1,-1,0.2", "side Y is -1"),
     ("box:0.1,0.2", "2 side(s)"),
     ("box:a,1,1", "is not a number"),
+    ("box:1e300,1,1", "expected a length between"),  # was an internal LinAlgError
+    ("box:1e-300,1e-300,1e-300", "expected a length between"),
 ])
 def test_cli_bad_prior_is_one_line_exit_2(spec, message):
     res = CliRunner().invoke(__import__("loadid_cli.cli", fromlist=["main"]).main,
