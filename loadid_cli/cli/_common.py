@@ -42,6 +42,7 @@ __all__ = [
     "gravity_option",
     "drop_nan_option",
     "json_option",
+    "params_option",
     "output_option",
     "load_options",
     "derivative_options",
@@ -247,6 +248,12 @@ gravity_option = click.option(
 )
 drop_nan_option = click.option(
     "--drop-nan", is_flag=True, help="Skip rows with NaN or inf instead of failing.",
+)
+params_option = click.option(
+    "--params", "params_path", type=click.Path(exists=True, dir_okay=False), required=True,
+    metavar="FILE",
+    help="The payload: `loadid estimate --json` output, a report's results.json, a URDF "
+         "<inertial> (.urdf/.xml) or a TOML file with offsets.",
 )
 json_option = click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 output_option = click.option(

@@ -28,6 +28,7 @@ from ._common import (
     echo_warnings,
     json_option,
     load_options,
+    params_option,
     run_guarded,
 )
 
@@ -67,10 +68,7 @@ def format_summary(s: dict) -> str:
 
 @click.command()
 @click.argument("log", type=click.Path(exists=True))
-@click.option("--params", "params_path", type=click.Path(exists=True, dir_okay=False),
-              required=True, metavar="FILE",
-              help="The payload: `loadid estimate --json` output, a report's results.json, a "
-                   "URDF <inertial> (.urdf/.xml) or a TOML file with offsets.")
+@params_option
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
               help="Compensated log: FILE.csv (the input's columns plus <sensor>.fx_ext …, "
                    "net.fx_ext …) or, for an MCAP input, FILE.mcap (every record copied, "

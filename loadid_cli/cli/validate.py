@@ -23,6 +23,7 @@ from ._common import (
     load_options,
     model_option,
     output_option,
+    params_option,
     run_guarded,
     segment_option,
 )
@@ -70,10 +71,7 @@ def format_holdout(d: dict[str, Any]) -> str:
 
 @click.command()
 @click.argument("log", type=click.Path(exists=True))
-@click.option("--params", "params_path", type=click.Path(exists=True, dir_okay=False),
-              required=True, metavar="FILE",
-              help="The payload: `loadid estimate --json` output, a report's results.json, a "
-                   "URDF <inertial> or a TOML file with offsets.")
+@params_option
 @load_options
 @model_option
 @segment_option

@@ -64,6 +64,22 @@ def make_recording(rng: np.random.Generator, n_arms: int = 1, n: int = 3000, rat
     return Recording(t=t, sensors=tuple(sensors), reference="arm1")
 
 
+def json_numbers(d, out=None) -> list[float]:
+    """Every number of a JSON object in key order (names, paths, hashes and warnings left out),
+    to compare two estimates of the same log read through different containers."""
+    out = [] if out is None else out
+    if isinstance(d, dict):
+        for k in sorted(d):
+            if k not in ("source", "file", "warnings", "sha256", "path"):
+                json_numbers(d[k], out)
+    elif isinstance(d, list):
+        for v in d:
+            json_numbers(v, out)
+    elif isinstance(d, float | int) and not isinstance(d, bool):
+        out.append(float(d))
+    return out
+
+
 def _typestore():
     from rosbags.typesys import Stores, get_typestore
 

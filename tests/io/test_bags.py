@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from ingest_helpers import _typestore, make_recording, ros_messages, rosbag_write
+from ingest_helpers import _typestore, json_numbers, make_recording, ros_messages, rosbag_write
 
 from loadid_cli.cli import main
 from loadid_cli.errors import DataFormatError
@@ -107,26 +107,12 @@ def _estimate(path: Path) -> dict:
     return json.loads(r.stdout)
 
 
-def _numbers(d, out=None):
-    out = [] if out is None else out
-    if isinstance(d, dict):
-        for k in sorted(d):
-            if k not in ("source", "file", "warnings", "sha256", "path"):
-                _numbers(d[k], out)
-    elif isinstance(d, list):
-        for v in d:
-            _numbers(v, out)
-    elif isinstance(d, float | int) and not isinstance(d, bool):
-        out.append(float(d))
-    return out
-
-
 def test_the_same_estimate_through_every_container(logs):
     _, paths = logs
-    ref = _numbers(_estimate(paths["mcap"]))
+    ref = json_numbers(_estimate(paths["mcap"]))
     assert len(ref) > 20
     for kind in ("db3", "ros1", "split mcap", "mcap folder"):
-        got = _numbers(_estimate(paths[kind]))
+        got = json_numbers(_estimate(paths[kind]))
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12, err_msg=kind)
 
 

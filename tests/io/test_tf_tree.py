@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from ingest_helpers import _typestore, make_recording, ros_messages, rosbag_write
+from ingest_helpers import _typestore, json_numbers, make_recording, ros_messages, rosbag_write
 from scipy.spatial.transform import Rotation
 
 from loadid_cli.cli import main
@@ -95,26 +95,12 @@ def test_tree_pose_equals_the_pose_topic(logs):
                                 "arm1_link2 -> arm1_ft"]
 
 
-def _numbers(d, out=None):
-    out = [] if out is None else out
-    if isinstance(d, dict):
-        for k in sorted(d):
-            if k not in ("source", "file", "warnings", "sha256", "path"):
-                _numbers(d[k], out)
-    elif isinstance(d, list):
-        for v in d:
-            _numbers(v, out)
-    elif isinstance(d, float | int) and not isinstance(d, bool):
-        out.append(float(d))
-    return out
-
-
 def test_the_same_estimate_through_the_tree(logs):
     _, with_pose, tree, mapping, _, _ = logs
     ra = CliRunner().invoke(main, ["estimate", str(with_pose), "--json"])
     rb = CliRunner().invoke(main, ["estimate", str(tree), "--map", str(mapping), "--json"])
     assert ra.exit_code == 0 and rb.exit_code == 0, rb.output
-    a, b = _numbers(json.loads(ra.stdout)), _numbers(json.loads(rb.stdout))
+    a, b = json_numbers(json.loads(ra.stdout)), json_numbers(json.loads(rb.stdout))
     assert len(a) == len(b) > 20
     np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9)
 
