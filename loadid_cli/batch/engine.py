@@ -8,24 +8,22 @@ engine. Dask (``dask.distributed``) is the existing distributed engine; it is an
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from contextlib import contextmanager
 from dataclasses import dataclass
-from multiprocessing import get_context
+from multiprocessing import get_all_start_methods, get_context
 from typing import Any
+
+from threadpoolctl import threadpool_limits
 
 from ..errors import LoadidError
 from .jobs import LogJob, LogResult, run_job
+from .store import ResultStore
 
 __all__ = ["Progress", "EngineError", "run_jobs", "dask_client"]
 
 #: ``--dask local`` starts this many single-threaded workers (one per core of a laptop).
 LOCAL_DASK_WORKERS = 2
-# The thread-count variables of OpenBLAS, MKL, OpenMP and numexpr.
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                "NUMEXPR_NUM_THREADS")
 #: How long to wait for a remote scheduler before giving up (Dask's own syntax).
 SCHEDULER_TIMEOUT = "10s"
 
@@ -44,37 +42,41 @@ class Progress:
     total: int
 
 
-def _serial(jobs: list[LogJob]) -> Iterator[LogResult]:
-    for job in jobs:
-        yield run_job(job)
+def _run_and_store(job: LogJob, root: str | None) -> LogResult:
+    """The task of this machine's processes: estimate, and write the result where it runs.
 
-
-@contextmanager
-def _single_threaded_children() -> Iterator[None]:
-    """Environment for worker processes: one BLAS/OpenMP thread each.
-
-    N processes that each start a BLAS pool as wide as the machine oversubscribe it (on two
-    cores, ``--jobs 2`` ran slower than one process). The variables are read when a child
-    loads numpy, so the children are spawned, not forked from a parent whose BLAS is loaded.
-    Dask's nanny sets the same variables for its workers.
+    Writing in the worker keeps the parent free: with two workers on two cores, the parent's
+    JSON encoding of every result was a third of the batch's time.
     """
-    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-    os.environ.update(dict.fromkeys(_THREAD_VARS, "1"))
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    result = run_job(job)
+    if root is not None:
+        ResultStore(root).put(result)
+    return result
 
 
-def _pool(jobs: list[LogJob], n: int,
+def _serial(jobs: list[LogJob], root: str | None) -> Iterator[LogResult]:
+    for job in jobs:
+        yield _run_and_store(job, root)
+
+
+def _one_blas_thread() -> None:
+    """Worker initializer: one BLAS thread in this process.
+
+    N processes that each keep a BLAS pool as wide as the machine oversubscribe it, and
+    OpenBLAS threads inherited through ``fork`` spin: on two cores ``--jobs 2`` ran four times
+    slower than one process. threadpoolctl sets the limit of the BLAS already loaded, so the
+    workers can be forked (no re-import, milliseconds to start) instead of spawned (about a
+    second of imports each, as long as a hundred short logs take).
+    """
+    threadpool_limits(limits=1)
+
+
+def _pool(jobs: list[LogJob], n: int, root: str | None,
           running: Callable[[int], None]) -> Iterator[LogResult]:
-    with _single_threaded_children(), ProcessPoolExecutor(
-            max_workers=n, mp_context=get_context("spawn")) as pool:
-        pending = {pool.submit(run_job, job) for job in jobs}
+    method = "fork" if "fork" in get_all_start_methods() else "spawn"
+    with ProcessPoolExecutor(max_workers=n, mp_context=get_context(method),
+                             initializer=_one_blas_thread) as pool:
+        pending = {pool.submit(_run_and_store, job, root) for job in jobs}
         while pending:
             running(min(n, len(pending)))
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -104,7 +106,7 @@ def dask_client(address: str) -> Any:
         raise EngineError(f"--dask {address}: cannot reach the scheduler ({err})") from err
 
 
-def _dask(jobs: list[LogJob], client: Any,
+def _dask(jobs: list[LogJob], client: Any, root: str | None,
           running: Callable[[int], None]) -> Iterator[LogResult]:
     from dask.distributed import as_completed
 
@@ -115,7 +117,11 @@ def _dask(jobs: list[LogJob], client: Any,
     for fut in as_completed(futures):
         left -= 1
         running(min(workers, left))
-        yield fut.result()
+        result = fut.result()
+        # the client writes: the output folder need not be visible to the workers
+        if root is not None:
+            ResultStore(root).put(result)
+        yield result
 
 
 def run_jobs(
@@ -124,6 +130,7 @@ def run_jobs(
     jobs_n: int = 1,
     dask: str | None = None,
     on_progress: Callable[[LogResult, Progress], None] | None = None,
+    store: ResultStore | None = None,
 ) -> Iterator[LogResult]:
     """Run ``jobs``, yielding each :class:`LogResult` as it completes (not in input order).
 
@@ -137,6 +144,9 @@ def run_jobs(
         themselves, so the paths must be visible to them under the same names.
     on_progress : callable, optional
         Called after every result with the counts so far.
+    store : ResultStore, optional
+        Where every result is written the moment it completes (by the local worker that
+        computed it, or by this process for a Dask cluster), before it is yielded.
 
     Raises
     ------
@@ -146,20 +156,21 @@ def run_jobs(
     if jobs_n < 1:
         raise EngineError(f"--jobs {jobs_n}: expected a whole number >= 1")
     state = {"done": 0, "failed": 0, "running": 0}
+    root = None if store is None else str(store.root)
 
     def running(n: int) -> None:
         state["running"] = n
 
     if dask is not None:
         client = dask_client(dask)
-        source = _dask(jobs, client, running)
+        source = _dask(jobs, client, root, running)
     elif jobs_n == 1 or len(jobs) <= 1:
         client = None
         state["running"] = 1 if jobs else 0
-        source = _serial(jobs)
+        source = _serial(jobs, root)
     else:
         client = None
-        source = _pool(jobs, jobs_n, running)
+        source = _pool(jobs, jobs_n, root, running)
     try:
         for result in source:
             state["done" if result.ok else "failed"] += 1

@@ -13,7 +13,7 @@ import math
 import os
 import re
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from datetime import UTC, datetime
 from glob import glob
 from pathlib import Path
@@ -182,9 +182,13 @@ class LogResult:
         return self.error is None
 
     def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["job"]["settings"] = asdict(self.job.settings)
-        return to_jsonable(d)
+        """JSON types only. The estimate and observability already are; they are not copied
+        (``asdict`` would deep-copy them, and the parent of a batch writes every result)."""
+        job = {f.name: getattr(self.job, f.name) for f in fields(self.job)}
+        job["settings"] = to_jsonable(asdict(self.job.settings))
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["job"] = job
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> LogResult:

@@ -148,8 +148,7 @@ def run_batch(
         on_start(len(todo), len(done))
     computed = []
     for result in run_jobs(todo, jobs_n=options.jobs, dask=options.dask,
-                           on_progress=on_progress):
-        store.put(result)
+                           on_progress=on_progress, store=store):
         computed.append(result.job.path)
         done.append(result)
     frame = results_frame(done)

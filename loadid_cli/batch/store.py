@@ -61,7 +61,7 @@ class ResultStore:
     def put(self, result: LogResult) -> None:
         """Write one result atomically."""
         write_text_atomic(self._path(result.job),
-                          json.dumps(result.to_dict(), indent=1) + "\n")
+                          json.dumps(result.to_dict(), allow_nan=False) + "\n")
 
     def split(self, jobs: list[LogJob], force: bool = False
               ) -> tuple[list[LogJob], list[LogResult]]:
