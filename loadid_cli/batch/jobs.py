@@ -27,7 +27,6 @@ from ..estimators.base import make_problem
 from ..estimators.batch import BatchLeastSquares
 from ..estimators.consistent import consistent_from_estimate
 from ..estimators.sequences import Sequence, identify, identify_sequences
-from ..frames import DerivativeSettings
 from ..identifiability import DEFAULT_THRESHOLD
 from ..io import load, load_mapping
 from ..observability import analyze
@@ -339,10 +338,7 @@ def estimate_log(job: LogJob) -> tuple[dict[str, Any], dict[str, Any], Any]:
     mapping = load_mapping(job.mapping)
     gravity = None if s.gravity is None else np.asarray(s.gravity, dtype=float)
     rec = load(job.path, mapping, reference=s.reference, gravity=gravity, drop_nan=s.drop_nan)
-    derivative = DerivativeSettings(
-        window=s.sg_window if s.sg_window is not None else mapping.derivative.window,
-        order=s.sg_order if s.sg_order is not None else mapping.derivative.order,
-    )
+    derivative = mapping.derivative_with(s.sg_window, s.sg_order)
     problem = make_problem(rec, model=s.model, offsets=s.offsets, segment=s.segment,
                            poses=s.poses, derivative=derivative)
     estimator = BatchLeastSquares(threshold=s.threshold)

@@ -282,10 +282,7 @@ def derivative_settings(
     mapping: Mapping, sg_window: float | None, sg_order: int | None
 ) -> DerivativeSettings:
     """The options where given, else the mapping file's ``[derivative]`` (or the defaults)."""
-    return DerivativeSettings(
-        window=sg_window if sg_window is not None else mapping.derivative.window,
-        order=sg_order if sg_order is not None else mapping.derivative.order,
-    )
+    return mapping.derivative_with(sg_window, sg_order)
 
 
 def load_options(func: Callable[..., Any]) -> Callable[..., Any]:

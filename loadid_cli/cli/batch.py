@@ -11,13 +11,13 @@ import click
 
 from ..batch import BatchOptions, EstimateSettings, Progress, run_batch
 from ..errors import LoadidError
-from ..estimators.sequences import parse_sequence
 from ..identifiability import DEFAULT_THRESHOLD
 from ..io import load_mapping
 from ..priors import parse_prior
 from ..report.fleet import write_fleet_page
 from ._common import (
     POSITIVE,
+    SequenceType,
     derivative_options,
     dumps,
     json_option,
@@ -29,17 +29,6 @@ from ._common import (
 )
 
 __all__ = ["batch"]
-
-
-def _sequences(ctx: Any, param: Any, values: tuple[str, ...]) -> tuple:
-    out = []
-    for v in values:
-        try:
-            seq = parse_sequence(v)
-        except ValueError as err:
-            raise click.BadParameter(str(err)) from err
-        out.append((seq.name, seq.start, seq.end))
-    return tuple(out)
 
 
 def _prior(ctx: Any, param: Any, value: str | None) -> str | None:
@@ -91,7 +80,7 @@ class _ProgressBar:
 @derivative_options
 @click.option("--threshold", type=POSITIVE, default=DEFAULT_THRESHOLD,
               show_default=True, help="Identifiability threshold, as in `loadid estimate`.")
-@click.option("--sequence", "sequences", multiple=True, callback=_sequences,
+@click.option("--sequence", "sequences", type=SequenceType(), multiple=True,
               help="Also identify NAME=A:B of every log (repeatable): a row per sequence.")
 @click.option("--poses/--no-poses", default=None,
               help="Treat every log as a set of static poses (or not) [default: recognised].")
@@ -140,8 +129,8 @@ def batch(paths, output, mapping, reference, gravity, drop_nan, model, offsets, 
         model=model, offsets=offsets, segment=segment, threshold=threshold,
         sg_window=sg_window, sg_order=sg_order, reference=reference,
         gravity=None if gravity is None else tuple(float(g) for g in gravity),
-        drop_nan=drop_nan, sequences=sequences, poses=poses, consistent=consistent,
-        prior=prior)
+        drop_nan=drop_nan, sequences=tuple((q.name, q.start, q.end) for q in sequences),
+        poses=poses, consistent=consistent, prior=prior)
     options = BatchOptions(mapping=mapping, robot_pattern=robot_pattern, jobs=jobs_n,
                            dask=dask, force=force)
     bar = _ProgressBar(not quiet)

@@ -96,6 +96,15 @@ class Mapping:
         """The conventions of ``sensor``."""
         return self.sensors.get(sensor, self.default)
 
+    def derivative_with(self, window: float | None = None,
+                        order: int | None = None) -> DerivativeSettings:
+        """The Savitzky–Golay settings: ``window``/``order`` where given (``--sg-window``,
+        ``--sg-order``), else the file's ``[derivative]`` (or the defaults)."""
+        return DerivativeSettings(
+            window=window if window is not None else self.derivative.window,
+            order=order if order is not None else self.derivative.order,
+        )
+
     @property
     def time_scale(self) -> float:
         """Factor from the file's time unit to seconds."""
