@@ -1,83 +1,61 @@
-"""Benchmark: batch identification of a long two-arm log against a one-shot lstsq baseline.
+"""Benchmark: ``loadid estimate`` (batch) of the 10-minute CSV against ``pandas.read_csv``.
 
 Run on demand (not part of the tests)::
 
-    python benchmarks/bench_batch.py [--minutes 10] [--rate 1000]
+    python benchmarks/bench_batch.py [--repeat 3] [--quick] [--minutes 10]
 
-The baseline builds the whole stacked regressor in memory and calls ``numpy.linalg.lstsq`` on
-it, which is what a hand-written script does. loadid's batch estimator works in chunks, so its
-peak memory does not grow with the log. Both are timed in the same run and the ratio is printed,
-since these machines are noisy; peak memory is measured with ``tracemalloc``.
+Issue 13's target: a batch estimate with any model (``net``, ``stacked``, ``single``) of the
+10-minute two-arm 1 kHz canonical CSV (``_common.long_csv()``, generated once and cached) takes
+at most 1.5× the time of ``pandas.read_csv`` of the same file, with at most 1.5× its peak RSS.
+Every figure is a fresh process (start-up and imports included, as a user sees them), measured
+by ``_common.fresh_process``; the runs are interleaved and the best of ``--repeat`` is kept for
+each, because the machine is shared. ``--quick`` runs the net model once.
 """
 
 from __future__ import annotations
 
 import argparse
-import time
-import tracemalloc
+import sys
+from pathlib import Path
 
-import numpy as np
-from scipy.spatial.transform import Rotation
+from _common import fresh_process, long_csv, target  # benchmarks/ is on a script's path
 
-from loadid_cli.estimators.base import make_problem
-from loadid_cli.estimators.batch import BatchLeastSquares
-from loadid_cli.types import Recording, SensorStream
-
-
-def _log(minutes: float, rate: float, seed: int = 0) -> Recording:
-    """A two-arm log of a load swung on three axes (kinematics only need to be plausible)."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(0, minutes * 60, 1 / rate)
-    w = np.column_stack([np.sin(2 * np.pi * t / p) for p in (5, 3, 2)])
-    dw = np.column_stack([2 * np.pi / p * np.cos(2 * np.pi * t / p) for p in (5, 3, 2)])
-    rot = Rotation.from_rotvec(0.3 * w)
-    sensors = []
-    for k, offset in enumerate((np.array([0.4, 0, 0]), np.array([-0.4, 0, 0]))):
-        pos = rot.apply(offset)
-        sensors.append(SensorStream(
-            name=f"arm{k + 1}", force=rng.normal(size=(t.size, 3)),
-            torque=rng.normal(size=(t.size, 3)), position=pos, rotation=rot,
-            linear_velocity=np.cross(w, pos), angular_velocity=w,
-            linear_acceleration=np.cross(dw, pos) + np.cross(w, np.cross(w, pos)),
-            angular_acceleration=dw))
-    return Recording(t=t, sensors=tuple(sensors), reference="arm1")
+#: The floor: a fresh interpreter that imports pandas and reads the file.
+READ_CSV = "import sys, pandas; pandas.read_csv(sys.argv[1])"
+LIMIT = 1.5
 
 
-def _baseline(problem) -> np.ndarray:
-    phi, y = problem.model.system(problem.recording, problem.kinematics, problem.index)
-    return np.linalg.lstsq(phi.reshape(-1, phi.shape[2]), y.reshape(-1), rcond=None)[0]
-
-
-def _measure(fn, *args):
-    tracemalloc.start()
-    t0 = time.perf_counter()
-    out = fn(*args)
-    dt = time.perf_counter() - t0
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    return out, dt, peak
+def _loadid() -> list[str]:
+    exe = Path(sys.executable).with_name("loadid")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "loadid_cli.cli"]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
-    ap.add_argument("--rate", type=float, default=1000.0)
-    ap.add_argument("--model", default="stacked")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="net model only, one run")
     args = ap.parse_args()
-    rec = _log(args.minutes, args.rate)
-    problem = make_problem(rec, model=args.model, offsets=True)
-    n = problem.n_samples
-    base, t_base, m_base = _measure(_baseline, problem)
-    est, t_ours, m_ours = _measure(BatchLeastSquares(weighting="none").fit, problem)
-    agree = np.max(np.abs(est.theta - base) / np.maximum(np.abs(base), 1e-6))
-    print(f"{n} samples, model {args.model}, {problem.model.n_parameters} parameters")
-    print(f"baseline lstsq   : {t_base:7.2f} s  {n / t_base:12.0f} samples/s  "
-          f"peak {m_base / 2**20:8.1f} MiB")
-    print(f"loadid batch     : {t_ours:7.2f} s  {n / t_ours:12.0f} samples/s  "
-          f"peak {m_ours / 2**20:8.1f} MiB  (includes standard errors and observability)")
-    print(f"speed ratio (baseline time / loadid time): {t_base / t_ours:.2f}")
-    print(f"memory ratio (baseline peak / loadid peak): {m_base / m_ours:.2f}")
-    print(f"largest relative difference of the estimates: {agree:.2e}")
+    models = ["net"] if args.quick else ["net", "stacked", "single"]
+    repeat = 1 if args.quick else max(1, args.repeat)
+    path = long_csv(args.minutes)
+    print(f"{path}: {path.stat().st_size / 1e6:.0f} MB; best of {repeat} fresh processes")
+    cases = {"read_csv": [sys.executable, "-c", READ_CSV, str(path)]}
+    cases.update({m: [*_loadid(), "estimate", str(path), "--model", m] for m in models})
+    best = {name: (float("inf"), float("inf")) for name in cases}
+    for _ in range(repeat):
+        for name, argv in cases.items():  # interleaved, so that load spikes hit every case
+            wall, rss = fresh_process(argv)
+            best[name] = (min(best[name][0], wall), min(best[name][1], rss))
+    t0, m0 = best["read_csv"]
+    print(f"{'pandas.read_csv':<34}{t0:7.2f} s {m0:8.0f} MiB")
+    for m in models:
+        wall, rss = best[m]
+        print(f"{'loadid estimate --model ' + m:<34}{wall:7.2f} s {rss:8.0f} MiB")
+    for m in models:
+        wall, rss = best[m]
+        target(f"batch estimate {m} time/read_csv", wall / t0, "<=", LIMIT)
+        target(f"batch estimate {m} peak RSS/read_csv", rss / m0, "<=", LIMIT)
 
 
 if __name__ == "__main__":

@@ -1,24 +1,31 @@
-"""Benchmark: replaying a two-arm log through RLS, textbook loop against loadid's block recursion.
+"""Benchmark: recursive least squares — the replay of a log, the online update, end to end.
 
 Run on demand (not part of the tests)::
 
-    python benchmarks/bench_rls.py [--samples 1000000] [--every 0.01 0.1] [--chunk 50000]
+    python benchmarks/bench_rls.py [--samples 300000] [--every 0.01 0.1] [--chunk 20000]
+    python benchmarks/bench_rls.py --quick         # a third of the samples, one e2e repeat
     python benchmarks/bench_rls.py --doc-numbers   # the figures of docs/recursive.md
 
 The log: two arms, the stacked model with offsets (22 parameters, 12 rows per sample), 1 kHz,
 a load swung on three axes, wrenches ``Φθ + noise``. It is generated chunk by chunk, so that
 nothing of the size of the log is ever held in memory; generating it is timed apart and left
-out of both rates.
+out of the rates.
 
 - **Baseline:** the textbook covariance form of (2.14), one ``numpy.linalg.solve`` per sample
   (:func:`loadid_cli.estimators.recursive.textbook_rls`), carried across the chunks.
 - **loadid:** :func:`loadid_cli.estimators.recursive.replay_arrays`, the same recursion
-  evaluated exactly at the end of blocks of ``--every`` seconds (one Gram matrix per block,
-  a cumulative sum across blocks, θ and ``P`` solved at the trajectory rows).
+  evaluated exactly at the end of blocks of ``--every`` seconds, compiled with numba (one
+  Gram matrix per block on the rows' nonzero columns, θ and ``diag P`` by a Cholesky
+  factorisation at every row), and its numpy reference path (``fast=False``).
+- **OnlineRLS.update** (22 parameters, 12 rows of the same log), compiled and numpy, λ = 1 and
+  λ = 0.99: the best time per call over repeated runs.
+- **First call:** the compilation of the kernels in a fresh process with an empty numba cache,
+  and their loading from the cache (what every later run pays).
+- **End to end:** ``loadid estimate`` of the 10-minute two-arm CSV
+  (:func:`benchmarks._common.long_csv`) with ``--model stacked --method rls --trajectory
+  --every 0.01``, against ``pandas.read_csv`` of the same file, each in a fresh process.
 
-Both start from the same prior (``P₀ = diag(s²)``, λ = 1) and see the same whitened rows; the
-script prints both rates, their ratio, the relative difference of the final estimates, and
-the peak traced memory of loadid's replay for the full log and for a tenth of it.
+It prints the ``TARGET`` lines of issue 13 (:func:`benchmarks._common.target`).
 """
 
 from __future__ import annotations
@@ -102,20 +109,97 @@ def _exact(log: _Log, p0: np.ndarray) -> np.ndarray:
     return np.linalg.solve(raug[:p, :p], raug[:p, p])
 
 
-def _run_loadid(log: _Log, p0: np.ndarray, every: float, trace: bool = False):
+def _run_loadid(log: _Log, p0: np.ndarray, every: float, trace: bool = False,
+                fast: bool | None = None):
     log.generation_time = 0.0
     if trace:
         tracemalloc.start()
     t0 = time.perf_counter()
     block = max(1, int(round(every * RATE)))
     state = replay_arrays(iter(log), n_parameters=p0.size, p0=p0, block=block,
-                          every_blocks=1, scales=log.scales)
+                          every_blocks=1, scales=log.scales, fast=fast)
     elapsed = time.perf_counter() - t0 - log.generation_time
     peak = 0
     if trace:
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
     return state, elapsed, peak
+
+
+_COMPILE = """
+import sys, time
+import numpy as np
+from loadid_cli.estimators.recursive import OnlineRLS, Trajectory, replay_arrays
+t0 = time.perf_counter()
+est = OnlineRLS(22, forgetting=0.99, fast=True)
+est.update(np.ones((12, 22)), np.ones(12))
+t = np.arange(30) * 1e-3
+st = replay_arrays([(t, np.ones((30, 12, 22)), np.ones((30, 12)))], n_parameters=22, block=10,
+                   fast=True)
+st.trajectory(tuple(map(str, range(22)))).to_csv(fast=True)
+print(time.perf_counter() - t0)
+"""
+
+
+def first_call_times() -> tuple[float, float]:
+    """Seconds of the first calls of the kernels (numba's import included) in a new process.
+
+    Once with an empty numba cache (compilation), once from the cache it filled (what every
+    later run pays). The imports of numpy, scipy and loadid are not counted.
+    """
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for _ in range(2):  # the first run compiles into the empty cache, the second loads
+            res = subprocess.run([sys.executable, "-c", _COMPILE], capture_output=True,
+                                 text=True, check=True, env=env)
+            out.append(float(res.stdout.split()[-1]))
+    return out[0], out[1]
+
+
+def online_update_times(log: _Log, repeats: int = 30, calls: int = 500):
+    """Best µs per ``OnlineRLS.update`` call, {(λ, fast): µs}, on rows of the benchmark log."""
+    from loadid_cli.estimators.recursive import OnlineRLS
+
+    _, phi, y = next(iter(_Log(calls, calls)))
+    out = {}
+    for lam in (1.0, 0.99):
+        for fast in (True, False):
+            est = OnlineRLS(phi.shape[2], forgetting=lam, p0=log.scales**2, fast=fast)
+            best = np.inf
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                for k in range(calls):
+                    est.update(phi[k], y[k])
+                best = min(best, (time.perf_counter() - t0) / calls)
+            out[lam, fast] = best * 1e6
+    return out
+
+
+def end_to_end(repeats: int) -> tuple[float, float, float, float]:
+    """Best wall seconds and peak RSS (MiB): RLS end to end, and ``pandas.read_csv``."""
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _common import fresh_process, long_csv
+
+    csv = str(long_csv())
+    with tempfile.TemporaryDirectory() as tmp:
+        traj = str(Path(tmp) / "t.csv")
+        rls = [sys.executable, "-c", "from loadid_cli.cli import main; main()", "estimate", csv,
+               "--model", "stacked", "--method", "rls", "--trajectory", traj, "--every", "0.01"]
+        base = [sys.executable, "-c", "import sys, pandas; pandas.read_csv(sys.argv[1])", csv]
+        runs_rls = [fresh_process(rls) for _ in range(repeats)]
+        runs_base = [fresh_process(base) for _ in range(repeats)]
+    (t_rls, m_rls), (t_base, m_base) = min(runs_rls), min(runs_base)
+    return t_rls, m_rls, t_base, m_base
 
 
 def doc_numbers() -> None:
@@ -199,24 +283,41 @@ def doc_numbers() -> None:
     print(f"no change, 120 s at 1 kHz, --reset detect: {len(rp.resets)} reset(s)")
 
 
-def main() -> None:
+def main() -> None:  # noqa: C901 - one report, section by section
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _common import target
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--doc-numbers", action="store_true",
                     help="print the figures quoted in docs/recursive.md and exit")
-    ap.add_argument("--samples", type=int, default=1_000_000)
+    ap.add_argument("--quick", action="store_true",
+                    help="100 000 samples and one end-to-end run of each command")
+    ap.add_argument("--samples", type=int, default=None, help="default 300000 (quick 100000)")
     ap.add_argument("--every", type=float, nargs="+", default=[0.01, 0.1],
                     help="trajectory steps (= block lengths) to time, seconds "
                          "(default 0.01 0.1)")
-    ap.add_argument("--chunk", type=int, default=50_000)
+    ap.add_argument("--chunk", type=int, default=20_000,
+                    help="samples per chunk (default 20000, the estimator's chunk_size)")
+    ap.add_argument("--no-end-to-end", action="store_true",
+                    help="skip the CLI run on the 10-minute CSV")
     args = ap.parse_args()
     if args.doc_numbers:
         doc_numbers()
         return
-    log = _Log(args.samples, args.chunk)
+    n = args.samples or (100_000 if args.quick else 300_000)
+    log = _Log(n, args.chunk)
     p0 = log.scales**2
-    n = args.samples
 
-    runs = [(every, *_run_loadid(log, p0, every)[:2]) for every in args.every]
+    t_compile, t_cached = first_call_times()
+    _run_loadid(_Log(2 * args.chunk, args.chunk), p0, args.every[0])  # warm (cached kernels)
+    runs = []
+    for every in args.every:
+        best = min((_run_loadid(log, p0, every) for _ in range(2)), key=lambda r: r[1])
+        runs.append((every, *best[:2]))
+    _, t_numpy, _ = _run_loadid(log, p0, args.every[0], fast=False)
     theta_tb, t_tb = _run_textbook(log, p0)
     gen = log.generation_time
     exact = _exact(log, p0)
@@ -225,14 +326,18 @@ def main() -> None:
         return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-3 * log.scales)))
 
     print(f"{n} samples at {RATE:.0f} Hz, stacked model with offsets: "
-          f"{len(log.names)} parameters, 12 rows per sample")
+          f"{len(log.names)} parameters, 12 rows per sample; chunks of {args.chunk}")
+    print(f"first call of the compiled kernels (numba's import, compilation, one call each): "
+          f"{t_compile:.2f} s with an empty numba cache, {t_cached:.2f} s from the cache")
     print(f"log generation (not counted)     : {gen:8.2f} s per pass")
     print(f"textbook RLS loop (2.14)         : {t_tb:8.2f} s  {n / t_tb:10.0f} samples/s")
     for every, state, t_ours in runs:
         rows = len(state.trajectory(log.names))
-        print(f"loadid block RLS, rows {every:<5g} s  : {t_ours:8.2f} s  "
+        print(f"loadid block RLS, rows {every:<5g} s  : {t_ours:8.3f} s  "
               f"{n / t_ours:10.0f} samples/s  ({rows} trajectory rows)  "
               f"ratio {t_tb / t_ours:.1f}")
+    print(f"  numpy reference path, rows {args.every[0]:g} s: {t_numpy:8.3f} s  "
+          f"{n / t_numpy:10.0f} samples/s  ratio {t_tb / t_numpy:.1f}")
     state = runs[0][1]
     print("largest relative difference of the final estimates "
           "(denominator max(|θ|, 1e-3 × scale)):")
@@ -250,6 +355,34 @@ def main() -> None:
     print(f"peak traced memory of the loadid replay: {peak_small / 2**20:.1f} MiB for "
           f"{small.samples} samples, {peak_full / 2**20:.1f} MiB for {n} samples "
           "(the chunk plus the trajectory)")
+
+    traj = runs[0][1].trajectory(log.names)
+    traj.to_csv(fast=True)  # the kernel loaded
+    t_csv = {}
+    for fast in (True, False):
+        t0 = time.perf_counter()
+        traj.to_csv(fast=fast)
+        t_csv[fast] = time.perf_counter() - t0
+    numbers = traj.theta.size * 2 + traj.t.size * 2
+    print(f"trajectory CSV text ({len(traj)} rows, {numbers} numbers): compiled "
+          f"{t_csv[True]:.3f} s, Python's formatting {t_csv[False]:.3f} s "
+          f"({t_csv[False] / t_csv[True]:.1f}x)")
+
+    upd = online_update_times(log, repeats=10 if args.quick else 30)
+    for lam in (1.0, 0.99):
+        print(f"OnlineRLS.update, λ = {lam:g}: compiled {upd[lam, True]:.2f} µs per call, numpy "
+              f"reference {upd[lam, False]:.2f} µs ({upd[lam, False] / upd[lam, True]:.1f}x)")
+
+    target("RLS replay core vs textbook (10 ms rows)", t_tb / runs[0][2], ">=", 50)
+    for lam in (1.0, 0.99):  # the ratio to the numpy reference is printed above
+        target(f"OnlineRLS.update (p=22, 12 rows, lambda={lam:g})", upd[lam, True], "<=", 10,
+               unit="us")
+    if not args.no_end_to_end:
+        t_rls, m_rls, t_base, m_base = end_to_end(1 if args.quick else 2)
+        print(f"end to end, 10-minute two-arm CSV: loadid estimate --model stacked --method rls "
+              f"--trajectory --every 0.01 {t_rls:.2f} s ({m_rls:.0f} MiB); pandas.read_csv "
+              f"{t_base:.2f} s ({m_base:.0f} MiB)")
+        target("RLS end to end / read_csv", t_rls / t_base, "<=", 2)
 
 
 if __name__ == "__main__":

@@ -31,7 +31,6 @@ import json
 import math
 import struct
 import tomllib
-import xml.etree.ElementTree as ET
 from collections.abc import Iterator
 from collections.abc import Mapping as _MappingABC
 from dataclasses import dataclass, field, replace
@@ -49,6 +48,7 @@ from .frames import (
     reference_kinematics,
 )
 from .models import MODEL_KINDS, inertial_vector, regressor
+from .priors import read_urdf
 from .types import OFFSET_AXES, PARAMETER_NAMES, STANDARD_GRAVITY, Recording
 
 __all__ = [
@@ -303,47 +303,8 @@ def _theta_from_quantities(data: _MappingABC[str, Any], src: str) -> np.ndarray:
 
 
 def _read_urdf(path: Path) -> np.ndarray:
-    src = str(path)
-    try:
-        root = ET.fromstring(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as err:
-        raise DataFormatError(f"{src}: cannot read the URDF ({err})") from err
-    except ET.ParseError as err:
-        raise DataFormatError(f"{src}: not XML ({err})") from err
-    found = [root] if root.tag == "inertial" else root.findall(".//inertial")
-    if len(found) != 1:
-        raise DataFormatError(f"{src}: expected exactly one <inertial> element, found {len(found)}")
-    el = found[0]
-
-    def floats(tag: str, attrs: tuple[str, ...], default: str | None = None) -> np.ndarray:
-        node = el.find(tag)
-        if node is None and default is None:
-            raise DataFormatError(f"{src}: <inertial> has no <{tag}>")
-        vals = []
-        for a in attrs:
-            raw = default if node is None else node.get(a, default)
-            try:
-                vals.extend(float(x) for x in str(raw).split())
-            except ValueError as err:
-                raise DataFormatError(f"{src}: <{tag} {a}=...> must hold numbers, "
-                                      f"not {raw!r}") from err
-        if not all(map(math.isfinite, vals)):
-            raise DataFormatError(f"{src}: <{tag}> holds {' '.join(map(str, vals))}; expected "
-                                  "finite numbers")
-        return np.array(vals)
-
-    mass = floats("mass", ("value",))
-    xyz = floats("origin", ("xyz",), "0 0 0")
-    rpy = floats("origin", ("rpy",), "0 0 0")
-    i6 = floats("inertia", ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"))
-    if mass.size != 1 or xyz.size != 3 or rpy.size != 3 or i6.size != 6:
-        raise DataFormatError(f"{src}: expected <mass value>, <origin xyz rpy> (3 numbers each) "
-                              "and <inertia ixx ixy ixz iyy iyz izz>")
-    ixx, ixy, ixz, iyy, iyz, izz = i6
-    inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-    # URDF: the inertia is in the axes rotated by rpy (fixed x-y-z) from the link frame
-    rot = Rotation.from_euler("xyz", rpy).as_matrix()
-    return _theta10(float(mass[0]), xyz, rot @ inertia @ rot.T)
+    """θ of a URDF ``<inertial>``, read by the one URDF reader (:func:`priors.read_urdf`)."""
+    return read_urdf(path).theta10()
 
 
 # `inertia` and `weight` are the keys of a `--prior` TOML file (loadid_cli.priors), so that one

@@ -193,6 +193,10 @@ class DerivativeSettings:
         return w
 
 
+#: Largest interpolation grid of :func:`derivative`, in multiples of the number of samples.
+_MAX_GRID_FACTOR = 4
+
+
 def derivative(t: np.ndarray, x: np.ndarray, settings: DerivativeSettings) -> np.ndarray:
     """Time derivative of ``x`` (T, k) by a Savitzky–Golay filter (``scipy.signal``).
 
@@ -202,7 +206,9 @@ def derivative(t: np.ndarray, x: np.ndarray, settings: DerivativeSettings) -> np
     squares and differentiates it; for white noise of deviation σ on ``x`` the derivative noise
     falls as ``window^(-3/2)``. The filter assumes equal spacing: when the stamps jitter by more
     than 0.1 % the signal is interpolated onto a uniform grid, differentiated there and
-    interpolated back.
+    interpolated back. The grid is at most ``4 T`` samples long: across long gaps in the stamps
+    its spacing grows beyond the median step (a coarser derivative there, rather than a grid
+    that a single gap of days in a log would make too large for memory).
     """
     from scipy.signal import savgol_filter  # imported here: scipy.signal takes ~1 s to load
 
@@ -218,7 +224,10 @@ def derivative(t: np.ndarray, x: np.ndarray, settings: DerivativeSettings) -> np
     order = min(settings.order, w - 1)
     if uniform:
         return savgol_filter(x, w, order, deriv=1, delta=dt, axis=0, mode="interp")
+    dt = max(dt, float(t[-1] - t[0]) / (_MAX_GRID_FACTOR * n))
     grid = np.arange(t[0], t[-1] + 0.5 * dt, dt)
+    w = settings.samples(dt, grid.size)
+    order = min(settings.order, w - 1)
     xg = np.column_stack([np.interp(grid, t, x[:, j]) for j in range(x.shape[1])])
     dg = savgol_filter(xg, w, order, deriv=1, delta=dt, axis=0, mode="interp")
     return np.column_stack([np.interp(t, grid, dg[:, j]) for j in range(x.shape[1])])

@@ -22,6 +22,9 @@ from .types import OFFSET_AXES, PARAMETER_NAMES, Recording, offset_names
 __all__ = [
     "MODEL_KINDS",
     "regressor",
+    "BASIS_SIZE",
+    "regressor_basis",
+    "basis_coefficients",
     "LinearModel",
     "build_model",
     "default_model_kind",
@@ -168,6 +171,80 @@ def regressor(
     return phi
 
 
+#: Number of kinematic basis functions ``u`` of :func:`regressor_basis`.
+BASIS_SIZE = 12
+
+
+def regressor_basis(
+    acceleration: np.ndarray,
+    angular_velocity: np.ndarray,
+    angular_acceleration: np.ndarray,
+    gravity: np.ndarray,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """The twelve functions of the kinematics that every entry of φ is a combination of.
+
+    Parameters
+    ----------
+    acceleration, angular_velocity, angular_acceleration, gravity : ndarray, shape (T, 3)
+        As for :func:`regressor`.
+    out : ndarray, shape (T, ≥12), optional
+        Written in its first twelve columns (a view of a larger buffer is fine).
+
+    Returns
+    -------
+    ndarray, shape (T, 12)
+        ``u = (a_x, a_y, a_z, ω̇_x, ω̇_y, ω̇_z, ω_x², ω_y², ω_z², ω_xω_y, ω_xω_z, ω_yω_z)`` with
+        ``a = p̈ − g``.
+
+    Notes
+    -----
+    The regressor (2.5) is linear in ``a`` and ``ω̇`` and quadratic in ``ω``, so
+    ``φ_k = L u_k`` with a constant (6, 10, 12) tensor ``L`` of small integers
+    (:func:`basis_coefficients`). Sums over samples of products of regressor rows and
+    measurements are then linear maps of the second moments of ``[u, h, 1]``: the batch
+    estimator accumulates a 25 × 25 matrix for two sensors instead of the regressor.
+    """
+    a = np.asarray(acceleration, dtype=float)
+    u = np.empty(a.shape[:-1] + (BASIS_SIZE,)) if out is None else out[..., :BASIS_SIZE]
+    np.subtract(a, gravity, out=u[..., 0:3])
+    u[..., 3:6] = angular_acceleration
+    w = np.asarray(angular_velocity, dtype=float)
+    np.multiply(w, w, out=u[..., 6:9])
+    np.multiply(w[..., 0], w[..., 1], out=u[..., 9])
+    np.multiply(w[..., 0], w[..., 2], out=u[..., 10])
+    np.multiply(w[..., 1], w[..., 2], out=u[..., 11])
+    return u
+
+
+def _basis_coefficients() -> np.ndarray:
+    """``L`` of ``φ = L u``, read off :func:`regressor` itself (it is exact in small integers).
+
+    ``a`` and ``ω̇`` enter linearly: unit vectors give their columns; ``ω`` quadratically:
+    ``ω = e_i`` gives the ``ω_i²`` column and ``ω = e_i + e_j`` minus both gives ``ω_iω_j``.
+    """
+    eye, zero = np.eye(3), np.zeros((1, 3))
+
+    def phi(acc=zero, w=zero, dw=zero):
+        return regressor(acc, w, dw, zero)[0]
+
+    cols = [phi(acc=eye[i : i + 1]) for i in range(3)]
+    cols += [phi(dw=eye[i : i + 1]) for i in range(3)]
+    sq = [phi(w=eye[i : i + 1]) for i in range(3)]
+    cols += sq
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        cols.append(phi(w=eye[i : i + 1] + eye[j : j + 1]) - sq[i] - sq[j])
+    return np.stack(cols, axis=-1)
+
+
+_BASIS = _basis_coefficients()
+
+
+def basis_coefficients() -> np.ndarray:
+    """The constant tensor ``L`` (6, 10, 12) with ``φ_k = L u_k`` (:func:`regressor_basis`)."""
+    return _BASIS.copy()
+
+
 def _wrench(recording: Recording, name: str, index: slice | np.ndarray) -> np.ndarray:
     s = recording.sensor(name)
     return np.hstack([s.force[index], s.torque[index]])
@@ -256,6 +333,51 @@ class LinearModel:
         phi[:, :, 10:] = np.eye(m)
         return phi
 
+    def with_kind(self, kind: str) -> LinearModel:
+        """The model of another ``kind`` on the same sensors, grasp and offsets choice."""
+        if kind not in MODEL_KINDS:
+            raise OptionError(f"model must be one of {MODEL_KINDS}, not {kind!r}")
+        return _assemble(kind, self.reference, self.offsets, self.grasp)
+
+    def basis_maps(self, n_wrench_sensors: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Linear maps from ``z = [u, h, 1]`` to the model's regressor rows and measurements.
+
+        Parameters
+        ----------
+        n_wrench_sensors : int, optional
+            Number of wrenches in ``h``: those of :attr:`grasp` ``.names`` in order, force
+            then torque (default all of them).
+
+        Returns
+        -------
+        b : ndarray, shape (n_outputs, n_parameters, d)
+            Row ``j`` of the regressor is ``Φ_kj = b[j] z_k``.
+        q : ndarray, shape (n_outputs, d)
+            Measurement ``j`` is ``y_kj = q[j] · z_k``.
+
+        Notes
+        -----
+        ``u`` is :func:`regressor_basis` (12 functions of the kinematics), ``h`` the stacked
+        wrenches and the constant 1 carries the offsets; ``d = 12 + 6 N + 1``.
+        """
+        n_all = len(self.grasp.names) if n_wrench_sensors is None else n_wrench_sensors
+        d = BASIS_SIZE + 6 * n_all + 1
+        m, p = self.n_outputs, self.n_parameters
+        lin = _BASIS
+        if self.kind == "stacked":
+            lin = np.einsum("ja,aps->jps", np.linalg.pinv(self.grasp.grasp_matrix), lin)
+        b = np.zeros((m, p, d))
+        b[:, :10, :BASIS_SIZE] = lin
+        if self.offsets:
+            b[np.arange(m), 10 + np.arange(m), d - 1] = 1.0
+        q = np.zeros((m, d))
+        h0 = BASIS_SIZE
+        if self.kind == "net":
+            q[:, h0 : h0 + 6 * len(self.sensors)] = self.grasp.grasp_matrix
+        else:
+            q[:, h0 : h0 + m] = np.eye(m)
+        return b, q
+
     def system(
         self,
         recording: Recording,
@@ -308,7 +430,11 @@ def build_model(
     kind = kind or default_model_kind(n)
     if kind not in MODEL_KINDS:
         raise OptionError(f"model must be one of {MODEL_KINDS}, not {kind!r}")
-    grasp = grasp or grasp_geometry(recording)
+    return _assemble(kind, recording.reference, offsets, grasp or grasp_geometry(recording))
+
+
+def _assemble(kind: str, reference: str, offsets: bool, grasp: GraspGeometry) -> LinearModel:
+    """The :class:`LinearModel` of ``kind`` on the sensors of ``grasp``."""
     sensors = grasp.names if kind != "single" else grasp.names[:1]
     if kind == "single":
         outputs = tuple(f"{sensors[0]}.{a}" for a in _WRENCH_AXES)
@@ -324,7 +450,7 @@ def build_model(
             names = names + tuple(x for s in sensors for x in offset_names(s))
     return LinearModel(
         kind=kind,
-        reference=recording.reference,
+        reference=reference,
         sensors=sensors,
         offsets=offsets,
         parameter_names=names,

@@ -13,6 +13,10 @@ file) or a TOML file::
     # or inertia = [ixx, ixy, ixz, iyy, iyz, izz]; inertia_com (a --params file's key) also
     weight = 1.0                     # optional: weight γ of the prior
 
+or ``urdf = "payload.urdf"`` (relative to the TOML file) instead of mass, com and inertia. The
+keys ``reference`` and ``offsets`` of a ``compensate --params`` file are ignored, so that one
+payload file serves both.
+
 ``--prior box:LX,LY,LZ`` is a uniform box with sides LX, LY, LZ (m) along the reference
 axes, with the estimated mass, centred on the estimated centre of mass.
 """
@@ -37,6 +41,7 @@ __all__ = [
     "PriorSpec",
     "parse_prior",
     "read_prior",
+    "read_urdf",
     "box_inertia",
 ]
 
@@ -45,6 +50,9 @@ __all__ = [
 DEFAULT_WEIGHT = 1.0
 
 _TOML_KEYS = ("mass", "com", "inertia", "weight")
+#: Keys of a ``compensate --params`` TOML file that a prior does not use: one payload file
+#: serves both commands (a prior is a body; the offsets belong to the sensors).
+_IGNORED_KEYS = ("reference", "offsets")
 #: ``inertia_com`` is the key of ``loadid compensate --params`` TOML files: the same tensor.
 _TOML_ALIASES = {"inertia_com": "inertia"}
 #: Sides of a box prior, m: a payload between a tenth of a millimetre and a kilometre.
@@ -198,7 +206,7 @@ def read_prior(path: str | Path) -> InertialPrior:
     if p.suffix.lower() == ".toml":
         return _read_toml(p, raw)
     if p.suffix.lower() in (".urdf", ".xml") or raw.lstrip().startswith(b"<"):
-        return _read_urdf(p, raw)
+        return read_urdf(p, raw)
     raise PriorError(f"{p}: unknown prior format; expected a .urdf, .xml or .toml file, or "
                      "box:LX,LY,LZ")
 
@@ -217,7 +225,43 @@ def _floats(p: Path, where: str, text: str | None, n: int, default: float | None
     return vals
 
 
-def _read_urdf(p: Path, raw: bytes) -> InertialPrior:
+def read_urdf(path: str | Path, raw: bytes | None = None) -> InertialPrior:
+    """Read the one ``<inertial>`` element of a URDF (or a bare ``<inertial>``).
+
+    The one URDF reader of loadid: ``--prior FILE.urdf`` and the payload files of
+    ``compensate``/``validate`` both use it.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (for messages, and read when ``raw`` is not given).
+    raw : bytes, optional
+        Its contents, when already read.
+
+    Returns
+    -------
+    InertialPrior
+        Mass, centre of mass (``<origin xyz>``, link frame) and inertia about the centre of
+        mass in the link axes (rotated from the ``<origin rpy>`` axes).
+
+    Raises
+    ------
+    PriorError
+        Not XML, no or several ``<inertial>``, a missing or non-numeric entry, or a body that
+        is not physical (mass not positive, inertia not positive definite or violating the
+        triangle inequality).
+
+    Notes
+    -----
+    URDF gives the inertia in axes rotated by ``rpy`` (fixed axes x, y, z) from the link
+    frame: ``I_link = R I_urdf Rᵀ`` with ``R = R_z(y) R_y(p) R_x(r)``.
+    """
+    p = Path(path)
+    if raw is None:
+        try:
+            raw = p.read_bytes()
+        except OSError as err:
+            raise PriorError(f"{p}: cannot read the URDF ({err.strerror or err})") from err
     try:
         root = ET.fromstring(raw)
     except ET.ParseError as err:
@@ -262,6 +306,27 @@ def _toml_vector(p: Path, key: str, value, n: int) -> np.ndarray:
     return arr
 
 
+def _prior_weight(p: Path, data: dict) -> float:
+    weight = data.get("weight", DEFAULT_WEIGHT)
+    if isinstance(weight, bool) or not isinstance(weight, int | float) or not weight > 0:
+        raise PriorError(f"{p}: key 'weight' = {weight!r}; expected a positive number")
+    return float(weight)
+
+
+def _toml_urdf(p: Path, data: dict) -> InertialPrior:
+    """``urdf = "FILE"`` (relative to the TOML file), with an optional ``weight``."""
+    extra = sorted(set(data) - {"urdf", "weight"})
+    if extra:
+        raise PriorError(f"{p}: give urdf or mass/com/inertia, not both (found "
+                         f"'{extra[0]}' beside urdf)")
+    if not isinstance(data["urdf"], str):
+        raise PriorError(f"{p}: key 'urdf' = {data['urdf']!r}; expected a file name "
+                         "(relative to the TOML file)")
+    body = read_urdf(p.parent / data["urdf"])
+    return InertialPrior(body.mass, body.com, body.inertia_com, body.source,
+                         _prior_weight(p, data))
+
+
 def _read_toml(p: Path, raw: bytes) -> InertialPrior:
     try:
         data = tomllib.loads(raw.decode("utf-8"))
@@ -272,6 +337,10 @@ def _read_toml(p: Path, raw: bytes) -> InertialPrior:
             if key in data:
                 raise PriorError(f"{p}: give '{key}' or '{alias}' (the same), not both")
             data[key] = data.pop(alias)
+    for key in _IGNORED_KEYS:
+        data.pop(key, None)
+    if "urdf" in data:
+        return _toml_urdf(p, data)
     unknown = sorted(set(data) - set(_TOML_KEYS))
     if unknown:
         raise PriorError(f"{p}: unknown key '{unknown[0]}'; expected "
@@ -295,10 +364,7 @@ def _read_toml(p: Path, raw: bytes) -> InertialPrior:
     else:
         ixx, ixy, ixz, iyy, iyz, izz = _toml_vector(p, "inertia", flat, 6)
         ic = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-    weight = data.get("weight", DEFAULT_WEIGHT)
-    if isinstance(weight, bool) or not isinstance(weight, int | float) or not weight > 0:
-        raise PriorError(f"{p}: key 'weight' = {weight!r}; expected a positive number")
-    return InertialPrior(float(mass), com, ic, str(p), float(weight))
+    return InertialPrior(float(mass), com, ic, str(p), _prior_weight(p, data))
 
 
 def _check_body(mass: float, com: np.ndarray, ic: np.ndarray, source: str) -> None:

@@ -9,11 +9,14 @@ frame and are the wrench that the sensor applies to the load (the readers flip t
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .errors import OptionError
+
+if TYPE_CHECKING:  # an annotation only: importing scipy.spatial costs every command ~0.3 s
+    from scipy.spatial.transform import Rotation
 
 __all__ = [
     "PARAMETER_NAMES",

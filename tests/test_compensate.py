@@ -305,10 +305,10 @@ def test_bad_toml_and_urdf(tmp_path):
     (tmp_path / "n.urdf").write_text(
         '<robot><link name="l"><inertial><mass value="nan"/>'
         '<inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link></robot>')
-    with pytest.raises(DataFormatError, match="<mass> holds nan; expected finite numbers"):
+    with pytest.raises(DataFormatError, match="<mass value> = 'nan'; expected 1 finite number"):
         read_parameters(tmp_path / "n.urdf")
     (tmp_path / "b.urdf").write_text("<robot/>")
-    with pytest.raises(DataFormatError, match="exactly one <inertial>"):
+    with pytest.raises(DataFormatError, match="no <inertial> element"):
         read_parameters(tmp_path / "b.urdf")
 
 
@@ -357,6 +357,7 @@ def test_csv_rows_dropped_by_drop_nan_get_empty_cells(tmp_path, ne_log):
     assert len(b) == len(df)
 
 
+@pytest.mark.slow
 def test_mcap_copy_is_byte_identical_and_readable(tmp_path):
     from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
@@ -433,6 +434,7 @@ def test_same_kinematics_as_estimate(window):
                                list(est["residual_rms"].values()), rtol=1e-7)
 
 
+@pytest.mark.slow
 def test_damaged_mcap_is_copied_up_to_the_damage(tmp_path):
     from mcap.reader import make_reader
 
@@ -457,6 +459,7 @@ def test_damaged_mcap_is_copied_up_to_the_damage(tmp_path):
     assert 0 < len(kept) < len(orig) and kept == orig[: len(kept)]
     assert any(g[0] == "/net/wrench_external" for g in got)
 
+@pytest.mark.slow
 def test_corrupt_mcap_chunk_is_copied_up_to_the_damage(tmp_path):
     # a chunk whose compressed bytes are damaged (not truncated): the decompressor's error
     # ends the copy with a warning, as a truncation does

@@ -30,6 +30,12 @@ ALLOWED: dict[str, str] = {
     "estimators/recursive.py::OnlineRLS._update_rows":
         "LAPACK argument error or a singular factor that the prior rules out (pragma: no "
         "cover): a bug, and exit 1 is the right answer",
+    "estimators/recursive.py::OnlineRLS._update_rows_fast":
+        "the compiled twin of _update_rows: a singular factor that the prior rules out (pragma: "
+        "no cover) is a bug, exit 1",
+    "io/csv_write.py::write_table":
+        "precondition: its callers pass the equal-length columns of one Recording; unequal "
+        "lengths are a bug, not an input",
     "simulate/prescribed.py::_integrate":
         "solve_ivp failing on a smooth right-hand side is a bug, not an input",
     "io/align.py::interpolate":

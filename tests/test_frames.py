@@ -100,6 +100,16 @@ def test_derivative_handles_jittered_stamps(rng):
     np.testing.assert_allclose(d[20:-20, 0], np.cos(t[20:-20]), atol=2e-3)
 
 
+def test_derivative_grid_stays_bounded_across_a_huge_gap():
+    # 2,000 samples at 1 kHz, then a gap of 10⁶ s: a grid at the median step would hold 10⁹
+    # points; the bounded grid holds at most 4·T and a linear signal still differentiates
+    # exactly (interpolating a line is exact)
+    t = np.r_[np.arange(1000) * 1e-3, 1e6 + np.arange(1000) * 1e-3]
+    x = np.column_stack([3.0 * t - 1.0, -0.5 * t])
+    d = derivative(t, x, DerivativeSettings(window=0.05))
+    np.testing.assert_allclose(d, np.tile([3.0, -0.5], (t.size, 1)), rtol=1e-6)
+
+
 def test_derivative_noise_falls_with_window(rng):
     t = np.arange(0, 20, 0.001)
     x = rng.normal(scale=0.01, size=(t.size, 1))

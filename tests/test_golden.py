@@ -60,6 +60,10 @@ REPORT_CASES: dict[str, list[str]] = {
     ],
 }
 
+#: cases of several seconds each, run by ``pytest -m slow`` (CI runs both sets); the report
+#: cases are all slow (test_report_results_are_unchanged)
+SLOW_CASES = {"study_excitation"}
+
 REL = 1e-8
 ABS = 1e-10
 
@@ -103,7 +107,8 @@ def _check(name: str, got_text: str, suffix: str) -> None:
         assert got_text == want_text
 
 
-@pytest.mark.parametrize("name", sorted(JSON_CASES))
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES
+                                  else n for n in sorted(JSON_CASES)])
 def test_json_output_is_unchanged(name, monkeypatch):
     _check(name, _run(JSON_CASES[name], monkeypatch), ".json")
 
@@ -113,6 +118,7 @@ def test_text_output_is_unchanged(name, monkeypatch):
     _check(name, _run(TEXT_CASES[name], monkeypatch), ".txt")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(REPORT_CASES))
 def test_report_results_are_unchanged(name, monkeypatch, tmp_path):
     out = tmp_path / "rep"

@@ -50,6 +50,25 @@ def test_urdf_rpy_rotates_the_inertia_into_the_link_axes(tmp_path):
                                np.sort([0.20275, 0.0069133, 0.204]), atol=1e-12)
 
 
+def test_a_compensate_params_file_is_a_prior_too(tmp_path):
+    # one payload file for both commands: reference and offsets are the sensors', ignored here
+    (tmp_path / "bar.urdf").write_text(URDF.format(rpy="0 0 0"))
+    (tmp_path / "p.toml").write_text(
+        'reference = "arm1"\nurdf = "bar.urdf"\nweight = 2.0\n[offsets]\n'
+        'arm1 = [0.1, 0, 0, 0, 0, 0]\n')
+    pr = read_prior(tmp_path / "p.toml")
+    assert pr.mass == 3.4 and pr.weight == 2.0
+    np.testing.assert_allclose(pr.com, [0, -0.23, -0.02])
+    (tmp_path / "q.toml").write_text('reference = "arm1"\nmass = 2\ncom = [0, 0, 0.1]\n'
+                                     'inertia_com = [1, 0, 0, 1, 0, 1]\n[offsets]\n'
+                                     'lumped = [0, 0, 0, 0, 0, 0]\n')
+    pr = read_prior(tmp_path / "q.toml")
+    assert pr.mass == 2.0 and pr.inertia_com[0, 0] == 1.0
+    (tmp_path / "r.toml").write_text('urdf = "bar.urdf"\nmass = 2\n')
+    with pytest.raises(PriorError, match="give urdf or mass/com/inertia, not both"):
+        read_prior(tmp_path / "r.toml")
+
+
 def test_bare_inertial_element(tmp_path):
     f = tmp_path / "p.xml"
     f.write_text('<inertial><mass value="2"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" '

@@ -26,6 +26,7 @@ def _o(study, axes, case, offsets, motion="angular"):
     return study.cell(axes, case, offsets, "raw", motion).observability
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("offsets", [True, False])
 def test_world_axes_shape(study, offsets):
     o = [_o(study, "world", case, offsets).O for case, _ in CASES]
@@ -35,10 +36,12 @@ def test_world_axes_shape(study, offsets):
     assert {"I_xx", "I_yy", "I_zz"} <= set(none.unobservable)
 
 
+@pytest.mark.slow
 def test_offsets_lower_o_when_fully_excited(study):
     assert _o(study, "world", "xyz", True).O < _o(study, "world", "xyz", False).O
 
 
+@pytest.mark.slow
 def test_body_axes_without_omega_x_lose_ixx(study):
     for offsets in (True, False):
         cell = _o(study, "body", "yz", offsets)
@@ -46,12 +49,14 @@ def test_body_axes_without_omega_x_lose_ixx(study):
         assert _o(study, "world", "yz", offsets).unobservable == ()
 
 
+@pytest.mark.slow
 def test_rotation_about_one_axis_leaves_three_inertia_combinations(study):
     cell = _o(study, "world", "z", False)
     assert {"I_xx", "I_xy", "I_yy"} <= set(cell.unobservable)
     assert "I_yz" not in cell.unobservable
 
 
+@pytest.mark.slow
 def test_constant_linear_velocity_changes_nothing(study):
     for case, _ in CASES:
         for offsets in (True, False):
@@ -61,6 +66,7 @@ def test_constant_linear_velocity_changes_nothing(study):
                                        atol=1e-9 * a.sigma_max)
 
 
+@pytest.mark.slow
 def test_linear_acceleration_excites_mass_and_com_not_inertia(study):
     still = _o(study, "world", "none", True)
     moving = _o(study, "world", "none", True, "sinusoidal")
@@ -69,6 +75,7 @@ def test_linear_acceleration_excites_mass_and_com_not_inertia(study):
     assert set(moving.unobservable) == {"I_xx", "I_xy", "I_xz", "I_yy", "I_yz", "I_zz"}
 
 
+@pytest.mark.slow
 def test_cells_come_from_the_observability_code_path(study):
     rec = simulate_case(PRESETS["thesis-sim"], (False, True, True), axes="world",
                         **SHORT).recording
@@ -78,6 +85,7 @@ def test_cells_come_from_the_observability_code_path(study):
     assert cell.O == direct.O
 
 
+@pytest.mark.slow
 def test_markdown_has_the_report_layout(study):
     md = study.to_markdown()
     assert "| ω_x | sinus | null | null | null |" in md
@@ -91,6 +99,7 @@ def test_unknown_preset():
         excitation_study("nope")
 
 
+@pytest.mark.slow
 def test_cli_study_json_and_table(tmp_path):
     runner = CliRunner()
     out = tmp_path / "table.md"

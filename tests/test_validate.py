@@ -110,6 +110,7 @@ def test_holdout_validation_on_the_bundled_log(sim):
     assert d["available"] and d["fraction"] == 0.2 and d["blocks"] == 5
 
 
+@pytest.mark.slow
 def test_report_validation_section(sim):
     from loadid_cli.report.validation import validation_section
 

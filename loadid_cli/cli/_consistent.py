@@ -12,7 +12,6 @@ import click
 from .._fmt import format_value
 from ..errors import PriorError
 from ..estimators.base import Estimate, Problem
-from ..estimators.consistent import consistent_from_estimate
 from ..priors import BoxPrior, PriorSpec, parse_prior
 
 __all__ = ["PriorType", "consistent_options", "prior_input", "consistent_result",
@@ -60,6 +59,9 @@ def consistent_result(est: Estimate, problem: Problem, consistent: bool,
     """``{"consistent": …}`` when asked for (``--prior`` implies ``--consistent``), else ``{}``."""
     if not consistent and prior is None:
         return {}
+    # imported here: scipy.optimize costs every other estimate 0.2 s of start-up
+    from ..estimators.consistent import consistent_from_estimate
+
     return {"consistent": consistent_from_estimate(est, prior, problem=problem).to_dict()}
 
 

@@ -10,13 +10,9 @@ import click
 
 from ..estimators.base import make_problem
 from ..estimators.batch import BatchLeastSquares
-from ..estimators.detect import ChiSquareDetector
-from ..estimators.gradient import GradientEstimator
-from ..estimators.recursive import RecursiveLeastSquares, ResetPolicy
-from ..estimators.sequences import Tolerances, identify, identify_sequences
+from ..estimators.sequences import Identification, Tolerances, identify, identify_sequences
 from ..identifiability import DEFAULT_THRESHOLD
-from ..io import load, load_mapping
-from ..validate import holdout_validation, split_problem
+from ..io import detect_format, load, load_mapping
 from ._common import (
     POSITIVE,
     FiniteFloat,
@@ -39,7 +35,6 @@ from ._common import (
 )
 from ._consistent import consistent_options, consistent_result, consistent_text, prior_input
 from ._format import format_estimate, format_value
-from .validate import format_holdout
 
 __all__ = ["estimate"]
 
@@ -59,6 +54,8 @@ class _ResetType(click.ParamType):
     name = "trace:V|eig:V|detect"
 
     def convert(self, value: Any, param: Any, ctx: Any):
+        from ..estimators.recursive import ResetPolicy  # the recursion's modules: only for rls
+
         if isinstance(value, ResetPolicy):
             return value
         try:
@@ -181,6 +178,61 @@ def _side_by_side(seqs: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+#: MCAP logs larger than this are fitted window by window when nothing needs the whole log.
+STREAM_BYTES = 256 * 2**20
+
+
+def _check_method_options(method: str, lam, memory, reset, trajectory, truth) -> None:
+    """Refuse options that the chosen method does not use."""
+    recursive_only = {"--lambda": lam is not None, "--memory": memory is not None,
+                      "--reset": reset is not None}
+    if method != "rls":
+        used = [k for k, v in recursive_only.items() if v]
+        if used:
+            raise click.UsageError(f"{', '.join(used)} need(s) --method rls")
+    if method == "batch" and (trajectory or truth):
+        raise click.UsageError("--trajectory and --truth need --method rls or gradient")
+    if lam is not None and memory is not None:
+        raise click.UsageError("give --lambda or --memory, not both")
+
+
+def _use_stream(log: str, stream: bool | None, whole_log: dict[str, bool]) -> bool:
+    """``--stream``: given, or by default for large MCAP files when nothing needs the log."""
+    if stream is None:
+        return (not any(whole_log.values()) and detect_format(log) == "mcap"
+                and Path(log).stat().st_size > STREAM_BYTES)
+    if stream:
+        _check_streamable(log, whole_log)
+    return stream
+
+
+def _check_streamable(log: str, whole_log: dict[str, bool]) -> None:
+    if detect_format(log) != "mcap":
+        raise click.UsageError(f"--stream reads MCAP files; {log} is a "
+                               f"{detect_format(log)} log")
+    used = [k for k, v in whole_log.items() if v]
+    if used:
+        raise click.UsageError(f"--stream gives a plain batch fit; {', '.join(used)} need(s) "
+                               "the whole log (--no-stream)")
+
+
+def _streamed_estimate(log, mapping, reference, gravity, drop_nan, model, offsets,  # noqa: PLR0913 - the options of one fit
+                       segment, settings, threshold) -> dict[str, Any]:
+    """The batch fit of an MCAP log read window by window (``--stream``)."""
+    from ..estimators.batch import stream_log
+    from ..io.mcap_stream import stream_mcap
+
+    windows = stream_mcap(log, mapping, reference=reference, gravity=gravity,
+                          drop_nan=drop_nan)
+    estimator = BatchLeastSquares(threshold=threshold)
+    reduced = stream_log(windows, segment=segment, chunk_size=estimator.chunk_size,
+                         t=windows.t, derivative=settings, warnings=windows.warnings)
+    est = estimator.fit_stream(reduced, model=model, offsets=offsets)
+    span = segment if segment is not None else (-math.inf, math.inf)
+    return Identification("all", (float(span[0]), float(span[1])), est, None, (), None,
+                          "final", Tolerances()).to_dict()
+
+
 def _span(span) -> str:
     a, b = span
     a = "" if a is None or not math.isfinite(a) else f"{a:g}"
@@ -248,14 +300,18 @@ def _span(span) -> str:
               help="Fit on all but a fraction F of the log (5 contiguous blocks) and report "
                    "the residual/noise ratios on the held-out blocks (see loadid validate).")
 @consistent_options
+@click.option("--stream/--no-stream", default=None,
+              help="MCAP: read and fit the log window by window in bounded memory (a plain "
+                   "batch fit: no --poses, --sequence, --holdout or --consistent) [default: "
+                   "for MCAP files over 256 MiB].")
 @json_option
 @output_option
 @run_guarded
 def estimate(  # noqa: PLR0913 - click passes one parameter per option
     log, mapping, reference, gravity, drop_nan, model, offsets, segment, poses, sg_window,
     sg_order, threshold, method, lam, memory, reset, false_alarm, p0, theta0, gain,
-    trajectory, every, sequences, truth, tolerance, holdout, consistent, prior, as_json,
-    output):
+    trajectory, every, sequences, truth, tolerance, holdout, consistent, prior, stream,
+    as_json, output):
     """Estimate the payload's inertial parameters and the sensor offsets from LOG.
 
     LOG is a CSV log in the canonical format (see the README), an MCAP file or a folder of
@@ -275,16 +331,7 @@ def estimate(  # noqa: PLR0913 - click passes one parameter per option
       loadid estimate run.csv --sequence static=0:50 --sequence dynamic=50:
       loadid estimate run.csv --consistent --prior box:0.12,0.84,0.10
     """
-    recursive_only = {"--lambda": lam is not None, "--memory": memory is not None,
-                      "--reset": reset is not None}
-    if method != "rls":
-        used = [k for k, v in recursive_only.items() if v]
-        if used:
-            raise click.UsageError(f"{', '.join(used)} need(s) --method rls")
-    if method == "batch" and (trajectory or truth):
-        raise click.UsageError("--trajectory and --truth need --method rls or gradient")
-    if lam is not None and memory is not None:
-        raise click.UsageError("give --lambda or --memory, not both")
+    _check_method_options(method, lam, memory, reset, trajectory, truth)
     check_outputs(
         [output, trajectory,
          *(_sequence_path(trajectory, s.name) for s in sequences if trajectory)],
@@ -292,13 +339,25 @@ def estimate(  # noqa: PLR0913 - click passes one parameter per option
     )
     truth_data = read_truth(truth) if truth else None
     m = load_mapping(mapping)
-    rec = load(log, m, reference=reference, gravity=gravity, drop_nan=drop_nan)
     settings = derivative_settings(m, sg_window, sg_order)
+    whole_log = {"--method rls/gradient": method != "batch", "--poses": bool(poses),
+                 "--sequence": bool(sequences), "--holdout": holdout is not None,
+                 "--consistent/--prior": bool(consistent) or prior is not None}
+    if _use_stream(log, stream, whole_log):
+        result = _streamed_estimate(log, m, reference, gravity, drop_nan, model, offsets,
+                                    segment, settings, threshold)
+        emit(dumps(result) if as_json else format_estimate(result, str(log)), output)
+        echo_warnings(result["warnings"])
+        return
+    rec = load(log, m, reference=reference, gravity=gravity, drop_nan=drop_nan)
     problem = make_problem(rec, model=model, offsets=offsets, segment=segment, poses=poses,
                            derivative=settings)
     if method == "batch":
         estimator = BatchLeastSquares(threshold=threshold)
     elif method == "rls":
+        from ..estimators.detect import ChiSquareDetector
+        from ..estimators.recursive import RecursiveLeastSquares
+
         estimator = RecursiveLeastSquares(
             forgetting=1.0 if lam is None else lam, memory=memory, reset=reset, p0=p0,
             theta0=theta0, every=every, block=_block_for(every),
@@ -306,10 +365,14 @@ def estimate(  # noqa: PLR0913 - click passes one parameter per option
             detector=ChiSquareDetector(false_alarm=false_alarm),
         )
     else:
+        from ..estimators.gradient import GradientEstimator
+
         estimator = GradientEstimator(gain=gain, theta0=theta0, every=every,
                                       threshold=threshold)
     held = None
     if holdout is not None:
+        from ..validate import holdout_validation, split_problem
+
         problem, held = split_problem(problem, holdout, derivative=settings)
     kwargs = {"truth": truth_data, "truth_source": truth, "tolerances": tolerance}
     main_result = identify(problem, estimator, **kwargs)
@@ -337,6 +400,8 @@ def estimate(  # noqa: PLR0913 - click passes one parameter per option
         if sequences:
             parts.append(_side_by_side(result["sequences"]))
         if held is not None:
+            from .validate import format_holdout
+
             parts.append(format_holdout(result["holdout"]))
         text = "\n".join(parts)
     emit(text, output)

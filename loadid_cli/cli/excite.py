@@ -315,9 +315,19 @@ def excite(scenario, preset, from_log, output, compare, mapping, reference, grav
     if as_json:
         click.echo(dumps(data))
         return
-    click.echo(f"plan written to {output}: {criterion} = {plan.value:.4g}, period "
-               f"{period:g} s x {round(duration / period)}, {harmonics} harmonics, limits used "
+    _echo_plan(output, plan, ref_pred, ref_label)
+
+
+def _echo_plan(output, plan, ref_pred, ref_label) -> None:
+    """The text summary of a written plan."""
+    period, duration = plan.motion.period, plan.duration
+    click.echo(f"plan written to {output}: {plan.criterion} = {plan.value:.4g}, period "
+               f"{period:g} s x {round(duration / period)}, {plan.motion.harmonics} harmonics, "
+               "limits used "
                + ", ".join(f"{k} {100 * v:.0f} %" for k, v in plan.usage.items()))
     click.echo(_summary("plan", plan.prediction))
+    if plan.prediction_full is not None:
+        click.echo(_summary("plan, full-covariance weighting (not what loadid estimate does)",
+                            plan.prediction_full))
     click.echo(_summary(ref_label, ref_pred))
-    click.echo(_table(names, plan.prediction, ref_pred, ref_label))
+    click.echo(_table(plan.prediction.parameter_names, plan.prediction, ref_pred, ref_label))

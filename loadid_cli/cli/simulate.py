@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+from pathlib import Path
 from typing import Any
 
 import click
@@ -11,7 +12,7 @@ import click
 from ..simulate.scenario import EXCITATIONS, SCENARIO_PRESETS
 from ._common import POSITIVE, FiniteFloat, check_outputs, run_guarded
 
-__all__ = ["simulate", "ContactType"]
+__all__ = ["simulate", "ContactType", "SeedsType", "seed_path", "MAX_SEEDS"]
 
 _CONTACT_KEYS = ("t", "f", "tau")
 
@@ -63,6 +64,46 @@ class ContactType(click.ParamType):
         return table
 
 
+#: Most runs that one ``--seeds`` may ask for (a typo such as 0-99999999 fails at once).
+MAX_SEEDS = 10_000
+
+
+class SeedsType(click.ParamType):
+    """Seeds of the sensor noise: single seeds and inclusive ranges separated by commas
+    (``0-9``, ``1,4,7``, ``0-3,10``); repeated seeds are run once, in the order given."""
+
+    name = "A-B[,C,...]"
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> tuple[int, ...]:
+        if isinstance(value, tuple):
+            return value
+        seeds: dict[int, None] = {}
+        for part in str(value).replace(" ", "").split(","):
+            match = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+            if match is None:
+                self.fail(f"{part!r} in {value!r} is not a seed N or a range A-B of "
+                          "non-negative integers", param, ctx)
+            first = int(match.group(1))
+            last = int(match.group(2)) if match.group(2) is not None else first
+            if last < first:
+                self.fail(f"{part!r}: the range A-B needs A <= B", param, ctx)
+            if last - first + 1 + len(seeds) > MAX_SEEDS:
+                self.fail(f"{value!r}: more than {MAX_SEEDS} seeds", param, ctx)
+            seeds.update(dict.fromkeys(range(first, last + 1)))
+        return tuple(seeds)
+
+
+def seed_path(path: str | None, seed: int) -> str | None:
+    """The file of one seed's run: ``{seed}`` in ``path`` replaced by the seed, else ``-SEED``
+    before the suffix (``out.csv`` → ``out-3.csv``)."""
+    if path is None:
+        return None
+    if "{seed}" in path:
+        return path.replace("{seed}", str(seed))
+    p = Path(path)
+    return str(p.with_name(f"{p.stem}-{seed}{p.suffix}"))
+
+
 @click.command()
 @click.argument("scenario", required=False, type=click.Path(dir_okay=False))
 @click.option("--preset", type=click.Choice(SCENARIO_PRESETS), default=None,
@@ -73,6 +114,10 @@ class ContactType(click.ParamType):
               help="Simulated time in seconds [default: the scenario's, or the trajectory's].")
 @click.option("--seed", type=click.IntRange(min=0), default=None,
               help="Seed of the sensor noise [default: the scenario's].")
+@click.option("--seeds", type=SeedsType(), default=None,
+              help="Run once per seed (0-9, 1,4,7), sharing the set-up and the compiled "
+                   "kernels; each log goes to OUTPUT with {seed} replaced by the seed, or "
+                   "with -SEED before its suffix (sim.csv: sim-0.csv …); --truth likewise.")
 @click.option("--excite", type=click.Choice(tuple(EXCITATIONS)), default=None,
               help="Axes of the angular excitation (the study's cases) [default: the "
                    "scenario's].")
@@ -95,7 +140,7 @@ class ContactType(click.ParamType):
 @click.option("--quiet", "-q", is_flag=True, help="Do not print the run summary.")
 @run_guarded
 def simulate(  # noqa: PLR0913 - one parameter per click option
-    scenario, preset, output, duration, seed, excite, estimator, nominal_error, contacts,
+    scenario, preset, output, duration, seed, seeds, excite, estimator, nominal_error, contacts,
     trajectory, truth_path, quiet,
 ):
     """Simulate N arms holding one load under adaptive impedance control.
@@ -113,19 +158,26 @@ def simulate(  # noqa: PLR0913 - one parameter per click option
       loadid simulate --preset thesis-sim --contact "t=5:8,f=0,0,-10" -o contact.csv
       loadid simulate --preset thesis-sim --trajectory plan/trajectory.csv -o plan.csv
       loadid simulate my-scenario.toml -o run.csv --seed 3
+      loadid simulate --preset thesis-sim --seeds 0-9 -o runs/sim-{seed}.csv
     """
     from ..simulate.engine import simulate as run
+    from ..simulate.engine import simulate_seeds
     from ..simulate.output import check_log_path, write_log, write_truth
-    from ..simulate.scenario import Overrides, load_scenario
+    from ..simulate.scenario import Overrides, load_scenario, with_seed
 
     if (scenario is None) == (preset is None):
         raise click.UsageError("give exactly one of SCENARIO.toml or --preset NAME")
     if trajectory is not None and excite is not None:
         raise click.UsageError("--excite selects axes of the scenario's sinusoids; it does "
                                "not apply to --trajectory")
+    if seeds is not None and seed is not None:
+        raise click.UsageError("give --seed or --seeds, not both")
+    runs = [(None, output, truth_path)] if seeds is None else \
+        [(s, seed_path(output, s), seed_path(truth_path, s)) for s in seeds]
+    outputs = [path for _, log, truth in runs for path in (log, truth)]
     # every output is checked before the long work (the run takes seconds to minutes)
     check_log_path(output)
-    check_outputs([output, truth_path], inputs=[scenario, trajectory])
+    check_outputs(outputs, inputs=[scenario, trajectory])
     if estimator is None and nominal_error is not None:
         estimator = "off"
     sc = load_scenario(preset or scenario, Overrides(
@@ -134,21 +186,25 @@ def simulate(  # noqa: PLR0913 - one parameter per click option
         nominal_error=nominal_error, contacts=tuple(contacts), trajectory=trajectory,
     ))
     if sc.motion.trajectory is not None:  # also a trajectory named in the scenario file
-        check_outputs([output, truth_path], inputs=[sc.motion.trajectory.source])
-    result = run(sc)
+        check_outputs(outputs, inputs=[sc.motion.trajectory.source])
     is_mcap = output.lower().endswith(".mcap")
-    write_log(result, output, rates=(sc.output.stream_rates or None) if is_mcap else None)
-    if truth_path:
-        write_truth(result, truth_path)
-    if not quiet:
-        _summary(sc, result, output)
+    rates = (sc.output.stream_rates or None) if is_mcap else None
+    results = iter([run(sc)]) if seeds is None else simulate_seeds(sc, seeds)
+    for (run_seed, log_path, truth_file), result in zip(runs, results, strict=True):
+        write_log(result, log_path, rates=rates)
+        if truth_file:
+            write_truth(result, truth_file)
+        if not quiet:
+            _summary(sc if run_seed is None else with_seed(sc, run_seed), result, log_path,
+                     seeded=run_seed is not None)
 
 
-def _summary(sc, result, output: str) -> None:
+def _summary(sc, result, output: str, seeded: bool = False) -> None:
     rms = result.tracking_rms
     contacts = f"; {len(sc.contacts)} contact(s)" if sc.contacts else ""
+    name = f"{sc.name} seed {sc.seed}" if seeded else sc.name
     click.echo(
-        f"{sc.name}: {result.recording.n_samples} samples of {len(sc.arms)} arms, "
+        f"{name}: {result.recording.n_samples} samples of {len(sc.arms)} arms, "
         f"{sc.duration:g} s, written to {output}\n"
         f"  estimator {'on' if sc.control.estimator else 'off'}, nominal error "
         f"{sc.control.nominal_error:g}; RMS omega tracking error "

@@ -90,6 +90,21 @@ class Problem:
                        self.warnings, self.poses)
 
 
+#: A Savitzky–Golay window longer than this fraction of the log smooths away the motion.
+_LONG_WINDOW_FRACTION = 0.25
+
+
+def _window_warning(t: np.ndarray, source: str, settings: DerivativeSettings) -> list[str]:
+    """A warning when the derivative window covers much of the log (``--sg-window 100``)."""
+    span = float(t[-1] - t[0])
+    if not settings.window > _LONG_WINDOW_FRACTION * span:
+        return []
+    return [f"{source}: the Savitzky–Golay window ({settings.window:g} s, --sg-window) "
+            f"covers {min(100.0, 100.0 * settings.window / span):.0f} % of the log "
+            f"({span:.3g} s), so the accelerations derived from the twist are smoothed over most "
+            "of the motion; expected a window well below the shortest period of the motion"]
+
+
 def make_problem(
     recording: Recording,
     *,
@@ -143,6 +158,9 @@ def make_problem(
             f"{recording.t[0]:g} to {recording.t[-1]:g} s"
         )
     warns = list(recording.warnings)
+    if kin.derived:
+        warns.extend(_window_warning(recording.t, recording.source,
+                                     derivative or DerivativeSettings()))
     if lin.kind != "single":
         warns.extend(lin.grasp.slips())
     if pose_set is not None:

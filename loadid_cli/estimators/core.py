@@ -33,6 +33,7 @@ from ..identifiability import (
     judge_directions,
     physical_scales,
 )
+from ..models import LinearModel
 from .base import Estimate, FitDetails, Problem
 
 __all__ = [
@@ -49,8 +50,12 @@ __all__ = [
     "misfit_warning",
     "long_run_variance_factor",
     "newey_west_meat",
+    "newey_west_fit_correction",
+    "kernel_truncation_factor",
     "load_scales",
+    "model_load_scales",
     "parameter_scales",
+    "model_parameter_scales",
     "NormalEquations",
     "accumulate_gram",
     "accumulate_qr",
@@ -64,6 +69,7 @@ __all__ = [
     "theta0_vector",
     "InternalWrench",
     "internal_wrench_check",
+    "internal_wrench_summary",
     "RecursionState",
     "estimate_from_recursion",
 ]
@@ -86,6 +92,9 @@ _MAX_CORRELATION_LAG = 2000
 #: Lags searched are at most this fraction of the log (the autocorrelation of a short log at
 #: long lags is all estimation error).
 _CORRELATION_FRACTION = 20
+#: Lags summed directly by :func:`residual_correlation_length` before it takes every lag at
+#: once from the power spectrum (a few direct sums are cheaper than two FFTs of the log).
+_DIRECT_LAGS = 4
 #: Autocorrelation below which the residuals are taken as uncorrelated.
 _CORRELATION_LEVEL = 0.05
 #: 1.4826 × MAD is the standard deviation of a normal distribution.
@@ -101,10 +110,14 @@ def channel_noise(y: np.ndarray, order: int = 3) -> np.ndarray:
     (20 σ² for k = 3), while a signal that is smooth at the sample rate is all but removed.
     The deviation is taken robustly as 1.4826 × the median absolute deviation.
     """
-    d = np.diff(y, n=order, axis=0)
-    if d.shape[0] < 3:
+    if y.shape[0] - order < 3:
         return np.std(y, axis=0)
-    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    # channels as contiguous rows: the medians (selections) then run on contiguous memory
+    # (the order of d's elements does not matter to either median: selected in place)
+    d = np.diff(np.ascontiguousarray(np.asarray(y, dtype=float).T), n=order, axis=1)
+    d -= np.median(d, axis=1, overwrite_input=True)[:, None]
+    np.abs(d, out=d)
+    mad = np.median(d, axis=1, overwrite_input=True)
     return _MAD_TO_STD * mad / np.sqrt(comb(2 * order, order))
 
 
@@ -226,21 +239,41 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
                                 ) -> tuple[int, np.ndarray]:
     """First lag at which the mean autocorrelation of the residual columns falls below ``level``.
 
-    Returns the lag and the mean autocorrelation function up to it. The lags are summed
-    directly and the search stops at the first one below ``level`` (residuals are rarely
-    correlated over more than a few samples, so this is cheaper than an FFT of the log).
+    Returns the lag and the mean autocorrelation function up to it. The first
+    :data:`_DIRECT_LAGS` lags are summed directly and the search stops at the first one below
+    ``level`` (residuals are rarely correlated over more than a few samples); beyond them every
+    lag is taken at once from the mean power spectrum of the columns (two FFTs of the log
+    instead of one pass per lag).
     """
     n = e.shape[0]
     max_lag = max(1, min(_MAX_CORRELATION_LAG, n // _CORRELATION_FRACTION))
-    x = e - e.mean(axis=0)
-    denom = np.einsum("ij,ij->j", x, x)
+    # one contiguous row per channel: every sum below runs over contiguous memory
+    x = np.array(np.asarray(e, dtype=float).T, order="C")
+    x -= x.mean(axis=1)[:, None]
+    denom = np.einsum("ij,ij->i", x, x)
     good = denom > 0
     if not np.any(good):
         return 0, np.ones(1)
-    x = x[:, good] / np.sqrt(denom[good])
+    x = x[good] if not np.all(good) else x
+    x /= np.sqrt(denom[good])[:, None]
     rho = [1.0]
-    for lag in range(1, max_lag + 1):
-        r = float(np.mean(np.einsum("ij,ij->j", x[:-lag], x[lag:])))
+    for lag in range(1, min(max_lag, _DIRECT_LAGS) + 1):
+        r = float(np.mean(np.einsum("ij,ij->i", x[:, :-lag], x[:, lag:])))
+        rho.append(r)
+        if r < level:
+            return lag, np.array(rho)
+    if max_lag <= _DIRECT_LAGS:
+        return max_lag, np.array(rho)
+    # longer correlation: every lag at once from the mean power spectrum (Wiener–Khinchin;
+    # zero padding to n + max_lag leaves no circular wrap-around at the lags used)
+    from scipy.fft import irfft, next_fast_len, rfft
+
+    nfft = next_fast_len(n + max_lag, real=True)
+    spec = rfft(x, nfft, axis=1)
+    power = np.mean(spec.real**2 + spec.imag**2, axis=0)
+    acf = irfft(power, nfft)[: max_lag + 1]
+    for lag in range(_DIRECT_LAGS + 1, max_lag + 1):
+        r = float(acf[lag])
         rho.append(r)
         if r < level:
             return lag, np.array(rho)
@@ -294,6 +327,142 @@ def newey_west_meat(scores: np.ndarray, bandwidth: int) -> np.ndarray:
     return meat
 
 
+def _bartlett_smooth(x: np.ndarray, bandwidth: int) -> np.ndarray:
+    """``Σ_{|l|≤L} (1 − |l|/(L+1)) x_{b+l}`` along axis 0 (zero outside), by two box sums.
+
+    The Bartlett weights are a box of ``L + 1`` ones convolved with itself, over ``L + 1``.
+    """
+    m = bandwidth + 1
+    n = x.shape[0]
+    zeros = np.zeros((m,) + x.shape[1:])
+    c = np.cumsum(np.concatenate([zeros, x, zeros]), axis=0)
+    box = c[m:] - c[:-m]  # box[i] = Σ_{j=i−m+1}^{i} x_j (i over the padded span)
+    c2 = np.cumsum(np.concatenate([zeros, box]), axis=0)
+    tri = c2[m:] - c2[:-m]  # Σ_j (m − |i − j|)₊ x_j, shifted by m − 1
+    return tri[m - 1 : m - 1 + n] / m
+
+
+#: Fixed-point steps of :func:`newey_west_fit_correction` (it converges in 3 to 10).
+_FIT_CORRECTION_ITERATIONS = 20
+#: :func:`newey_west_fit_correction` adds at most this many times the Newey–West variance of
+#: a direction. The fixed point ``d² = 1 + a d²`` of a first-step loss ``a`` exists only for
+#: ``a < 1``; this bound is its value at ``a = 1/2``: when the fit takes half of what the
+#: scores show, the residual correlation spans so much of the log (a bandwidth of a sixth of
+#: it on the bundled experiment, stacked) that the sandwich is a rough guess either way, and
+#: the correction must not feed on itself.
+_MAX_FIT_CORRECTION = 1.0
+
+
+def newey_west_fit_correction(scores: np.ndarray, grams: np.ndarray, gram_diag: np.ndarray,
+                              meat: np.ndarray, bandwidth: int) -> np.ndarray:
+    """What fitted residuals take from the Newey–West meat, to be added back to it.
+
+    Parameters
+    ----------
+    scores : ndarray, shape (B, k)
+        Residual score sums ``ĝ_b`` of consecutive stretches, in coordinates where the
+        whole Gram matrix is ``G = diag(gram_diag)``.
+    grams : ndarray, shape (B, k, k)
+        The Gram matrices ``G_b`` of the same stretches (``Σ_b G_b = G``).
+    gram_diag : ndarray, shape (k,)
+    meat : ndarray, shape (k, k)
+        :func:`newey_west_meat` of ``scores`` with ``bandwidth``.
+    bandwidth : int
+
+    Returns
+    -------
+    ndarray, shape (k, k)
+        ``T₂ + T₂ᵀ − T₄``, projected onto the positive semidefinite matrices, with
+        ``T₂ = Σ_c M_c G⁻¹ ḡ_c ĝ_cᵀ`` and ``T₄ = Σ_b G_b G⁻¹ Q G⁻¹ M_b``.
+
+    Notes
+    -----
+    A residual score is the error's score minus the block's share of the total,
+    ``ĝ_b = g_b − G_b G⁻¹ Σ_c g_c`` (the normal equations make ``Σ_b ĝ_b = 0``). So the
+    Bartlett estimate ``Q = Σ_{b,c} K_{bc} ĝ_b ĝ_cᵀ`` has the expectation
+    ``Σ K_{bc} Γ_{bc} − T₂ − T₂ᵀ + T₄`` with ``Γ_{bc} = E[g_b g_cᵀ]``,
+    ``T₂ = Σ_{b,c} K_{bc} G_b G⁻¹ Ω_c``, ``Ω_c = Σ_d Γ_{dc}`` and
+    ``T₄ = Σ_{b,c} K_{bc} G_b G⁻¹ Ω G⁻¹ G_c``. The local long-run covariance ``Ω_c`` is
+    estimated by the block's share of ``Q``, ``ḡ_c ĝ_cᵀ`` with ``ḡ = K ĝ`` (the kernel-smoothed
+    scores), and ``Ω`` by ``Q``; ``M_b = Σ_c K_{bc} G_c``. Since these shares are themselves
+    short by the loss, both are scaled by ``D = diag(1 + diag(C)/diag(Q))^½`` of the
+    correction ``C`` found, to a fixed point; ``C`` is bounded by :data:`_MAX_FIT_CORRECTION`
+    times ``Q`` along every direction. The loss is of order
+    ``(L + 1)/B`` relative when the information is spread evenly over the ``B`` stretches, and
+    larger when some directions are seen only in part of the log (a swing, a few poses; see
+    the Monte-Carlo classes of tests/estimators/test_honest.py). For white residuals and
+    ``L = 0`` it is the leverage correction of the heteroskedasticity-consistent covariance
+    (MacKinnon and White 1985).
+
+    References
+    ----------
+    .. [1] W. K. Newey, K. D. West, "A simple, positive semi-definite, heteroskedasticity and
+       autocorrelation consistent covariance matrix", Econometrica 55(3), 1987.
+    .. [2] J. G. MacKinnon, H. White, "Some heteroskedasticity-consistent covariance matrix
+       estimators with improved finite sample properties", J. Econometrics 29(3), 1985.
+    """
+    inv = 1.0 / gram_diag
+    nb, k = scores.shape
+    m = _bartlett_smooth(grams, bandwidth)
+    gbar = _bartlett_smooth(scores, bandwidth)
+    # the sums over the blocks, once: R[k,l,m] = Σ_b M_b[k,l] ḡ_b[l] ĝ_b[m] and
+    # P[k,l,m,n] = Σ_b G_b[k,l] M_b[m,n]; each step below is then of size k⁴
+    r3 = ((m * gbar[:, None, :]).reshape(nb, k * k).T @ scores).reshape(k, k, k)
+    p4 = (grams.reshape(nb, k * k).T @ m.reshape(nb, k * k)).reshape(k, k, k, k)
+    q_diag = np.maximum(np.diag(meat), 1e-300)
+    d = np.ones(k)
+    corr = np.zeros_like(meat)
+    for _ in range(_FIT_CORRECTION_ITERATIONS):
+        # Ω_c and Ω from Q are themselves short by the loss: scaled per direction by the
+        # corrected-to-raw ratio, to a fixed point (a few steps: the loss is a fraction)
+        w_d = inv * d
+        t2 = np.einsum("klm,l->km", r3, w_d) * d[None, :]
+        t4 = np.einsum("klmn,lm->kn", p4, w_d[:, None] * meat * w_d[None, :])
+        corr = t2 + t2.T - t4
+        w, v = np.linalg.eigh(0.5 * (corr + corr.T))
+        corr = (v * np.maximum(w, 0.0)[None, :]) @ v.T
+        d_new = np.sqrt(1.0 + np.minimum(np.diag(corr) / q_diag, _MAX_FIT_CORRECTION))
+        if np.max(np.abs(d_new - d)) < 1e-4:
+            break
+        d = d_new
+    # at most _MAX_FIT_CORRECTION times Q's own variance along any direction
+    ratio = np.diag(corr) / q_diag
+    shrink = np.sqrt(np.minimum(1.0, _MAX_FIT_CORRECTION / np.maximum(ratio, 1e-300)))
+    return shrink[:, None] * corr * shrink[None, :]
+
+
+def kernel_truncation_factor(rho: np.ndarray, bandwidth_samples: float) -> float:
+    """``(1 + 2 Σ_l ρ_l) / (1 + 2 Σ_l ρ_l (1 − l/(L_s+1))₊)``, at least 1.
+
+    Parameters
+    ----------
+    rho : ndarray, shape (ℓ + 1,)
+        Autocorrelation of the residuals at lags ``0 … ℓ``
+        (:func:`residual_correlation_length`).
+    bandwidth_samples : float
+        ``L_s + 1``: the Bartlett kernel's reach in samples (bandwidth ``L`` in stretches of
+        ``s`` samples reaches ``s (L + 1)`` samples).
+
+    Notes
+    -----
+    The Bartlett kernel weighs the correlation at lag ``l`` by ``1 − l/(L_s + 1)``, so its
+    long-run variance falls short of the full one, ``1 + 2 Σ ρ_l``, by a share that the
+    residuals' own autocorrelation gives.
+
+    References
+    ----------
+    .. [1] D. W. K. Andrews, "Heteroskedasticity and autocorrelation consistent covariance
+       matrix estimation", Econometrica 59(3), 1991 (the bias of a kernel estimate).
+    """
+    rho = np.asarray(rho, dtype=float)
+    if rho.size < 2:
+        return 1.0
+    ll = np.arange(1, rho.size)
+    full = 1.0 + 2.0 * float(np.sum(rho[1:]))
+    kept = 1.0 + 2.0 * float(np.sum(rho[1:] * np.maximum(0.0, 1.0 - ll / bandwidth_samples)))
+    return max(1.0, full / kept) if kept > 0 else 1.0
+
+
 def load_scales(problem: Problem, theta: np.ndarray | None = None) -> np.ndarray:
     """Physical scale of every parameter of ``problem``, from the load and the grasp.
 
@@ -328,8 +497,23 @@ def load_scales(problem: Problem, theta: np.ndarray | None = None) -> np.ndarray
     model = problem.model
     rec = problem.recording
     forces = [rec.sensor(n).force[problem.index] for n in model.sensors]
-    f_mean = float(np.linalg.norm(np.mean(sum(forces), axis=0)))
-    g = float(np.linalg.norm(rec.gravity)) or GRAVITY_NORM
+    return model_load_scales(model, np.mean(sum(forces), axis=0), rec.gravity, theta)
+
+
+def model_load_scales(model: LinearModel, mean_force: np.ndarray, gravity: np.ndarray,
+                      theta: np.ndarray | None = None) -> np.ndarray:
+    """:func:`load_scales` from the mean net force of the model's sensors (streamed logs).
+
+    Parameters
+    ----------
+    model : LinearModel
+    mean_force : ndarray, shape (3,)
+        Mean over the samples of the sum of the model's sensors' forces.
+    gravity : ndarray, shape (3,)
+    theta : ndarray, shape (p,), optional
+    """
+    f_mean = float(np.linalg.norm(mean_force))
+    g = float(np.linalg.norm(gravity)) or GRAVITY_NORM
     mass = max(f_mean / g, MIN_MASS_SCALE)
     length = MIN_LENGTH_SCALE
     if model.kind != "single":
@@ -359,8 +543,13 @@ def parameter_scales(problem: Problem, theta: np.ndarray | None = None) -> np.nd
     inertia is then reported only when the data determine it to a fraction of this smaller
     scale, never the other way round.
     """
-    s = load_scales(problem, theta).copy()
-    model = problem.model
+    return model_parameter_scales(problem.model, load_scales(problem, theta), theta)
+
+
+def model_parameter_scales(model: LinearModel, scales: np.ndarray,
+                           theta: np.ndarray | None = None) -> np.ndarray:
+    """:func:`parameter_scales` from the model and its :func:`load_scales` ``scales``."""
+    s = scales.copy()
     mass = s[0]
     span = 0.0
     if model.kind != "single":
@@ -534,9 +723,16 @@ def check_enough_data(problem: Problem) -> None:
     """
     n, p, nout = problem.n_samples, problem.model.n_parameters, problem.model.n_outputs
     if n * nout < p or n < 2:
+        need = max(int(np.ceil(p / nout)), 2)
+        if problem.poses is not None:
+            # a pose set's samples are its held poses: say so, or the count looks absurd
+            raise EstimationError(
+                f"{problem.recording.source}: {n} held pose(s) give {n * nout} equations for "
+                f"{p} parameters; expected at least {need} poses (each held pose is averaged "
+                "into one sample; for a log in motion, fit every sample with --no-poses)")
         raise EstimationError(
             f"{problem.recording.source}: {n} sample(s) give {n * nout} equations for "
-            f"{p} parameters; expected at least {int(np.ceil(p / nout))} samples"
+            f"{p} parameters; expected at least {need} samples"
         )
 
 
@@ -595,7 +791,12 @@ _INTERNAL_WRENCH_FACTOR = 2.0
 
 def internal_wrench_check(problem: Problem) -> InternalWrench:
     """Warn when the stacked model's assumption of no internal wrench fails (2.11)."""
-    hint = problem.model.internal_wrench(problem.recording, problem.index)
+    return internal_wrench_summary(problem.model.internal_wrench(problem.recording,
+                                                                 problem.index))
+
+
+def internal_wrench_summary(hint: np.ndarray) -> InternalWrench:
+    """:func:`internal_wrench_check` of the internal wrench series ``hint`` (T, 6N)."""
     varying = hint - hint.mean(axis=0)
     noise = channel_noise(hint)
     rms = np.sqrt(np.mean(varying**2, axis=0))

@@ -5,6 +5,11 @@ Two faces of one recursion:
 * :class:`OnlineRLS` — one sample at a time, as inside an adaptive controller. It is a
   square-root information filter: the information matrix ``A = F⁻¹`` is kept as its triangular
   factor ``R`` (``A = RᵀR``) and every update is one QR factorisation.
+* :func:`replay_arrays` / :class:`RecursiveLeastSquares` — a whole log, evaluated exactly at
+  the end of blocks of samples in information form (:class:`_BlockReplay`).
+
+Both run compiled with numba when it is installed (:mod:`._rls_kernels`, imported on first use);
+the numpy code here is the reference path (``fast=False``) that the tests compare them with.
 
 The recursion, with forgetting factor ``λ`` and the prior ``(θ₀, P₀)``, is::
 
@@ -43,6 +48,43 @@ from .detect import ChiSquareDetector
 
 _dgeqrf = lapack.dgeqrf
 _dtrtrs = lapack.dtrtrs
+
+_KERNELS: object = None  # the module of compiled kernels, False without numba (see _kernels)
+
+
+def _kernels():
+    """:mod:`._rls_kernels` (compiled with numba), or None when numba is not installed.
+
+    Imported on first use: numba takes about 0.3 s to import, which a command that never runs
+    a recursion should not pay.
+    """
+    global _KERNELS
+    if _KERNELS is None:
+        try:
+            from . import _rls_kernels
+        except ImportError:  # pragma: no cover - depends on the environment
+            _KERNELS = False
+        else:
+            _KERNELS = _rls_kernels
+    return _KERNELS or None
+
+
+#: Below these sizes a ``fast=None`` job runs the numpy path unless numba is already loaded:
+#: importing numba and loading the cached kernels (about 0.4 s) would cost more than it saves.
+_FAST_MIN_SAMPLES = 50_000  # samples of a replay
+_FAST_MIN_VALUES = 500_000  # numbers of a trajectory file
+
+
+def _use_fast(fast: bool | None, size: int | None = None, minimum: int = 0) -> bool:
+    """Resolve a ``fast`` option: None means the compiled kernels when numba is installed
+    (and, for a job of ``size`` below ``minimum``, only when they are loaded already)."""
+    if fast is None:
+        if size is not None and size < minimum and _KERNELS is None:
+            return False
+        return _kernels() is not None
+    if fast and _kernels() is None:
+        raise OptionError("fast=True needs numba (pip install 'loadid[fast]')")
+    return bool(fast)
 
 __all__ = [
     "OnlineRLS",
@@ -92,6 +134,11 @@ class OnlineRLS:
     p0 : float or array_like
         Initial covariance ``P₀``: a number (``p0·I``), ``p`` variances, or a ``p×p`` SPD
         matrix, in the units of θ². A large value is a diffuse start.
+    fast : bool, optional
+        Run the update compiled with numba (:func:`._rls_kernels.sri_update`, Householder
+        reflections on preallocated arrays) instead of the numpy reference (LAPACK's QR).
+        Default: compiled when numba is installed. Both give the same ``RᵀR`` and θ to
+        rounding (``tests/estimators/test_recursive_fast.py``).
 
     Attributes
     ----------
@@ -145,6 +192,7 @@ class OnlineRLS:
         forgetting: float = 1.0,
         theta0: np.ndarray | None = None,
         p0: float | np.ndarray = 1e2,
+        fast: bool | None = None,
     ) -> None:
         if int(n_parameters) != n_parameters or n_parameters < 1:
             raise OptionError(f"n_parameters must be a positive integer, not {n_parameters!r}")
@@ -159,17 +207,64 @@ class OnlineRLS:
         self._r0 = _prior_information(n, p0)
         self._prior = th0
         self._work: np.ndarray | None = None
+        self._fast = _use_fast(fast)
+        self._fs: _FastState | None = None
+        self._kernel = _kernels().sri_update if self._fast else None
         self.n_updates = 0
         self._reset_state(th0)
 
     # -- state ------------------------------------------------------------------------------
     def _reset_state(self, theta: np.ndarray) -> None:
+        self._fs = None
         self._prior = theta.copy()
         self._z0 = self._r0 @ theta
         self._r = self._r0.copy()
         self._z = self._z0.copy()
         self._theta = theta.copy()
         self._cov: np.ndarray | None = None
+
+    # ``R`` and ``z`` in the order of the parameters. On the compiled path the factor is kept
+    # with its columns permuted (``_FastState``); these rebuild the user-order factor on
+    # demand, so that readers (``covariance``, the simulator's compiled loop) see one state.
+    @property
+    def _r(self) -> np.ndarray:
+        if self._fs is not None and self._fs.stale:
+            self._sync_from_fast()
+        return self._r_user
+
+    @_r.setter
+    def _r(self, value: np.ndarray) -> None:
+        self._leave_fast_state()
+        self._r_user = value
+
+    @property
+    def _z(self) -> np.ndarray:
+        if self._fs is not None and self._fs.stale:
+            self._sync_from_fast()
+        return self._z_user
+
+    @_z.setter
+    def _z(self, value: np.ndarray) -> None:
+        self._leave_fast_state()
+        self._z_user = value
+
+    def _leave_fast_state(self) -> None:
+        """Before ``R`` or ``z`` is replaced: the permuted copy is rebuilt at the next update."""
+        if self._fs is not None:
+            if self._fs.stale:
+                self._sync_from_fast()
+            self._fs = None
+
+    def _sync_from_fast(self) -> None:
+        fs = self._fs
+        n = self._n
+        m = np.empty((n, n + 1))
+        m[:, fs.perm] = fs.rz[:, :n]
+        m[:, n] = fs.rz[:, n]
+        # the R factor of [R_p Pᵀ  z_p]: the same information RᵀR in the parameters' order
+        rz = np.linalg.qr(m, mode="r")
+        self._r_user, self._z_user = np.triu(rz[:, :n]), rz[:, n].copy()
+        fs.stale = False
 
     @property
     def n_parameters(self) -> int:
@@ -221,9 +316,13 @@ class OnlineRLS:
         ndarray, shape (p,)
             θ_k.
         """
-        phi = np.atleast_2d(np.asarray(phi, dtype=float))
-        y = np.atleast_1d(np.asarray(y, dtype=float))
-        if phi.shape[1] != self._n or y.shape != (phi.shape[0],):
+        phi = np.asarray(phi, dtype=float)
+        if phi.ndim == 1:
+            phi = phi[None]
+        y = np.asarray(y, dtype=float)
+        if y.ndim == 0:
+            y = y[None]
+        if phi.ndim != 2 or phi.shape[1] != self._n or y.shape != (phi.shape[0],):
             raise OptionError(
                 f"phi must be (r, {self._n}) and y (r,), got {phi.shape} and {y.shape}"
             )
@@ -265,6 +364,8 @@ class OnlineRLS:
     def _update_rows(self, phi: np.ndarray, y: np.ndarray, lam: float) -> np.ndarray:
         if not (0.0 < lam <= 1.0):
             raise OptionError(f"forgetting must satisfy 0 < λ ≤ 1, not {lam!r}")
+        if self._fast:
+            return self._update_rows_fast(phi, y, float(lam))
         n = self._n
         k = phi.shape[0]
         floor = lam < 1.0
@@ -299,11 +400,71 @@ class OnlineRLS:
         self.n_updates += 1
         return theta.copy()
 
+    def _update_rows_fast(self, phi: np.ndarray, y: np.ndarray, lam: float) -> np.ndarray:
+        """:meth:`_update_rows` by the compiled kernel, on preallocated arrays."""
+        fs = self._fs
+        if fs is None or fs.work.shape[0] < self._n + 1 + phi.shape[0]:
+            fs = self._fs = _FastState.start(self, phi)
+        if not phi.flags.c_contiguous:
+            phi = np.ascontiguousarray(phi)
+        if not y.flags.c_contiguous:
+            y = np.ascontiguousarray(y)
+        if self._kernel(fs.rz, fs.rz0, phi, y, fs.perm, lam, self._theta, fs.work):
+            raise RuntimeError("singular square-root information factor")  # pragma: no cover
+        fs.stale = True
+        self._cov = None
+        self.n_updates += 1
+        return self._theta.copy()
+
     def reset(self, p0: float | np.ndarray | None = None) -> None:
         """Covariance resetting: forget all data, keep θ as the new prior (and ``P₀``)."""
         if p0 is not None:
             self._r0 = _prior_information(self._n, p0)
         self._reset_state(self._theta)
+
+
+class _FastState:
+    """The state of :class:`OnlineRLS` on the compiled path.
+
+    ``[R z]`` with its columns in the order ``perm``: the parameters whose columns have the
+    fewest nonzero entries first (the identity columns of the offsets). Eliminated first,
+    they leave their rows of ``R`` zero outside the diagonal, and the reflections skip them:
+    for the stacked two-arm model (22 parameters, 12 rows) 40 % of the multiply-adds of the
+    parameters' own order. The order is chosen at the first update from its rows' zero
+    pattern; it changes the rounding, not the result.
+    """
+
+    __slots__ = ("perm", "rz", "rz0", "work", "stale")
+
+    def __init__(self, perm, rz, rz0, work):
+        self.perm, self.rz, self.rz0, self.work = perm, rz, rz0, work
+        self.stale = False
+
+    @classmethod
+    def start(cls, est: OnlineRLS, phi: np.ndarray) -> _FastState:
+        n = est._n
+        old = est._fs
+        if old is not None:
+            perm, rz, rz0 = old.perm, old.rz, old.rz0
+        else:
+            perm = np.argsort(np.count_nonzero(phi, axis=0), kind="stable").astype(np.int64)
+            rz = cls._permuted(est._r, est._z, perm)
+            rz0 = cls._permuted(est._r0, est._z0, perm)
+            # θ is written in place by the kernel from now on: an own, contiguous array
+            est._theta = np.array(est._theta, dtype=float)
+        work = np.zeros((n + 1 + max(phi.shape[0], 1), n + 1))
+        return cls(perm, rz, rz0, work)
+
+    @staticmethod
+    def _permuted(r: np.ndarray, z: np.ndarray, perm: np.ndarray) -> np.ndarray:
+        """``[R' z']`` upper triangular with ``R'ᵀR' = Pᵀ RᵀR P`` (columns in ``perm``)."""
+        n = r.shape[0]
+        m = np.empty((n, n + 1))
+        m[:, :n] = r[:, perm]
+        m[:, n] = z
+        if np.array_equal(perm, np.arange(n)):
+            return m
+        return np.ascontiguousarray(np.triu(np.linalg.qr(m, mode="r")))
 
 
 def textbook_rls(
@@ -441,13 +602,36 @@ class Trajectory:
     def column(self, name: str) -> np.ndarray:
         return self.theta[:, self.names.index(name)]
 
-    def to_csv(self) -> str:
-        """CSV text: ``t``, every parameter, ``<name>_std`` for each, ``resets``."""
-        header = ["t", *self.names, *(f"{n}_std" for n in self.names), "resets"]
-        data = np.column_stack([self.t, self.theta, self.std, self.resets.astype(float)])
-        fmt = ",".join(["%.6f"] + ["%.10g"] * (2 * len(self.names)) + ["%d"])
-        lines = [",".join(header)] + [fmt % tuple(row) for row in data]
-        return "\n".join(lines) + "\n"
+    def to_csv(self, fast: bool | None = None) -> str:
+        """CSV text: ``t``, every parameter, ``<name>_std`` for each, ``resets``.
+
+        ``t`` as ``%.6f``, the estimates and deviations as ``%.10g``, ``resets`` as ``%d``.
+        ``fast`` writes the same text by a compiled kernel (:func:`._rls_kernels.write_rows`);
+        Python's formatting is the reference. Default: when numba is installed, for 500 000
+        numbers or more (or when the kernels are loaded already).
+        """
+        header = ",".join(["t", *self.names, *(f"{n}_std" for n in self.names), "resets"])
+        values = np.column_stack([self.t, self.theta, self.std]).astype(float)
+        counts = np.asarray(self.resets, dtype=np.int64)
+        if not _use_fast(fast, values.size, _FAST_MIN_VALUES):
+            fmt = ",".join(["%.6f"] + ["%.10g"] * (2 * len(self.names))) + ",%d"
+            lines = [header] + [fmt % (*row, c) for row, c in zip(values.tolist(),
+                                                                   counts.tolist(),
+                                                                   strict=True)]
+            return "\n".join(lines) + "\n"
+        kern = _kernels()
+        values = np.ascontiguousarray(values)
+        mask = kern.fallbacks(values)
+        rows, cols = np.nonzero(mask)
+        fb = [("%.6f" if c == 0 else "%.10g") % values[r, c]
+              for r, c in zip(rows, cols, strict=True)]
+        fb_bytes = np.frombuffer("".join(fb).encode("ascii"), dtype=np.uint8)
+        fb_offsets = np.zeros(len(fb) + 1, dtype=np.int64)
+        np.cumsum([len(x) for x in fb], out=fb_offsets[1:])
+        # at most 24 bytes a number (a sign, 10 digits, a point, e±NNN, a comma)
+        buf = np.empty(values.size * 24 + counts.size * 24 + 16, dtype=np.uint8)
+        n = kern.write_rows(values, counts, mask, fb_bytes, fb_offsets, buf)
+        return header + "\n" + buf[:n].tobytes().decode("ascii")
 
 
 def _lower_inverse(low: np.ndarray) -> np.ndarray:
@@ -555,7 +739,7 @@ class _BlockReplay:
 
     # noqa below: private, built only by replay_arrays; one keyword per setting of the replay
     def __init__(self, *, p, a0, theta0, log_lambda, tau, block, every_blocks,  # noqa: PLR0913
-                 policy, detector, scales, t0, dt0):
+                 policy, detector, scales, t0, dt0, fast=False):
         self.p = p
         self.a0 = a0
         self.prior = theta0.copy()
@@ -581,14 +765,26 @@ class _BlockReplay:
         self.rows_resets: list[np.ndarray] = []
         self.last_row_block = -1
         self.carry: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        # the compiled path (reset='none' only); θ and P are then solved at finish()
+        self.fast = fast and policy.kind == "none"
+        self.stale = False
+        self.perm: np.ndarray | None = None
 
     # -- feeding ------------------------------------------------------------------------------
     def feed(self, t: np.ndarray, phi: np.ndarray, y: np.ndarray) -> None:
-        if self.carry is not None:
-            ct, cp, cy = self.carry
-            t, phi, y = np.concatenate([ct, t]), np.concatenate([cp, phi]), np.concatenate([cy, y])
-            self.carry = None
         n = self.block
+        if self.carry is not None:
+            # complete the block that the previous chunk began (copying only its samples)
+            ct, cp, cy = self.carry
+            need = n - ct.size
+            self.carry = None
+            head = (np.concatenate([ct, t[:need]]), np.concatenate([cp, phi[:need]]),
+                    np.concatenate([cy, y[:need]]))
+            if head[0].size < n:
+                self.carry = head
+                return
+            self._process(*head, n)
+            t, phi, y = t[need:], phi[need:], y[need:]
         if self.n_blocks == 0 and n > 1 and t.size:
             # the first sample is a block of its own: the later blocks then end on
             # t0 + k·(n samples), so the trajectory rows fall on the grid of ``every``
@@ -606,6 +802,10 @@ class _BlockReplay:
             ct, cp, cy = self.carry
             self.carry = None
             self._process(ct, cp, cy, ct.size)
+        if self.stale:
+            th, cov = _jacobi_solve(self.a[None], self.b[None])
+            self.theta, self.cov = th[0], cov[0]
+            self.stale = False
         if self.last_row_block != self.n_blocks - 1:
             self._record(np.array([self.t_prev]), self.theta[None], np.diag(self.cov)[None],
                          np.array([len(self.resets)]))
@@ -626,6 +826,8 @@ class _BlockReplay:
             ell = np.full(t.size, self.log_lambda)
         else:
             ell = -np.diff(t, prepend=self.t_prev) / self.tau
+        if self.fast and self._process_fast(t, phi, y, n, ell):
+            return
         self.t_prev = float(t[-1])
         cum = np.cumsum(ell.reshape(nb, n), axis=1)
         wb = np.exp(cum[:, -1])
@@ -699,6 +901,47 @@ class _BlockReplay:
             start += last + 1
         self.n_blocks += nb
 
+    def _process_fast(self, t, phi, y, n, ell) -> bool:
+        """:meth:`_process` for ``reset='none'`` by the compiled kernel.
+
+        θ and ``P`` are left stale (solved at :meth:`finish`). Returns False, with the state
+        untouched, when an information matrix is not positive definite to rounding: the
+        numpy path then takes the run.
+        """
+        nb = t.size // n
+        g0 = self.n_blocks
+        first = (-g0) % self.every  # the first block of the run that is a trajectory row
+        rows = np.arange(first, nb, self.every)
+        theta = np.empty((rows.size, self.p))
+        var = np.empty((rows.size, self.p))
+        if self.perm is None:
+            # factorisations in the order sparsest column first (see _FastState)
+            counts = np.count_nonzero(phi[:64], axis=(0, 1))
+            self.perm = np.argsort(counts, kind="stable").astype(np.int64)
+        kern = _kernels()
+        phi, y, ell = (np.ascontiguousarray(v) for v in (phi, y, ell))
+        r = phi.shape[1]
+        cols, counts = np.empty((r, self.p), dtype=np.int64), np.empty(r, dtype=np.int64)
+        # the support of every row from the first samples; the kernel checks the others
+        kern.supports(phi[:64], cols, counts)
+        for _ in range(2):
+            a, b = self.a.copy(), self.b.copy()
+            got = kern.replay_blocks(phi, y, ell, n, g0, self.every, self.perm, cols, counts,
+                                     a, b, self.a0, self.b0, theta, var)
+            if got != -2:
+                break
+            kern.supports(phi, cols, counts)  # a later sample has other nonzero entries
+        if got != rows.size:
+            return False
+        self.a, self.b = a, b
+        self.t_prev = float(t[-1])
+        if rows.size:
+            self._record(t[n - 1 :: n][rows], theta, var, np.full(rows.size, len(self.resets)))
+            self.last_row_block = g0 + int(rows[-1])
+        self.n_blocks += nb
+        self.stale = True
+        return True
+
     def _block_sums(self, phi, y, nb, n, cum, unweighted):
         """``Σ_j w_j Φ_jᵀΦ_j`` and ``Σ_j w_j Φ_jᵀy_j`` of every block (one Gram each)."""
         p, r = self.p, phi.shape[1]
@@ -769,6 +1012,7 @@ def replay_arrays(  # noqa: PLR0913 - keyword-only, the settings of RecursiveLea
     reset: ResetPolicy | None = None,
     detector: ChiSquareDetector | None = None,
     scales: np.ndarray | None = None,
+    fast: bool | None = None,
 ):
     """Replay ``(t, Φ, y)`` chunks through the block recursion (the kernel of the estimator).
 
@@ -790,6 +1034,11 @@ def replay_arrays(  # noqa: PLR0913 - keyword-only, the settings of RecursiveLea
         Needed for ``reset=detect``.
     scales : ndarray
         Physical scales for the ``trace``/``eig`` bounds (default ones).
+    fast : bool, optional
+        With ``reset='none'``, run the blocks compiled with numba
+        (:func:`._rls_kernels.replay_blocks`); default: when numba is installed. The other
+        reset policies run the numpy reference.
+
     Returns
     -------
     state : _BlockReplay
@@ -812,7 +1061,7 @@ def replay_arrays(  # noqa: PLR0913 - keyword-only, the settings of RecursiveLea
                 p=p, a0=a0, theta0=theta0,
                 log_lambda=float(np.log(forgetting)), tau=memory, block=int(block),
                 every_blocks=int(every_blocks), policy=reset, detector=detector,
-                scales=scales, t0=float(t[0]), dt0=dt0,
+                scales=scales, t0=float(t[0]), dt0=dt0, fast=_use_fast(fast),
             )
         state.feed(np.asarray(t, dtype=float), np.asarray(phi, dtype=float),
                    np.asarray(y, dtype=float))
@@ -825,6 +1074,13 @@ def replay_arrays(  # noqa: PLR0913 - keyword-only, the settings of RecursiveLea
 # =========================================================================================
 # The estimator on a Problem
 # =========================================================================================
+
+
+def _whiten(a: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """``a / sigma``, in place when ``a`` is a fresh array of its own (no 40 MB copy a chunk)."""
+    if a.flags.owndata and a.flags.writeable and a.dtype == np.float64:
+        return np.divide(a, sigma, out=a)
+    return a / sigma
 
 
 @dataclass(frozen=True)
@@ -882,6 +1138,10 @@ class RecursiveLeastSquares:
         Identifiability threshold of the final estimate (as for the batch estimator).
     chunk_size : int
         Samples per chunk of the regressor; memory does not grow with the log.
+    fast : bool, optional
+        Replay compiled with numba (see :func:`replay_arrays`). Default: when numba is
+        installed, for logs of 50 000 samples or more (a shorter log runs the numpy path
+        unless the kernels are loaded already: importing numba would cost more than it saves).
 
     Notes
     -----
@@ -902,6 +1162,7 @@ class RecursiveLeastSquares:
     detector: ChiSquareDetector | None = None
     threshold: float = DEFAULT_THRESHOLD
     chunk_size: int = 20000
+    fast: bool | None = None
 
     def __post_init__(self) -> None:
         if not (0.0 < float(self.forgetting) <= 1.0):
@@ -960,13 +1221,14 @@ class RecursiveLeastSquares:
         def chunks():
             for chunk in problem.chunks(self.chunk_size):
                 phi, y = model.system(problem.recording, problem.kinematics, chunk)
-                yield (problem.recording.t[chunk], phi / sigma[None, :, None],
-                       y / sigma[None, :])
+                yield (problem.recording.t[chunk], _whiten(phi, sigma[None, :, None]),
+                       _whiten(y, sigma[None, :]))
 
         state = replay_arrays(
             chunks(), n_parameters=p, forgetting=self.forgetting, memory=self.memory,
             theta0=theta0, p0=p0, block=n_block, every_blocks=every_blocks, reset=policy,
             detector=self.detector, scales=scales,
+            fast=_use_fast(self.fast, problem.n_samples, _FAST_MIN_SAMPLES),
         )
         resets = tuple(state.resets)
         details = RecursiveDetails(

@@ -12,23 +12,25 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import null_space
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 from ..frames import ReferenceKinematics
-from .fourier import FourierMotion, constraint_basis, fourier_basis, rotvec_rates
+from .fourier import FourierMotion, fourier_basis, rotvec_rates
 from .predict import (
     ExcitationError,
     ExcitationSetup,
     Prediction,
     channel_noise_model,
+    inertia_com_jacobian,
     motion_kinematics,
     predict,
     setup_scales,
 )
 from .sources import Limits
 
-__all__ = ["CRITERIA", "Plan", "design", "plan_times", "dense_check"]
+__all__ = ["CRITERIA", "Plan", "design", "plan_times", "dense_check", "balanced_basis"]
 
 #: ``logdet``: D-optimal; ``O``: the index (2.23); ``sigma-min``: the smallest singular value
 #: of the whitened, scaled regressor; ``worst-se``: the largest standard error relative to
@@ -61,6 +63,9 @@ class Plan:
         the limits is first shrunk into them).
     iterations : int
         SLSQP iterations of the best start.
+    prediction_full : Prediction or None
+        The same motion's prediction for an estimator that weights the channels with their
+        full noise covariance (``predict(..., weighting='full')``), for comparison.
     """
 
     motion: FourierMotion
@@ -73,6 +78,7 @@ class Plan:
     shrink: float
     starts: tuple[float, ...]
     iterations: int
+    prediction_full: Prediction | None = None
 
 
 def plan_times(duration: float, rate: float) -> np.ndarray:
@@ -83,7 +89,7 @@ def plan_times(duration: float, rate: float) -> np.ndarray:
 def criterion_value(pred: Prediction, criterion: str) -> float:
     """The criterion's value for a prediction (larger is better except ``worst-se``)."""
     return {"logdet": pred.logdet, "O": pred.O, "sigma-min": pred.sigma_min,
-            "worst-se": pred.worst_relative_std}[criterion]
+            "worst-se": pred.worst_se}[criterion]
 
 
 class _Problem:
@@ -96,17 +102,29 @@ class _Problem:
         amp = np.concatenate([limits.angle, limits.displacement])
         self.active = np.flatnonzero(amp > 0)
         self.amp = amp
-        self.z = constraint_basis(harmonics)
+        self.z = balanced_basis(harmonics)
         self.nz = self.z.shape[1]
         self.n = self.active.size * self.nz
         t = np.arange(grid) * period / grid
         self.bz = fourier_basis(t, period, harmonics) @ self.z  # (3, M, nz)
-        self.sigma, _ = channel_noise_model(setup)
+        self.sigma, cov = channel_noise_model(setup)
+        # the whitened noise covariance of one sample: not diagonal for the net model, whose
+        # torques carry the other arms' force noise through the grasp's lever arms
+        ct = cov / self.sigma[:, None] / self.sigma[None, :]
+        # kept as its Cholesky factor: Σ AₖᵀC̃Aₖ = Σ (LᵀAₖ)ᵀ(LᵀAₖ) is a matmul, not an einsum
+        self.ct_factor = (None if np.allclose(ct, np.eye(ct.shape[0]))
+                          else np.linalg.cholesky(ct).T)
         self.scales = setup_scales(setup)
         # worst-se is judged against the estimator's judging scales, the columns scaled by
         # the solving scales: (std/judge)² = diag(F⁻¹) (scale/judge)²
         self.rel = (self.scales / setup.judge_scales) ** 2
-        self.keep = max(8, 3 * harmonics)
+        # ... and so is the inertia about the com (xx, yy, zz, xy, xz, yz), which the
+        # first moments move too: rows of its Jacobian in the scaled variables
+        jac = inertia_com_jacobian(setup.theta)[[0, 4, 8, 1, 2, 5]]
+        inertia = np.array([n.startswith("I_") for n in setup.parameter_names])
+        self.com_rows = np.zeros((6, self.scales.size))
+        self.com_rows[:, :10] = jac * self.scales[None, :10] / np.max(
+            setup.judge_scales[inertia])
         self._cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     def coefficients(self, x: np.ndarray) -> np.ndarray:
@@ -132,18 +150,15 @@ class _Problem:
         q, r, w, dw = self._quantities(xb)
         p, m = r.shape[:2]
         lim = self.limits
-        fams = [1.0 - np.abs(q[0, :, :, d]) / self.amp[d] for d in self.active]
+        # every limit at every grid point, as smooth functions (squares, not |q|): a fixed
+        # set of constraints, which SLSQP's linearisation needs (a set chosen anew at every
+        # iterate, e.g. the points nearest to the limit, changes under its line search)
+        fams = [1.0 - (q[0, :, :, d] / self.amp[d]) ** 2 for d in self.active]
         for val, bound in ((w, lim.omega), (dw, lim.alpha), (q[1, ..., 3:], lim.velocity),
                            (q[2, ..., 3:], lim.acceleration)):
             if np.isfinite(bound) and bound > 0:
                 fams.append(1.0 - np.sum(val**2, axis=-1) / bound**2)
-        # each limit is imposed at the k grid points nearest to it in the first row of the
-        # batch (the point where the derivatives are taken): SLSQP's subproblem then has
-        # ~10 k constraints instead of ~10 M, and the value is still the grid's minimum
-        k = min(self.keep, m)
-        g = np.concatenate([np.take_along_axis(
-            fam, np.argpartition(fam[0], k - 1)[:k][None, :].repeat(p, axis=0), axis=1)
-            for fam in fams], axis=1)
+        g = np.concatenate(fams, axis=1)
         # regressor in {1} axes: R = exp(S(r)) R₀, so a vector in {1} is R₀ᵀ exp(S(r))ᵀ v
         e = Rotation.from_rotvec(r.reshape(-1, 3)).as_matrix()
         rt = self.setup.rotation0.T[None] @ np.swapaxes(e, 1, 2)
@@ -162,9 +177,14 @@ class _Problem:
             a = (phi / self.sigma[None, :, None] * self.scales[None, None, :]).reshape(
                 p, -1, npar)
         f = np.matmul(np.swapaxes(a, 1, 2), a) * self.weight
-        return self._objective(f), g
+        meat = None
+        if self.criterion == "worst-se" and self.ct_factor is not None:
+            # the "meat" Σₖ AₖᵀC̃Aₖ of the estimator's sandwich covariance
+            b = np.matmul(self.ct_factor, a.reshape(p, m, -1, npar)).reshape(p, -1, npar)
+            meat = np.matmul(np.swapaxes(b, 1, 2), b) * self.weight
+        return self._objective(f, meat), g
 
-    def _objective(self, f: np.ndarray) -> np.ndarray:
+    def _objective(self, f: np.ndarray, meat: np.ndarray | None = None) -> np.ndarray:
         k = f.shape[-1]
         ridge = 1e-12 * np.trace(f, axis1=1, axis2=2)[:, None, None] / k * np.eye(k)
         lam = np.maximum(np.linalg.eigvalsh(f + ridge), 1e-300)
@@ -176,7 +196,13 @@ class _Problem:
             top = z.max(axis=1, keepdims=True)
             return (top[:, 0] + np.log(np.sum(np.exp(z - top), axis=1))) / _SOFT
         inv = np.linalg.inv(f + ridge)
-        v = np.log(np.maximum(np.diagonal(inv, axis1=1, axis2=2) * self.rel, 1e-300))
+        # the estimator's covariance: F⁻¹ for independent channels, else the sandwich
+        # F⁻¹ (Σ AₖᵀC̃Aₖ) F⁻¹ that it reports for correlated ones
+        cov = inv if meat is None else inv @ meat @ inv
+        var = np.concatenate([
+            np.diagonal(cov, axis1=1, axis2=2) * self.rel,
+            np.einsum("ri,pij,rj->pr", self.com_rows, cov, self.com_rows)], axis=1)
+        v = np.log(np.maximum(var, 1e-300))
         z = 0.5 * _SOFT * v
         top = z.max(axis=1, keepdims=True)
         return (top[:, 0] + np.log(np.sum(np.exp(z - top), axis=1))) / _SOFT
@@ -226,16 +252,40 @@ class _Problem:
         return lo * x
 
     def feasible_start(self, rng: np.random.Generator) -> np.ndarray:
-        # harmonic l drawn with deviation 1/l²: every harmonic then adds alike to ω̇, and a
-        # start is not all high-frequency jitter scaled down to tiny angles
-        ell = np.arange(1, self.harmonics + 1, dtype=float)
-        dev = np.concatenate([1.0 / ell**2, 1.0 / ell**2])
-        c = rng.standard_normal((self.active.size, dev.size)) * dev
-        x = (c @ self.z).ravel()
+        # standard normal in the balanced basis: every harmonic adds alike to ω̇, and a start
+        # is not all high-frequency jitter scaled down to tiny angles
+        x = rng.standard_normal(self.n)
         for _ in range(4):  # the rates are nearly linear in a common scale of x
             viol = 1.0 - np.min(self._value(x)[1])
             x = x * 0.8 / np.sqrt(max(viol, 1e-12))
         return x
+
+
+def balanced_basis(harmonics: int) -> np.ndarray:
+    """Coefficients ``(A, B) = Z x`` at rest at t = 0, each variable as strong on ``q̈``.
+
+    Returns
+    -------
+    ndarray, shape (2N, 2N − 2)
+        ``Z = diag(1/l²) Z₀`` with ``Z₀`` an orthonormal basis of the null space of the
+        rest conditions written for ``l² A_l`` and ``l² B_l``.
+
+    Notes
+    -----
+    Harmonic ``l`` contributes ``l² w²`` times its coefficient to the acceleration, which is
+    the binding limit at small rates. In the orthonormal basis of
+    :func:`~loadid_cli.excite.fourier.constraint_basis`, a unit step of a variable moved the
+    fifth harmonic's ``ω̇`` 25 times more than the first's: a badly scaled problem for SLSQP.
+    """
+    ell = np.arange(1, harmonics + 1, dtype=float)
+    dev = np.concatenate([1.0 / ell**2, 1.0 / ell**2])
+    cons = np.zeros((2, 2 * harmonics))
+    cons[0, :harmonics] = ell
+    cons[1, harmonics:] = ell**2
+    z = null_space(cons * dev[None, :])
+    # a deterministic sign: the largest entry of each column positive
+    sign = np.sign(z[np.argmax(np.abs(z), axis=0), np.arange(z.shape[1])])
+    return dev[:, None] * z * sign[None, :]
 
 
 def _apply(rot: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -283,7 +333,7 @@ def design(  # noqa: PLR0913 - keyword-only settings with defaults, one per opti
     criterion: str = "worst-se",
     starts: int = 4,
     seed: int = 0,
-    maxiter: int = 150,
+    maxiter: int = 100,
     grid: int | None = None,
 ) -> Plan:
     """Optimise a periodic excitation of {1} for ``duration`` seconds.
@@ -324,8 +374,12 @@ def design(  # noqa: PLR0913 - keyword-only settings with defaults, one per opti
     ``f T_f / M``. The criteria are taken on the whitened information with the estimator's
     physical scales, ``F = D Φᵀ W² Φ D`` (``O`` on the raw ``ΦᵀΦ``): ``logdet`` maximises
     ``log det F``; ``sigma-min`` a smooth minimum of its eigenvalues; ``worst-se`` minimises a
-    smooth maximum (a 12-norm) of ``diag(F⁻¹)``, the squared relative standard errors. The
-    reported values are the exact ones.
+    smooth maximum (a 12-norm) of the squared relative standard errors of the estimator's
+    covariance: ``diag(F⁻¹ S F⁻¹)`` with ``S = Σₖ AₖᵀC̃Aₖ`` for correlated channels (the
+    sandwich that ``loadid estimate`` reports), ``diag(F⁻¹)`` otherwise, and the entries of
+    the inertia about the com through their Jacobian. The variables are the coefficients in
+    :func:`balanced_basis`; every limit is imposed at every grid point; the gradients are
+    forward differences. The reported values are the exact ones.
 
     References
     ----------
@@ -368,10 +422,12 @@ def design(  # noqa: PLR0913 - keyword-only settings with defaults, one per opti
     dense = 32 * grid
     motion, shrink = _shrink(motion, limits, dense)
     t = np.arange(int(round(duration * setup.rate)) + 1) / setup.rate
-    pred = predict(setup, motion_kinematics(motion.evaluate(t), setup.gravity))
+    kin = motion_kinematics(motion.evaluate(t), setup.gravity)
+    pred = predict(setup, kin)
     return Plan(
         motion=motion, limits=limits, criterion=criterion,
         value=criterion_value(pred, criterion), prediction=pred, duration=float(duration),
         usage=dense_check(motion, limits, dense), shrink=shrink,
         starts=tuple(values), iterations=int(res.nit),
+        prediction_full=predict(setup, kin, weighting="full"),
     )

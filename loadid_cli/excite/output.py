@@ -12,7 +12,7 @@ from .._atomic import write_text_atomic
 from .._json import dumps
 from .design import Plan
 from .fourier import MotionSamples
-from .predict import ExcitationSetup, Prediction, inertia_floor
+from .predict import ExcitationSetup, Prediction, inertia_floors
 
 __all__ = ["TRAJECTORY_COLUMNS", "trajectory_csv", "arm_motions", "plan_dict", "write_plan"]
 
@@ -63,8 +63,8 @@ def plan_dict(plan: Plan, setup: ExcitationSetup, *, seed: int, rate: float,
         "worst_relative_std": pred.worst_relative_std,
         "worst_inertia_com_std": pred.worst_inertia_std,
         "largest_principal_moment": pred.largest_moment,
-        "inertia_floor": dict(zip(("I_xx", "I_yy", "I_zz"), inertia_floor(
-            setup, plan.limits.omega, plan.limits.alpha, pred.n_samples), strict=True)),
+        "inertia_floor": inertia_floors(setup, plan.limits.omega, plan.limits.alpha,
+                                        pred.n_samples).to_dict(),
         "duration": plan.duration,
         "period": m.period,
         "harmonics": n,
@@ -89,6 +89,8 @@ def plan_dict(plan: Plan, setup: ExcitationSetup, *, seed: int, rate: float,
         "iterations": plan.iterations,
         "prediction": pred.to_dict(),
     }
+    if plan.prediction_full is not None:
+        out["prediction_full_covariance_weighting"] = plan.prediction_full.to_dict()
     if reference is not None:
         out["reference_motion"] = {"label": reference_label, "prediction": reference.to_dict()}
     return out

@@ -36,6 +36,8 @@ __all__ = [
     "channel_noise_model",
     "setup_scales",
     "inertia_floor",
+    "inertia_floors",
+    "InertiaFloor",
 ]
 
 
@@ -318,6 +320,16 @@ class Prediction:
         return float(np.max(self.relative_std))
 
     @property
+    def worst_se(self) -> float:
+        """The ``worst-se`` criterion: the largest standard error relative to its judging
+        scale, over the parameters and the entries of the inertia about the com (judged
+        against the inertia's scale)."""
+        inertia = np.array([n.startswith("I_") for n in self.parameter_names])
+        com = self.worst_inertia_std / float(np.max(self.scales[inertia])) if inertia.any() \
+            else 0.0
+        return max(self.worst_relative_std, com)
+
+    @property
     def worst_inertia_std(self) -> float:
         """Largest standard error of an entry of the inertia about the com (kg·m²)."""
         return float(np.max(self.inertia_com_std))
@@ -336,6 +348,7 @@ class Prediction:
             "scales": dict(zip(names, self.scales, strict=True)),
             "unobservable": list(self.unobservable),
             "worst_relative_std": self.worst_relative_std,
+            "worst_se": self.worst_se,
             "inertia_com_std": self.inertia_com_std,
             "worst_inertia_com_std": self.worst_inertia_std,
             "largest_principal_moment": self.largest_moment,
@@ -346,8 +359,14 @@ class Prediction:
         }
 
 
-def _inertia_com_std(theta10: np.ndarray, cov10: np.ndarray) -> np.ndarray:
-    """Delta-method standard errors of the inertia about the com (central differences)."""
+def inertia_com_jacobian(theta10: np.ndarray) -> np.ndarray:
+    """``∂ vec(I_c) / ∂θ``, shape (9, 10), of the inertia about the com (central differences).
+
+    Notes
+    -----
+    ``I_c = I_o − ((mc)ᵀ(mc) I₃ − (mc)(mc)ᵀ)/m``: an error of the first moments moves the
+    inertia about the com by about ``2|c|`` times as much.
+    """
     jac = np.zeros((9, 10))
     for j in range(10):
         h = 1e-6 * max(abs(theta10[j]), 1e-3)
@@ -356,21 +375,39 @@ def _inertia_com_std(theta10: np.ndarray, cov10: np.ndarray) -> np.ndarray:
         tm[j] -= h
         jac[:, j] = (inertial_quantities(tp)["inertia_com"]
                      - inertial_quantities(tm)["inertia_com"]).ravel() / (2 * h)
+    return jac
+
+
+def _inertia_com_std(theta10: np.ndarray, cov10: np.ndarray) -> np.ndarray:
+    """Delta-method standard errors of the inertia about the com."""
+    jac = inertia_com_jacobian(theta10)
     var = np.einsum("ij,jk,ik->i", jac, cov10, jac)
     return np.sqrt(np.maximum(var, 0.0)).reshape(3, 3)
 
 
-def information(setup: ExcitationSetup, kin: ReferenceKinematics
+#: ``estimator``: each channel divided by its noise deviation, as ``loadid estimate`` does;
+#: ``full``: the inverse of the full noise covariance of the channels (generalised least
+#: squares, the Cramér–Rao bound of the linear model).
+WEIGHTINGS = ("estimator", "full")
+
+
+def information(setup: ExcitationSetup, kin: ReferenceKinematics, weighting: str = "estimator"
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Whitened information ``Σ AₖᵀAₖ``, the noise "meat" ``Σ AₖᵀC̃Aₖ`` and the raw Gram.
 
     ``Aₖ = W Φₖ`` with ``W = diag(1/σ)`` the estimator's channel weights and ``C̃ = W C W``
-    the whitened noise covariance of one sample (not diagonal for the net model).
+    the whitened noise covariance of one sample (not diagonal for the net model). With
+    ``weighting='full'`` both are ``Σ AₖᵀC̃⁻¹Aₖ``: the information of generalised least
+    squares, whose covariance is its inverse.
     """
     sigma, cov = channel_noise_model(setup)
     phi = setup.model.regressor_rows(kin)
     a = phi / sigma[None, :, None]
     ct = cov / sigma[:, None] / sigma[None, :]
+    if weighting == "full":
+        info = np.einsum("tmi,mn,tnj->ij", a, np.linalg.inv(ct), a)
+        gram = np.einsum("tmi,tmj->ij", phi, phi)
+        return info, info, gram
     info = np.einsum("tmi,tmj->ij", a, a)
     meat = np.einsum("tmi,mn,tnj->ij", a, ct, a)
     gram = np.einsum("tmi,tmj->ij", phi, phi)
@@ -378,7 +415,7 @@ def information(setup: ExcitationSetup, kin: ReferenceKinematics
 
 
 def predict(setup: ExcitationSetup, kin: ReferenceKinematics, *,
-            threshold: float = DEFAULT_THRESHOLD) -> Prediction:
+            threshold: float = DEFAULT_THRESHOLD, weighting: str = "estimator") -> Prediction:
     """Predicted standard errors of a batch estimate from a motion's kinematics.
 
     Parameters
@@ -390,6 +427,11 @@ def predict(setup: ExcitationSetup, kin: ReferenceKinematics, *,
     threshold : float
         The estimator's threshold: the largest standard error, in units of
         ``setup.judge_scales``, of a parameter reported as a number.
+    weighting : {'estimator', 'full'}
+        ``estimator``: the standard errors that ``loadid estimate`` reports (per-channel
+        weights, sandwich covariance). ``full``: those of generalised least squares with the
+        full noise covariance of the channels, what an estimator that weights the net
+        channels jointly would reach (the same as ``estimator`` for independent channels).
 
     Returns
     -------
@@ -407,7 +449,10 @@ def predict(setup: ExcitationSetup, kin: ReferenceKinematics, *,
     """
     names = setup.parameter_names
     scales = setup_scales(setup)
-    info, meat, gram = information(setup, kin)
+    if weighting not in WEIGHTINGS:
+        raise ExcitationError(f"weighting must be one of {', '.join(WEIGHTINGS)}, not "
+                              f"{weighting!r}")
+    info, meat, gram = information(setup, kin, weighting)
     fs = info * scales[:, None] * scales[None, :]
     ms = meat * scales[:, None] * scales[None, :]
     w, v = np.linalg.eigh(0.5 * (fs + fs.T))
@@ -456,8 +501,49 @@ def _span(v: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return np.linalg.norm(null, axis=1) < 1e-6
 
 
-def inertia_floor(setup: ExcitationSetup, omega: float, alpha: float, n_samples: int
-                  ) -> np.ndarray:
+@dataclass(frozen=True)
+class InertiaFloor:
+    """Lower bounds on the standard errors of the principal-axis inertias (kg·m²).
+
+    Attributes
+    ----------
+    best : ndarray, shape (3,)
+        Cramér–Rao bound of ``I_xx``, ``I_yy``, ``I_zz`` each alone: every other parameter
+        known, the full noise covariance of the channels (the best weighting), the whole
+        ``|ω̇|`` budget on that one axis for the whole run.
+    estimator : ndarray, shape (3,)
+        The same with the estimator's weighting (each channel divided by its own noise
+        deviation, the correlation between channels ignored).
+    worst_best, worst_estimator : float
+        Bounds on the largest of the three when they must be identified together: the
+        three axes then share one ``|ω̇|`` budget, ``Σⱼ ω̇ⱼ² = |ω̇|² ≤ α²``.
+    """
+
+    best: np.ndarray
+    estimator: np.ndarray
+    worst_best: float
+    worst_estimator: float
+
+    def to_dict(self) -> dict:
+        names = ("I_xx", "I_yy", "I_zz")
+        return {"best_weighting": dict(zip(names, self.best, strict=True)),
+                "estimator_weighting": dict(zip(names, self.estimator, strict=True)),
+                "worst_of_three_best_weighting": self.worst_best,
+                "worst_of_three_estimator_weighting": self.worst_estimator}
+
+
+def _floor(tt: np.ndarray, omega: float, alpha: float, n_samples: int
+           ) -> tuple[np.ndarray, float]:
+    """Single-axis bounds and the shared-budget bound of the largest, for the metric ``tt``."""
+    lam = float(np.max(np.linalg.eigvalsh(tt)))
+    quad = np.sqrt(lam) * omega**2 / 2.0
+    single = 1.0 / (np.sqrt(n_samples) * (np.sqrt(np.diag(tt)) * alpha + quad))
+    shared = alpha / np.sqrt(np.sum(1.0 / np.diag(tt)))
+    return single, float(1.0 / (np.sqrt(n_samples) * (shared + quad)))
+
+
+def inertia_floors(setup: ExcitationSetup, omega: float, alpha: float, n_samples: int
+                   ) -> InertiaFloor:
     """Lower bounds on the standard errors of I_xx, I_yy, I_zz under |ω| and |ω̇| limits.
 
     Parameters
@@ -469,23 +555,34 @@ def inertia_floor(setup: ExcitationSetup, omega: float, alpha: float, n_samples:
 
     Returns
     -------
-    ndarray, shape (3,)
+    InertiaFloor
         No motion within the limits gives a smaller standard error, even with every other
-        parameter known (kg·m²).
+        parameter known.
 
     Notes
     -----
     The column of ``I_xx`` in the regressor has only torque rows, ``φ = (ω̇_x, ω_x ω_z,
     −ω_x ω_y)`` in {1} axes. With the torque block ``M`` of the inverse noise covariance
-    (the best unbiased weighting, better than the estimator's), the information of ``I_xx``
-    alone is ``Σₖ φₖᵀ M φₖ ≤ n (√M_xx |ω̇|max + √λmax(M) |ω|²max / 2)²`` by the triangle
-    inequality in the M-norm (``|ω_x| √(ω_y² + ω_z²) ≤ |ω|²/2``). The bound is the
-    Cramér–Rao bound of one parameter: no weighting and no motion beat it.
+    (the best unbiased weighting), the information of ``I_xx`` alone is
+    ``Σₖ φₖᵀ M φₖ ≤ (√(M_xx Σₖ ω̇ₓ²) + √(n λmax(M)) |ω|²max / 2)²`` by the triangle inequality
+    in the M-norm (``|ω_x| √(ω_y² + ω_z²) ≤ |ω|²/2``), and ``Σₖ ω̇ₓ² ≤ n α²``. The bound is
+    the Cramér–Rao bound of one parameter: no weighting and no motion beat it. For the three
+    together, ``Σⱼ Σₖ ω̇ⱼ² ≤ n α²``: the largest of the three bounds is smallest when
+    ``√(Mⱼⱼ Σₖ ω̇ⱼ²)`` is the same for all three, which gives ``α / √(Σⱼ 1/Mⱼⱼ)`` in place of
+    ``√Mⱼⱼ α``. The estimator's weights are ``M = diag(1/σⱼ²)`` with ``σⱼ`` the deviation of
+    the net torque channel ``j``; its standard error of one parameter from a one-axis motion
+    is then ``σⱼ / √(Σₖ φₖ²)``, the ``estimator`` bound when the ``|ω|²`` terms vanish.
     """
-    _, cov = channel_noise_model(setup)
+    sigma, cov = channel_noise_model(setup)
     if setup.model.kind == "stacked":  # the rows see the inertia through G₁⁺: no bound here
-        return np.zeros(3)
-    tt = np.linalg.inv(cov)[3:, 3:]
-    lam = float(np.max(np.linalg.eigvalsh(tt)))
-    root = np.sqrt(np.diag(tt)) * alpha + np.sqrt(lam) * omega**2 / 2.0
-    return 1.0 / (np.sqrt(n_samples) * root)
+        z = np.zeros(3)
+        return InertiaFloor(z, z, 0.0, 0.0)
+    best, worst_best = _floor(np.linalg.inv(cov)[3:, 3:], omega, alpha, n_samples)
+    est, worst_est = _floor(np.diag(1.0 / sigma[3:6] ** 2), omega, alpha, n_samples)
+    return InertiaFloor(best, est, worst_best, worst_est)
+
+
+def inertia_floor(setup: ExcitationSetup, omega: float, alpha: float, n_samples: int
+                  ) -> np.ndarray:
+    """The Cramér–Rao bounds of I_xx, I_yy, I_zz each alone (``inertia_floors(...).best``)."""
+    return inertia_floors(setup, omega, alpha, n_samples).best

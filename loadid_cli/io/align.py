@@ -25,6 +25,9 @@ __all__ = [
     "interpolate",
     "slerp",
     "align_series",
+    "AlignedTimes",
+    "align_times",
+    "resample",
     "timing_summary",
 ]
 
@@ -181,6 +184,11 @@ def slerp(t_src: np.ndarray, rotation: Rotation, t_query: np.ndarray) -> Rotatio
         return Rotation.from_quat(np.repeat(q, t_query.size, axis=0))
     k = np.clip(np.searchsorted(t_src, t_query, side="right") - 1, 0, t_src.size - 2)
     s = (t_query - t_src[k]) / (t_src[k + 1] - t_src[k])
+    out = q[k]  # a query at a sample takes it: s = 0, or s = 1 at the end of the span
+    at_end = s == 1.0
+    out[at_end] = q[k[at_end] + 1]
+    mid = np.flatnonzero((s > 0.0) & (s < 1.0))  # only these are blended
+    k, s = k[mid], s[mid]
     q0, q1 = q[k], q[k + 1]
     dot = np.einsum("ij,ij->i", q0, q1)
     q1 = np.where(dot[:, None] < 0, -q1, q1)
@@ -191,11 +199,7 @@ def slerp(t_src: np.ndarray, rotation: Rotation, t_query: np.ndarray) -> Rotatio
     safe = np.where(small, 1.0, sin)
     w0 = np.where(small, 1.0 - s, np.sin((1.0 - s) * omega) / safe)
     w1 = np.where(small, s, np.sin(s * omega) / safe)
-    out = w0[:, None] * q0 + w1[:, None] * q1
-    at_node = s == 0.0
-    out[at_node] = q0[at_node]
-    at_end = s == 1.0
-    out[at_end] = q[k + 1][at_end]
+    out[mid] = w0[:, None] * q0 + w1[:, None] * q1
     return Rotation.from_quat(out)
 
 
@@ -229,7 +233,49 @@ def align_series(
     Notes
     -----
     A series sampled exactly at the base times is copied, not interpolated, so that a log
-    written at one rate reads back bit for bit.
+    written at one rate reads back bit for bit. The work is :func:`align_times` (which base
+    times are kept, from the times alone) followed by :func:`resample` of each series.
+    """
+    times = align_times(t_base, series, max_gap, source, drop_outside)
+    values: dict[str, dict[str, np.ndarray]] = {}
+    rotations: dict[str, dict[str, Rotation]] = {}
+    for s in series:
+        support = None if drop_outside else times.support[s.name]
+        values[s.name], rotations[s.name] = resample(s, times.t, support)
+    return Aligned(t=times.t, keep=times.keep, values=values, rotations=rotations,
+                   gaps=times.gaps, warnings=times.warnings)
+
+
+@dataclass(frozen=True)
+class AlignedTimes:
+    """The time base that :func:`align_times` keeps, before any value is resampled.
+
+    Attributes
+    ----------
+    t, keep, gaps, warnings
+        As in :class:`Aligned`.
+    support : dict of str to ndarray of bool
+        Per series, which of ``t`` it covers (all of them unless ``drop_outside`` is False).
+    """
+
+    t: np.ndarray
+    keep: np.ndarray
+    gaps: tuple[dict, ...]
+    warnings: tuple[str, ...]
+    support: dict[str, np.ndarray]
+
+
+def align_times(
+    t_base: np.ndarray,
+    series: list[Series],
+    max_gap: float | None = None,
+    source: str = "<memory>",
+    drop_outside: bool = True,
+) -> AlignedTimes:
+    """The base times that every series covers, with the gaps and the warnings.
+
+    Parameters are those of :func:`align_series`; only the times ``Series.t`` are used, so a
+    streaming reader decides the time base of a whole log before it reads any value.
     """
     t_base = np.asarray(t_base, dtype=float)
     keep = np.ones(t_base.size, dtype=bool)
@@ -258,29 +304,48 @@ def align_series(
                                 f"{s.name}")
             keep &= mask
     t = t_base[keep]
-    values: dict[str, dict[str, np.ndarray]] = {}
-    rotations: dict[str, dict[str, Rotation]] = {}
-    for s in series:
-        exact = s.t.shape == t.shape and np.array_equal(s.t, t)
-        if exact:
-            values[s.name] = {k: np.asarray(v, dtype=float) for k, v in s.vectors.items()}
-            rotations[s.name] = dict(s.rotations)
-            continue
-        if drop_outside:
-            values[s.name] = {k: interpolate(s.t, v, t) for k, v in s.vectors.items()}
-            rotations[s.name] = {k: slerp(s.t, r, t) for k, r in s.rotations.items()}
-        else:
-            m = masks[s.name][keep]
-            vals = {}
-            for k, v in s.vectors.items():
-                v = np.asarray(v, dtype=float)
-                out = np.full((t.size,) + v.shape[1:], np.nan)
-                out[m] = interpolate(s.t, v, t[m])
-                vals[k] = out
-            values[s.name] = vals
-            rotations[s.name] = {}
-    return Aligned(t=t, keep=keep, values=values, rotations=rotations, gaps=tuple(gaps),
-                   warnings=tuple(warnings))
+    support = {name: m[keep] for name, m in masks.items()}
+    return AlignedTimes(t=t, keep=keep, gaps=tuple(gaps), warnings=tuple(warnings),
+                        support=support)
+
+
+def resample(s: Series, t: np.ndarray, support: np.ndarray | None = None
+             ) -> tuple[dict[str, np.ndarray], dict[str, Rotation]]:
+    """The vectors and rotations of ``s`` at the times ``t``.
+
+    Parameters
+    ----------
+    s : Series
+        It must cover every ``t`` (where ``support`` is True, when given).
+    t : ndarray, shape (T,)
+    support : ndarray of bool, optional
+        Where ``s`` has data; the vectors are NaN elsewhere and no rotation is returned
+        (extras).
+
+    Returns
+    -------
+    vectors, rotations : dict
+
+    Notes
+    -----
+    Linear interpolation and slerp at ``t`` use only the two samples around each time, so
+    resampling any run of samples that brackets a part of ``t`` gives that part exactly: a
+    streaming reader resamples a log window by window.
+    """
+    t = np.asarray(t, dtype=float)
+    if s.t.shape == t.shape and np.array_equal(s.t, t):
+        return ({k: np.asarray(v, dtype=float) for k, v in s.vectors.items()},
+                dict(s.rotations))
+    if support is None:
+        return ({k: interpolate(s.t, v, t) for k, v in s.vectors.items()},
+                {k: slerp(s.t, r, t) for k, r in s.rotations.items()})
+    vals = {}
+    for k, v in s.vectors.items():
+        v = np.asarray(v, dtype=float)
+        out = np.full((t.size,) + v.shape[1:], np.nan)
+        out[support] = interpolate(s.t, v, t[support])
+        vals[k] = out
+    return vals, {}
 
 
 def _limit_text(t: np.ndarray, max_gap: float | None) -> str:

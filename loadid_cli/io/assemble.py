@@ -26,9 +26,23 @@ from scipy.spatial.transform import Rotation
 from ..errors import DataFormatError, MappingError, SyncError
 from ..frames import DerivativeSettings, derivative
 from ..types import STANDARD_GRAVITY, Recording, SensorStream
-from .align import Aligned, Series, align_series, timing_summary
-from .common import check_magnitude, check_span, quaternion_rotation, sensor_stream
-from .mapping import Mapping
+from .align import (
+    Aligned,
+    AlignedTimes,
+    Series,
+    align_series,
+    align_times,
+    resample,
+    timing_summary,
+)
+from .common import (
+    MAX_ABS_VALUE,
+    check_magnitude,
+    check_span,
+    quaternion_rotation,
+    sensor_stream,
+)
+from .mapping import Mapping, check_keys
 from .messages import REQUIRED_ROLES, ROLES
 
 __all__ = [
@@ -45,6 +59,10 @@ __all__ = [
     "clean_stream",
     "stream_meta",
     "assemble_recording",
+    "RecordingPlan",
+    "plan_recording",
+    "plan_series",
+    "plan_sensors",
     "pose_angular_velocity",
 ]
 
@@ -111,12 +129,7 @@ def frames_table(mapping: Mapping) -> dict[str, dict[str, Any]]:
         if isinstance(v, str):
             out[arm] = {"child": v}
         elif isinstance(v, dict):
-            unknown = set(v) - set(_FRAME_KEYS)
-            if unknown:
-                raise MappingError(
-                    f"{mapping.source}: [frames.{arm}] unknown key(s) {sorted(unknown)}; "
-                    f"expected {', '.join(_FRAME_KEYS)}"
-                )
+            check_keys(mapping.source, f"[frames.{arm}]", v, _FRAME_KEYS)
             out[arm] = dict(v)
         else:
             raise MappingError(f"{mapping.source}: [frames] {arm} must be a frame name or a "
@@ -257,6 +270,10 @@ def clean_stream(src: str, topic: str, stamp: np.ndarray, values: dict[str, np.n
     """
     if stamp.size == 0:
         raise DataFormatError(f"{src}: topic {topic} has no messages")
+    if drop_nan is not None and _all_in_range(values):
+        # every value finite and below the limit (NaN fails the comparison): the usual case,
+        # in one pass; otherwise the checks below find what and where
+        return _sorted_unique(src, topic, stamp, values, warnings)
     bad = np.flatnonzero(~_finite_rows(values, stamp.size))
     if bad.size:
         if drop_nan is False:
@@ -278,6 +295,21 @@ def clean_stream(src: str, topic: str, stamp: np.ndarray, values: dict[str, np.n
         for name, v in values.items():
             if np.asarray(v).dtype.kind == "f":
                 check_magnitude(v, src, f"topic {topic} {name}", "message", 0)
+    return _sorted_unique(src, topic, stamp, values, warnings)
+
+
+def _all_in_range(values: dict[str, np.ndarray]) -> bool:
+    """Whether every float value is finite and at most :data:`MAX_ABS_VALUE` in magnitude."""
+    for v in values.values():
+        v = np.asarray(v)
+        if v.dtype.kind == "f" and v.size and not np.max(np.abs(v)) <= MAX_ABS_VALUE:
+            return False
+    return True
+
+
+def _sorted_unique(src: str, topic: str, stamp: np.ndarray, values: dict[str, np.ndarray],
+                   warnings: list[str]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Sort by stamp (stable) and keep the first message of each repeated stamp."""
     if np.any(np.diff(stamp) < 0):
         order = np.argsort(stamp, kind="stable")
         stamp, values = stamp[order], {k: v[order] for k, v in values.items()}
@@ -348,10 +380,8 @@ def _alignment(mapping: Mapping, data: dict[tuple[str, str], TimedRole], ref: st
     if not isinstance(cfg, dict):
         raise MappingError(f"{mapping.source}: [alignment] must be a table with base "
                            "(<arm>.<role>) and max_gap (seconds)")
-    unknown = set(cfg) - {"base", "max_gap"}
-    if unknown:
-        raise MappingError(f"{mapping.source}: [alignment] unknown key(s) {sorted(unknown)}; "
-                           "expected base (<arm>.<role>) and max_gap (seconds)")
+    check_keys(mapping.source, "[alignment]", cfg, ("base", "max_gap"),
+               "base (<arm>.<role>) and max_gap (seconds)")
     base_key = cfg.get("base", f"{ref}.wrench")
     arm, _, role = str(base_key).rpartition(".")
     base = data.get((arm, role))
@@ -509,6 +539,69 @@ def assemble_recording(
     SyncError
         The streams have no common time span.
     """
+    plan = plan_recording(src, data, mapping, reference, gravity, warnings, present)
+    warnings = list(plan.warnings)
+    t = plan.times.t
+    sensors = plan_sensors(plan, plan.series, t, warnings)
+    extra_values = _extras(src, extras or {}, t, plan.alignment, warnings)
+    return Recording(
+        t=t, sensors=sensors, reference=plan.reference, gravity=plan.gravity, source=src,
+        extras=extra_values, warnings=tuple(warnings), streams=plan.streams,
+    )
+
+
+@dataclass(frozen=True)
+class RecordingPlan:
+    """What :func:`assemble_recording` decides before it resamples any value.
+
+    Attributes
+    ----------
+    src, mapping, frames
+        As given (``frames`` is the ``[frames]`` table).
+    arms : tuple of str
+    reference : str
+    gravity : ndarray, shape (3,)
+    alignment
+        The base stream, the gap limit and the time origin.
+    times : AlignedTimes
+        The time base (s from the origin), the samples kept, the gaps.
+    series : tuple of Series
+        One per ``(arm, role)``, its times in seconds from the origin (and its values, when
+        the roles had values).
+    warnings : tuple of str
+        The reader's warnings, then the alignment's and the span check's.
+    streams : tuple of dict
+        :attr:`Recording.streams`.
+    """
+
+    src: str
+    mapping: Mapping
+    frames: dict
+    arms: tuple[str, ...]
+    reference: str
+    gravity: np.ndarray
+    alignment: _Alignment
+    times: AlignedTimes
+    series: tuple[Series, ...]
+    warnings: tuple[str, ...]
+    streams: tuple[dict, ...]
+
+
+def plan_recording(
+    src: str,
+    data: dict[tuple[str, str], TimedRole],
+    mapping: Mapping,
+    reference: str | None = None,
+    gravity: np.ndarray | None = None,
+    warnings: list[str] | None = None,
+    present: list[str] | None = None,
+) -> RecordingPlan:
+    """The checks, the time base and the stream listing of :func:`assemble_recording`.
+
+    Only the stamps of ``data`` decide them, so a streaming reader plans a whole log from its
+    stamps (values may be left out of the roles) and then builds the sensors window by window
+    with :func:`plan_sensors`. Parameters, errors: as in :func:`assemble_recording`.
+    """
     warnings = list(warnings or [])
     frames = frames_table(mapping)
     arms = _check_arms(src, data, present)
@@ -517,25 +610,53 @@ def assemble_recording(
     if ref not in arms:
         raise DataFormatError(f"{src}: reference sensor {ref!r} not found; arms: {arms}")
     al = _alignment(mapping, data, ref)
-    aligned = align_series(al.secs(al.base.stamp), _role_series(src, data, al),
-                           max_gap=al.max_gap, source=src)
-    warnings.extend(aligned.warnings)
-    t = aligned.t
+    series = _role_series(src, data, al)
+    times = align_times(al.secs(al.base.stamp), series, max_gap=al.max_gap, source=src)
+    warnings.extend(times.warnings)
+    t = times.t
     if t.size == 0:
         raise SyncError(f"{src}: the streams have no common time span to align on")
-    differentiated = any(f"{a}.twist" not in aligned.values or
-                         f"{a}.accel" not in aligned.values for a in arms)
+    differentiated = any((a, "twist") not in data or (a, "accel") not in data for a in arms)
     span = check_span(t, not differentiated, src, "the time base")
     if span:
         warnings.append(span)
     g = gravity if gravity is not None else mapping.gravity
     g = STANDARD_GRAVITY.copy() if g is None else np.asarray(g, dtype=float)
-    sensors = tuple(_sensor(src, arm, aligned, g, mapping, frames, warnings) for arm in arms)
-    extra_values = _extras(src, extras or {}, t, al, warnings)
-    return Recording(
-        t=t, sensors=sensors, reference=ref, gravity=g, source=src, extras=extra_values,
-        warnings=tuple(warnings), streams=_streams(data, al),
-    )
+    return RecordingPlan(src=src, mapping=mapping, frames=frames, arms=tuple(arms),
+                         reference=ref, gravity=g, alignment=al, times=times,
+                         series=tuple(series), warnings=tuple(warnings),
+                         streams=_streams(data, al))
+
+
+def plan_series(plan: RecordingPlan, data: dict[tuple[str, str], TimedRole]) -> list[Series]:
+    """The :class:`Series` of ``data`` (a plan's roles, or runs of their samples), with the
+    plan's time origin and checks (unit quaternions)."""
+    return _role_series(plan.src, data, plan.alignment)
+
+
+def plan_sensors(plan: RecordingPlan, series: tuple[Series, ...] | list[Series], t: np.ndarray,
+                 warnings: list[str]) -> tuple[SensorStream, ...]:
+    """The sensors of a plan at the times ``t`` (all of the plan's time base, or a window).
+
+    Parameters
+    ----------
+    plan : RecordingPlan
+    series : sequence of Series
+        The plan's series with their values; for a window, any runs of their samples that
+        bracket ``t`` (see :func:`~loadid_cli.io.align.resample`).
+    t : ndarray
+        Times of the plan's time base.
+    warnings : list of str
+        Appended to (a twist differentiated from the pose).
+    """
+    values: dict[str, dict[str, np.ndarray]] = {}
+    rotations: dict[str, dict[str, Rotation]] = {}
+    for s in series:
+        values[s.name], rotations[s.name] = resample(s, t)
+    aligned = Aligned(t=t, keep=np.ones(t.size, dtype=bool), values=values,
+                      rotations=rotations, gaps=(), warnings=())
+    return tuple(_sensor(plan.src, arm, aligned, plan.gravity, plan.mapping, plan.frames,
+                         warnings) for arm in plan.arms)
 
 
 # ------------------------------------------------------------------------------------------

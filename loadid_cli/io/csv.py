@@ -8,16 +8,17 @@ One row per sample, a time column ``t`` in seconds, and per sensor the columns
 from __future__ import annotations
 
 import csv as _csv
+import warnings as _warnings
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from .._atomic import atomic_path
 from ..errors import DataFormatError, MappingError
 from ..types import STANDARD_GRAVITY, Recording, SensorStream
 from .assemble import check_mapping_names
 from .common import (
+    MAX_ABS_VALUE,
     check_magnitude,
     check_span,
     check_time,
@@ -26,6 +27,7 @@ from .common import (
     quaternion_rotation,
     sensor_stream,
 )
+from .csv_write import write_csv  # the writer needs no pandas (loadid simulate)
 from .mapping import Mapping
 from .messages import printable
 
@@ -73,6 +75,23 @@ def _header(path: Path, src: str) -> list[str]:
     return names
 
 
+def _parse(path: Path) -> pd.DataFrame:
+    """The file parsed by pandas' C reader, fast when every column is numeric.
+
+    The first read uses pandas' defaults: its chunked tokenizer yields one consolidated
+    float64 block (columns are then views, not copies), and its number parser skips spaces
+    around a number by itself. When a column is not numeric (a text column, a quoted
+    number after a space, a bad value), the file is read again with ``skipinitialspace`` in
+    one piece, so that every value and message is that of the careful read.
+    """
+    with _warnings.catch_warnings():
+        _warnings.simplefilter("ignore", pd.errors.DtypeWarning)
+        df = pd.read_csv(path)
+    if all(pd.api.types.is_numeric_dtype(d) for d in df.dtypes):
+        return df
+    return pd.read_csv(path, skipinitialspace=True, low_memory=False)
+
+
 def _read_frame(path: Path) -> pd.DataFrame:
     src = str(path)
     try:
@@ -83,7 +102,7 @@ def _read_frame(path: Path) -> pd.DataFrame:
         if b"\x00" in head:
             raise DataFormatError(f"{src}: binary data; expected a CSV text file")
         _header(path, src)
-        df = pd.read_csv(path, skipinitialspace=True, low_memory=False)
+        df = _parse(path)
     except FileNotFoundError as err:
         raise DataFormatError(f"{src}: no such file") from err
     except pd.errors.EmptyDataError as err:
@@ -169,22 +188,41 @@ def _sensors(df: pd.DataFrame, src: str) -> list[str]:
 
 def _finite_rows(data: dict[str, np.ndarray], used: list[str], src: str, drop_nan: bool,
                  warnings: list[str]) -> np.ndarray | None:
-    """The rows to keep (None: all), rejecting NaN/inf unless ``drop_nan``, and huge values."""
-    block = np.column_stack([data[c] for c in used])
-    for j, c in enumerate(used):
+    """The rows to keep (None: all), rejecting NaN/inf unless ``drop_nan``, and huge values.
+
+    A column whose minimum and maximum are finite and within
+    :data:`~loadid_cli.io.common.MAX_ABS_VALUE` is sound (two vectorised reductions, no copy);
+    only the other columns are examined row by row, in column order, so the messages are
+    those of a full check.
+    """
+    suspect = []
+    for c in used:
+        v = data[c]
+        if v.size == 0:
+            continue
+        lo, hi = float(np.min(v)), float(np.max(v))  # NaN propagates into both
+        if not (np.isfinite(lo) and np.isfinite(hi)) or (
+                c != "t" and max(-lo, hi) > MAX_ABS_VALUE):
+            suspect.append(c)
+    for c in suspect:
         if c != "t":
-            check_magnitude(block[:, j], src, f"column {c}", "row", _HEADER_LINES)
-    bad_rows = np.flatnonzero(~np.all(np.isfinite(block), axis=1))
+            check_magnitude(data[c], src, f"column {c}", "row", _HEADER_LINES)
+    bad = np.zeros(data[used[0]].shape[0], dtype=bool)
+    bad_cols = []
+    for c in suspect:
+        nonfinite = ~np.isfinite(data[c])
+        if np.any(nonfinite):
+            bad |= nonfinite
+            bad_cols.append(c)
+    bad_rows = np.flatnonzero(bad)
     if not bad_rows.size:
         return None
-    bad_cols = [used[j] for j in np.flatnonzero(~np.all(np.isfinite(block[bad_rows]), axis=0))]
     if not drop_nan:
         raise DataFormatError(
             f"{src}: NaN or inf in column(s) {', '.join(bad_cols[:6])} at "
             f"{describe_rows(bad_rows + _HEADER_LINES)}; fix the log or pass --drop-nan"
         )
-    keep = np.ones(block.shape[0], dtype=bool)
-    keep[bad_rows] = False
+    keep = ~bad
     if not np.any(keep):
         raise DataFormatError(f"{src}: every row has NaN or inf")
     warnings.append(f"{src}: dropped {bad_rows.size} row(s) with NaN or inf")
@@ -284,34 +322,3 @@ def read_csv(
             {"name": s, "type": "csv columns", "count": int(t.size)} for s in sensors
         ),
     )
-
-
-def write_csv(recording: Recording, path: str | Path, extras: bool = True) -> None:
-    """Write ``recording`` in the canonical format (world-frame twist, wrench on the load).
-
-    The file is written to a temporary name in the same folder and renamed into place.
-    """
-    cols: dict[str, np.ndarray] = {"t": recording.t}
-    for s in recording.sensors:
-        q = s.rotation.as_quat()
-        parts = {
-            "fx": s.force[:, 0], "fy": s.force[:, 1], "fz": s.force[:, 2],
-            "tx": s.torque[:, 0], "ty": s.torque[:, 1], "tz": s.torque[:, 2],
-            "px": s.position[:, 0], "py": s.position[:, 1], "pz": s.position[:, 2],
-            "qw": q[:, 3], "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2],
-            "vx": s.linear_velocity[:, 0], "vy": s.linear_velocity[:, 1],
-            "vz": s.linear_velocity[:, 2],
-            "wx": s.angular_velocity[:, 0], "wy": s.angular_velocity[:, 1],
-            "wz": s.angular_velocity[:, 2],
-        }
-        if s.linear_acceleration is not None:
-            parts.update(ax=s.linear_acceleration[:, 0], ay=s.linear_acceleration[:, 1],
-                         az=s.linear_acceleration[:, 2])
-        if s.angular_acceleration is not None:
-            parts.update(dwx=s.angular_acceleration[:, 0], dwy=s.angular_acceleration[:, 1],
-                         dwz=s.angular_acceleration[:, 2])
-        cols.update({f"{s.name}.{k}": v for k, v in parts.items()})
-    if extras:
-        cols.update(recording.extras)
-    with atomic_path(path) as tmp:
-        pd.DataFrame(cols).to_csv(tmp, index=False, float_format="%.10g")

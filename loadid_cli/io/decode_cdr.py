@@ -24,8 +24,20 @@ _MIN_TRANSFORM_BYTES = 72
 
 
 def gather(u8: np.ndarray, pos: np.ndarray, n: int) -> np.ndarray:
-    """``u8[pos[i] : pos[i] + n]`` for every i, as an (N, n) array (one index per row)."""
-    return np.lib.stride_tricks.sliding_window_view(u8, n)[pos]
+    """``u8[pos[i] : pos[i] + n]`` for every i, as an (N, n) array (one index per row).
+
+    Notes
+    -----
+    The bytes are viewed as overlapping ``n``-byte void items, one starting at every byte,
+    so that the gather copies whole items (a ``memcpy`` each) instead of ``n`` single bytes:
+    two to three times faster than indexing ``sliding_window_view(u8, n)``.
+    """
+    if n == 0:
+        return np.zeros((np.size(pos), 0), np.uint8)
+    u8 = np.ascontiguousarray(u8, dtype=np.uint8)
+    items = np.ndarray(shape=(max(u8.size - n + 1, 0),), dtype=f"V{n}", buffer=u8,
+                       strides=(1,))
+    return items[pos].view(np.uint8).reshape(-1, n)
 
 
 class _Short(Exception):
@@ -59,17 +71,19 @@ class _Cursor:
         rel = self.pos - self.origin
         self.pos = self.origin + (rel + (n - 1)) // n * n
 
-    def _take(self, nbytes: int) -> np.ndarray:
-        if self.pos.size and np.any(self.pos + nbytes > self.end):
-            raise _Short
+    def _peek(self, nbytes: int) -> np.ndarray:
+        """The next ``nbytes`` of every payload, (N, nbytes); the caller checked the ends."""
         if self.rows is not None and self.pos.size:
             rel = self.pos - self.origin
             r = int(rel[0])
             if np.all(rel == r):
-                out = np.ascontiguousarray(self.rows[:, 4 + r:4 + r + nbytes])
-                self.pos = self.pos + nbytes
-                return out
-        out = gather(self.u8, self.pos, nbytes)
+                return np.ascontiguousarray(self.rows[:, 4 + r:4 + r + nbytes])
+        return gather(self.u8, self.pos, nbytes)
+
+    def _take(self, nbytes: int) -> np.ndarray:
+        if self.pos.size and np.any(self.pos + nbytes > self.end):
+            raise _Short
+        out = self._peek(nbytes)
         self.pos = self.pos + nbytes
         return out
 
@@ -90,7 +104,10 @@ class _Cursor:
         if self.pos.size and np.any(self.pos + n > self.end):
             raise _Short
         out = None
-        if keep:
+        if keep and n.size and n[0] > 1 and np.all(n == n[0]):
+            # one length (one frame name, the usual case): the bytes before the NUL
+            out = self._peek(int(n[0]) - 1).view(f"S{int(n[0]) - 1}").ravel()
+        elif keep:
             width = int(n.max()) if n.size else 0
             if width:
                 idx = self.pos[:, None] + np.arange(width)

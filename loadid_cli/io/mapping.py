@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,8 @@ from ..errors import MappingError
 from ..frames import DerivativeSettings
 from ..types import GRAVITY_LIMIT
 
-__all__ = ["SensorConventions", "Mapping", "load_mapping", "TWIST_FRAMES", "WRENCH_SIGNS"]
+__all__ = ["SensorConventions", "Mapping", "load_mapping", "check_keys", "TWIST_FRAMES",
+           "WRENCH_SIGNS"]
 
 TWIST_FRAMES = ("world", "sensor")
 WRENCH_SIGNS = ("on-load", "on-sensor")
@@ -111,6 +113,36 @@ class Mapping:
         return TIME_UNITS[self.time_unit]
 
 
+def check_keys(src: str, where: str, table: dict[str, Any], allowed: Iterable[str],
+               expected: str | None = None) -> None:
+    """Refuse the keys of a mapping table that are not ``allowed`` (a typo must not be ignored).
+
+    Parameters
+    ----------
+    src : str
+        The mapping file, for the message.
+    where : str
+        The table (``"[derivative]"``; empty for the top level).
+    table : dict
+        The table read from TOML.
+    allowed : iterable of str
+        Its keys.
+    expected : str, optional
+        How to describe the keys in the message (default: the keys, comma-separated).
+
+    Raises
+    ------
+    MappingError
+        Naming the unknown keys and the expected ones.
+    """
+    allowed = tuple(allowed)
+    unknown = set(table) - set(allowed)
+    if unknown:
+        at = f"{where} " if where else ""
+        raise MappingError(f"{src}: {at}unknown key(s) {sorted(unknown)}; expected "
+                           f"{expected or ', '.join(allowed)}")
+
+
 def _choice(src: str, key: str, value: Any, choices: tuple[str, ...]) -> str:
     if value not in choices:
         raise MappingError(f"{src}: {key} = {value!r}, expected one of {', '.join(choices)}")
@@ -118,11 +150,7 @@ def _choice(src: str, key: str, value: Any, choices: tuple[str, ...]) -> str:
 
 
 def _conventions(src: str, where: str, table: dict[str, Any], base: SensorConventions):
-    unknown = set(table) - {"twist_frame", "wrench"}
-    if unknown:
-        raise MappingError(
-            f"{src}: unknown key(s) {sorted(unknown)} in {where}; expected twist_frame, wrench"
-        )
+    check_keys(src, where, table, ("twist_frame", "wrench"))
     return SensorConventions(
         twist_frame=_choice(src, f"{where}.twist_frame",
                             table.get("twist_frame", base.twist_frame), TWIST_FRAMES),
@@ -160,11 +188,7 @@ def _read_toml(path: str | Path) -> dict[str, Any]:
         raise MappingError(f"{src}: not valid TOML ({' '.join(str(err).split())})") from err
     except UnicodeDecodeError as err:
         raise MappingError(f"{src}: not a text TOML file") from err
-    unknown = set(raw) - _TOP_KEYS
-    if unknown:
-        raise MappingError(
-            f"{src}: unknown key(s) {sorted(unknown)}; expected {', '.join(sorted(_TOP_KEYS))}"
-        )
+    check_keys(src, "", raw, sorted(_TOP_KEYS))
     return raw
 
 
@@ -199,10 +223,7 @@ def _derivative(src: str, deriv: Any) -> DerivativeSettings:
     if not isinstance(deriv, dict):
         raise MappingError(f"{src}: [derivative] must be a table with window (seconds) and "
                            "order")
-    unknown = set(deriv) - {"window", "order"}
-    if unknown:
-        raise MappingError(f"{src}: [derivative] unknown key(s) {sorted(unknown)}; expected "
-                           "window (seconds) and order")
+    check_keys(src, "[derivative]", deriv, ("window", "order"), "window (seconds) and order")
     try:
         settings = DerivativeSettings(
             window=float(deriv.get("window", DerivativeSettings.window)),

@@ -58,7 +58,8 @@ from .messages import ROLE_TYPES, ROLES, SUPPORTED_TYPES, printable
 from .tf_tree import TF_TOPICS, compose_chain, static_wrench_transform, tf_chain, tf_links
 from .urdf import URDF_TOPIC, UrdfConfig, UrdfKinematics, joint_series, urdf_config
 
-__all__ = ["read_mcap", "recording_from_scan", "mcap_role_topics", "wanted_channel"]
+__all__ = ["read_mcap", "recording_from_scan", "timed_roles", "mcap_role_topics",
+           "wanted_channel"]
 
 
 def read_mcap(
@@ -121,6 +122,21 @@ def recording_from_scan(src: str, scan: McapScan, mapping: Mapping, reference: s
     mapping, reference, gravity, drop_nan
         As in :func:`read_mcap`.
     """
+    data, warnings = timed_roles(src, scan, mapping, drop_nan)
+    extras = {}
+    for topic, ch in scan.channels.items():
+        if topic.startswith("/extras/") and ch.schema == "std_msgs/Float64" and ch.fields:
+            extras[topic[len("/extras/"):]] = (ch.log_time, ch.fields["data"])
+    return assemble_recording(src, data, mapping, reference=reference, gravity=gravity,
+                              extras=extras, warnings=warnings)
+
+
+def timed_roles(src: str, scan: McapScan, mapping: Mapping, drop_nan: bool = False
+                ) -> tuple[dict[tuple[str, str], TimedRole], list[str]]:
+    """The checked, sorted stream of every ``(arm, role)`` of a scanned log, and the warnings.
+
+    The roles in their usual order (see :func:`recording_from_scan`, which assembles them).
+    """
     rd = _Read(src=src, scan=scan, mapping=mapping, frames=frames_table(mapping),
                warnings=list(scan.warnings), drop_nan=drop_nan)
     roles = mcap_role_topics(src, mapping, list(scan.channels), rd.frames)
@@ -145,12 +161,7 @@ def recording_from_scan(src: str, scan: McapScan, mapping: Mapping, reference: s
         # the roles in their usual order, for the streams listing
         for role in [x for x in (*r, *ROLES) if (arm, x) in data]:
             data[(arm, role)] = data.pop((arm, role))
-    extras = {}
-    for topic, ch in scan.channels.items():
-        if topic.startswith("/extras/") and ch.schema == "std_msgs/Float64" and ch.fields:
-            extras[topic[len("/extras/"):]] = (ch.log_time, ch.fields["data"])
-    return assemble_recording(src, data, mapping, reference=reference, gravity=gravity,
-                              extras=extras, warnings=rd.warnings)
+    return data, rd.warnings
 
 
 def wanted_channel(mapping: Mapping) -> Callable[[str, str], bool]:
@@ -262,8 +273,11 @@ def _role_data(rd: _Read, arm: str, role: str, topic: str) -> TimedRole:
         vals = {k: v for k, v in ch.fields.items() if k not in ("stamp", "frame_id")}
     meta = {"name": f"{arm}.{role}", "topic": topic, "type": ch.schema}
     if "frame_id" in ch.fields:
+        ids = ch.fields["frame_id"]
+        if ids.size and np.all(ids == ids[0]):  # one frame (the usual case), without a sort
+            ids = ids[:1]
         meta["frame_ids"] = sorted({printable(f.decode("utf-8", "replace"))
-                                    for f in np.unique(ch.fields["frame_id"]).tolist()})
+                                    for f in np.unique(ids).tolist()})
     stamp, vals = clean_stream(rd.src, topic, np.asarray(stamp, dtype=np.int64), vals,
                                rd.warnings, rd.drop_nan)
     return TimedRole(stamp=stamp, values=vals, meta=meta)

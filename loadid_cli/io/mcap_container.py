@@ -19,7 +19,8 @@ from __future__ import annotations
 import os
 import struct
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,10 +32,12 @@ from .decode_cdr import decode_cdr, gather
 from .decode_json import decode_json
 from .messages import SUPPORTED_TYPES, normalise_type, printable
 
-__all__ = ["MAGIC", "ChannelData", "McapScan", "scan_mcap", "concat_fields", "merge_channels"]
+__all__ = ["MAGIC", "ChannelData", "McapScan", "Sink", "scan_mcap", "iter_parts",
+           "concat_fields", "merge_channels"]
 
 MAGIC = b"\x89MCAP0\r\n"
 _BLOCK = 8 << 20  # bytes read at a time from the file
+_BATCH = 16 << 20  # decompressed bytes of indexed chunks decoded together
 _REC = struct.Struct("<BQ")
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
@@ -46,6 +49,11 @@ _OP_STATISTICS = 11  # summary: its first field is the file's message count (uin
 # publish time (8); its payload follows
 _MSG_HEAD = 22
 _REC_HEAD = 9
+
+
+#: ``sink(channel, log_time, part) -> (log_time, part) or None`` (see :func:`scan_mcap`)
+Sink = Callable[["ChannelData", np.ndarray, "dict[str, np.ndarray] | None"],
+                "tuple[np.ndarray, dict[str, np.ndarray] | None] | None"]
 
 
 class _Damaged(Exception):
@@ -99,6 +107,8 @@ class McapScan:
     warnings: list[str]
     truncated_at: int | None = None
     crc_errors: int = 0
+    #: the channel ids joined into each topic, in the order of their messages in ``fields``
+    channel_ids: dict[str, list[int]] = field(default_factory=dict)
 
 
 class _Scanner:
@@ -124,6 +134,18 @@ class _Scanner:
         self.buf = b""
         self.file_size = 0
         self._chunk_at: int | None = None  # file offset of the chunk being scanned
+        # indexed chunks whose messages wait to be decoded together (see _flush_batch)
+        self._batch: list[tuple[bytes, dict[int, np.ndarray]]] = []
+        self._batch_bytes = 0
+        self._arena = bytearray()
+        # batches are decoded by one worker thread while this one reads, decompresses and
+        # checks the next chunks (zstd, crc32, file reads and numpy gathers release the GIL)
+        self._pool: ThreadPoolExecutor | None = None
+        self._decoding: Future | None = None
+        self.sync_steps = False  # steps() yields only once the batches before are decoded
+        #: ``sink(info, log_time, part)`` sees each decoded part (None for a channel not
+        #: decoded) and returns what the channel keeps of it, ``(log_time, part)``, or None
+        self.sink: Sink | None = None
 
     def _where(self, rec: int, in_chunk: bool) -> str:
         if in_chunk and self._chunk_at is not None:
@@ -152,6 +174,7 @@ class _Scanner:
     def _definition(self, op: int, buf: bytes, body: int, length: int, rec: int,
                     in_chunk: bool) -> None:
         """A Schema or Channel record; one whose strings run past its end is skipped."""
+        self._flush_batch(wait=True)  # the messages before it: decoded with the channels then known
         try:
             (self._schema if op == _OP_SCHEMA else self._channel)(buf, body, body + length)
         except _Damaged:
@@ -250,6 +273,7 @@ class _Scanner:
 
     def _chunk(self, buf: bytes, body: int, length: int, rec: int, partial: bool = False) -> int:
         """Decompress and scan one chunk now; returns the messages it gave."""
+        self._flush_batch(wait=True)
         raw = self._chunk_data(buf, body, length, rec, partial)
         if raw is None:
             return 0
@@ -341,7 +365,57 @@ class _Scanner:
             if self._scan(raw, a, b, in_chunk=True) != b:
                 self._damaged_chunk(where, a)
                 return
-        self._decode(raw, {ch: off[chan == ch] for ch in np.unique(chan).tolist()})
+        self._batch.append((raw, {ch: off[chan == ch] for ch in np.unique(chan).tolist()}))
+        self._batch_bytes += size
+        if self._batch_bytes >= _BATCH:
+            self._flush_batch()
+
+    def _flush_batch(self, wait: bool = False) -> None:
+        """Decode the batched chunks at once: one buffer, one decode per channel.
+
+        Notes
+        -----
+        Decoding costs a fixed overhead per call (tens of numpy calls per channel) besides
+        the work per message; a chunk of ``ros2 bag record`` holds about 1 MiB, a few thousand
+        messages, so the chunks are joined into batches of :data:`_BATCH` bytes first. The
+        messages of each channel stay in file order: one batch at a time is decoded, by the
+        worker thread, in the order of the batches; ``wait`` returns once it is decoded (and
+        raises its error, if any).
+        """
+        if self._batch:
+            batch, self._batch, self._batch_bytes = self._batch, [], 0
+            self._wait()
+            if self._pool is None:
+                self._decode_batch(batch)
+            else:
+                self._decoding = self._pool.submit(self._decode_batch, batch)
+        if wait:
+            self._wait()
+
+    def _wait(self) -> None:
+        """Wait for the batch being decoded, raising its error."""
+        if self._decoding is not None:
+            job, self._decoding = self._decoding, None
+            job.result()
+
+    def _decode_batch(self, batch: list[tuple[bytes, dict[int, np.ndarray]]]) -> None:
+        if len(batch) == 1:
+            self._decode_now(*batch[0])
+            return
+        total = sum(len(raw) for raw, _ in batch)
+        if len(self._arena) < total:
+            self._arena = bytearray(total)
+        base, positions = 0, {}
+        for raw, pos in batch:
+            for ch, p in pos.items():
+                positions.setdefault(ch, []).append(p + base)
+            self._arena[base:base + len(raw)] = raw
+            base += len(raw)
+        # the arena is reused from batch to batch (fresh memory costs its page faults); the
+        # decoders copy what they keep, nothing holds a view of it, and one batch at a time
+        # is decoded
+        self._decode_now(memoryview(self._arena)[:total],
+                         {ch: np.concatenate(p) for ch, p in positions.items()})
 
     # -- the hot loop -------------------------------------------------------------------------
     def _scan(self, buf: bytes, pos: int, end: int, in_chunk: bool) -> int:
@@ -374,7 +448,12 @@ class _Scanner:
             self._decode(buf, positions)
         return pos
 
-    def _decode(self, buf: bytes, positions: dict[int, Any]) -> None:
+    def _decode(self, buf: bytes | memoryview, positions: dict[int, Any]) -> None:
+        """Decode now, after the batches (messages found outside a batch come after them)."""
+        self._flush_batch(wait=True)
+        self._decode_now(buf, positions)
+
+    def _decode_now(self, buf: bytes | memoryview, positions: dict[int, Any]) -> None:
         u8 = np.frombuffer(buf, dtype=np.uint8)
         for ch, lst in positions.items():
             rec = np.asarray(lst, dtype=np.int64)
@@ -384,15 +463,23 @@ class _Scanner:
                                                        schema="", encoding="")
             length = gather(u8, rec + 1, 8).view("<u8").ravel().astype(np.int64)
             body = rec + _REC_HEAD
-            info._times.append(gather(u8, body + 6, 8).view("<u8").ravel().astype(np.int64))
+            times = gather(u8, body + 6, 8).view("<u8").ravel().astype(np.int64)
             info.count += rec.size
             self.messages += rec.size
-            if not self.decode_wanted(info.topic, info.schema):
-                continue
-            part = self._decode_payloads(info, buf, u8, body + _MSG_HEAD, length - _MSG_HEAD)
-            if "message" in part:  # TFMessage: the log time of each transform's message
-                part["log_time"] = info._times[-1][part.pop("message")]
-            info._parts.append(part)
+            part = None
+            if self.decode_wanted(info.topic, info.schema):
+                part = self._decode_payloads(info, buf, u8, body + _MSG_HEAD,
+                                             length - _MSG_HEAD)
+                if "message" in part:  # TFMessage: the log time of each transform's message
+                    part["log_time"] = times[part.pop("message")]
+            if self.sink is not None:
+                kept = self.sink(info, times, part)
+                if kept is None:
+                    continue
+                times, part = kept
+            info._times.append(times)
+            if part is not None:
+                info._parts.append(part)
 
     def _decode_payloads(self, info: ChannelData, buf: bytes, u8: np.ndarray,
                          data_off: np.ndarray, data_len: np.ndarray) -> dict[str, np.ndarray]:
@@ -415,6 +502,20 @@ class _Scanner:
 
     # -- the file -------------------------------------------------------------------------------
     def run(self) -> None:
+        """Scan the whole file."""
+        for _ in self.steps():
+            pass
+
+    def steps(self) -> Iterator[None]:
+        """Scan the file, pausing after each block read (for a streaming reader's sink)."""
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="loadid-mcap")
+        try:
+            yield from self._steps()
+        finally:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def _steps(self) -> Iterator[None]:
         with open(self.path, "rb") as fh:
             self.file_size = os.fstat(fh.fileno()).st_size
             head = fh.read(len(MAGIC))
@@ -426,6 +527,9 @@ class _Scanner:
                 pos = self._scan(self.buf, pos, len(self.buf), in_chunk=False)
                 if self.footer:
                     break
+                if self.sync_steps:
+                    self._flush_batch(wait=True)
+                yield
                 need = self._bytes_needed(pos)
                 if need is None:  # a record that declares more bytes than the file has
                     self._past_end(fh, pos)
@@ -440,6 +544,7 @@ class _Scanner:
                 self.base += pos
                 self.buf = self.buf[pos:] + more
                 pos, self._crc_from = 0, 0
+        self._flush_batch(wait=True)
         self.buf = b""
 
     def _bytes_needed(self, pos: int) -> int | None:
@@ -464,6 +569,7 @@ class _Scanner:
 
     def _end_of_file(self, pos: int, note: str = "") -> None:
         """The file ended before the footer: recover what a partial chunk holds, and say so."""
+        self._flush_batch(wait=True)
         where = self.base + pos
         rem = len(self.buf) - pos
         if rem >= _REC_HEAD:
@@ -487,6 +593,15 @@ def _zstd(data: bytes, usize: int, partial: bool) -> bytes:
 
     if partial:
         return zstandard.ZstdDecompressor().decompressobj().decompress(data)
+    try:
+        if usize <= _PIECE and zstandard.frame_content_size(data) == usize:
+            # one frame that declares the chunk's size (as writers make it): at once,
+            # without growing a buffer; anything else takes the piecewise path below
+            out = zstandard.ZstdDecompressor().decompress(data)
+            if len(out) == usize:
+                return out
+    except zstandard.ZstdError:
+        pass
     out = bytearray()
     with zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True) as r:
         while len(out) <= usize:
@@ -529,7 +644,8 @@ def _decompress(compression: str, data: memoryview, usize: int, partial: bool) -
     return out
 
 
-def scan_mcap(path: str | Path, decode: Callable[[str, str], bool] | None = None) -> McapScan:
+def scan_mcap(path: str | Path, decode: Callable[[str, str], bool] | None = None,
+              sink: Sink | None = None) -> McapScan:
     """Read every message of an MCAP file once, decoding the channels that ``decode`` picks.
 
     Parameters
@@ -537,6 +653,11 @@ def scan_mcap(path: str | Path, decode: Callable[[str, str], bool] | None = None
     path : str or Path
     decode : callable, optional
         ``decode(topic, schema) -> bool``; default: every channel of a supported type.
+    sink : callable, optional
+        ``sink(channel, log_time, part)`` sees every decoded part (a batch of messages of one
+        channel, in file order; None when the channel is not decoded) and returns what the
+        channel keeps, ``(log_time, part)``, or None to keep nothing (a streaming reader
+        keeps the stamps only).
 
     Returns
     -------
@@ -553,11 +674,13 @@ def scan_mcap(path: str | Path, decode: Callable[[str, str], bool] | None = None
     path = Path(path)
     decode = decode or (lambda topic, schema: schema in SUPPORTED_TYPES)
     sc = _Scanner(path, decode)
+    sc.sink = sink
     try:
         sc.run()
     except OSError as err:
         raise DataFormatError(f"{path}: cannot be read ({err})") from err
     chans: dict[str, ChannelData] = {}
+    ids: dict[str, list[int]] = {}
     warnings = list(sc.warnings)
     if sc.summary_messages is not None and sc.messages < sc.summary_messages and not warnings:
         # the records that held the others were damaged past recognition (e.g. a flipped
@@ -568,7 +691,9 @@ def scan_mcap(path: str | Path, decode: Callable[[str, str], bool] | None = None
         first = chans.get(info.topic)
         if first is None:
             chans[info.topic] = info
+            ids[info.topic] = [info.id]
         elif first.schema == info.schema and first.encoding == info.encoding:
+            ids[info.topic].append(info.id)
             # one topic recorded on several channels (e.g. two publishers): one stream
             first._times.extend(info._times)
             first._parts.extend(info._parts)
@@ -584,7 +709,38 @@ def scan_mcap(path: str | Path, decode: Callable[[str, str], bool] | None = None
         info._parts, info._times = [], []
     return McapScan(path=str(path), channels=chans, messages=sc.messages,
                     warnings=warnings, truncated_at=sc.truncated_at,
-                    crc_errors=sc.crc_errors)
+                    crc_errors=sc.crc_errors, channel_ids=ids)
+
+
+def iter_parts(path: str | Path, decode: Callable[[str, str], bool]
+               ) -> Iterator[tuple[ChannelData, np.ndarray, dict[str, np.ndarray] | None]]:
+    """The decoded parts of an MCAP file as they are read: ``(channel, log_time, part)``.
+
+    The same pass as :func:`scan_mcap` (same damage rules and messages, in the same order),
+    but nothing is kept: memory stays at a block of the file and a batch of chunks. The
+    warnings are those of :func:`scan_mcap` on the same file.
+
+    Raises
+    ------
+    DataFormatError
+        As :func:`scan_mcap`.
+    """
+    path = Path(path)
+    sc = _Scanner(path, decode)
+    out: list = []
+
+    def sink(info: ChannelData, times: np.ndarray, part: dict | None) -> None:
+        out.append((info, times, part))
+
+    sc.sink = sink
+    sc.sync_steps = True
+    try:
+        for _ in sc.steps():
+            yield from out
+            out.clear()
+    except OSError as err:
+        raise DataFormatError(f"{path}: cannot be read ({err})") from err
+    yield from out
 
 
 def concat_fields(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -594,8 +750,8 @@ def concat_fields(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
         vals = [p[key] for p in parts]
         if vals[0].dtype.kind == "S":
             width = max(v.dtype.itemsize for v in vals)
-            vals = [v.astype(f"S{width}") for v in vals]
-        out[key] = np.concatenate(vals)
+            vals = [v.astype(f"S{width}", copy=False) for v in vals]
+        out[key] = np.concatenate(vals) if len(vals) > 1 else vals[0]
     return out
 
 

@@ -7,7 +7,9 @@ the ``mcap`` library.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -15,7 +17,7 @@ from .._atomic import atomic_path
 from ..errors import DataFormatError
 from ..types import Recording
 
-__all__ = ["MSGDEFS", "write_mcap", "encode_stamped"]
+__all__ = ["MSGDEFS", "write_mcap", "write_mcap_pieces", "encode_stamped"]
 
 _SEP = "=" * 80
 _HEADER = (f"{_SEP}\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
@@ -159,6 +161,36 @@ def write_mcap(  # noqa: PLR0913
         A negative stamp, an unknown option, a bad rate, or accelerations asked for that the
         recording does not have.
     """
+    write_mcap_pieces([recording], path, rates=rates, accel=accel, extras=extras,
+                      wrench=wrench, twist_frame=twist_frame, time_origin_ns=time_origin_ns,
+                      compression=compression, chunk_size=chunk_size)
+
+
+# PLR0913: as write_mcap
+def write_mcap_pieces(  # noqa: PLR0913
+    pieces: Iterable[Recording],
+    path: str | Path,
+    *,
+    rates: dict[str, float] | None = None,
+    accel: bool | None = None,
+    extras: bool = True,
+    wrench: str = "on-load",
+    twist_frame: str = "world",
+    time_origin_ns: int = 0,
+    compression: str = "zstd",
+    chunk_size: int = 1 << 20,
+) -> None:
+    """Write consecutive recordings (pieces of one log, in time order) as one MCAP log.
+
+    Only one piece is encoded at a time, so a log of any length is written in the memory of
+    a piece (benchmarks make hour-long logs this way). The options are those of
+    :func:`write_mcap`; a rate's clock starts again at each piece's first sample.
+
+    Raises
+    ------
+    DataFormatError
+        As :func:`write_mcap`.
+    """
     from mcap.writer import CompressionType, Writer
 
     if wrench not in ("on-load", "on-sensor") or twist_frame not in ("world", "sensor"):
@@ -167,6 +199,28 @@ def write_mcap(  # noqa: PLR0913
             "none": CompressionType.NONE}.get(compression)
     if comp is None:
         raise DataFormatError(f"compression must be zstd, lz4 or none, not {compression!r}")
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        w = Writer(fh, compression=comp, chunk_size=chunk_size)
+        w.start(profile="ros2", library="loadid")
+        schema_ids: dict[str, int] = {}
+        chan_ids: dict[str, int] = {}
+        for piece in pieces:
+            topics = _topics(piece, rates, accel, extras, wrench, twist_frame, time_origin_ns)
+            chans = []
+            for topic, typ, _, _ in topics:
+                if typ not in schema_ids:
+                    schema_ids[typ] = w.register_schema(typ, "ros2msg", MSGDEFS[typ].encode())
+                if topic not in chan_ids:
+                    chan_ids[topic] = w.register_channel(topic, "cdr", schema_ids[typ])
+                chans.append(chan_ids[topic])
+            _add_messages(w, topics, chans)
+        w.finish()
+
+
+def _topics(recording: Recording, rates: dict[str, float] | None, accel: bool | None,
+            extras: bool, wrench: str, twist_frame: str, time_origin_ns: int
+            ) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
+    """``(topic, type, stamps, payloads)`` of every stream of ``recording``."""
     rates = dict(rates or {})
     t = np.asarray(recording.t, dtype=float)
     stamps = int(time_origin_ns) + np.round(t * 1e9).astype(np.int64)
@@ -213,26 +267,21 @@ def write_mcap(  # noqa: PLR0913
             body[:, 4:] = v[ok].astype("<f8").view(np.uint8).reshape(-1, 8)
             topics.append((f"/extras/{name}", "std_msgs/msg/Float64", stamps[ok], body))
 
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        w = Writer(fh, compression=comp, chunk_size=chunk_size)
-        w.start(profile="ros2", library="loadid")
-        schema_ids: dict[str, int] = {}
-        chans = []
-        for topic, typ, _, _ in topics:
-            if typ not in schema_ids:
-                schema_ids[typ] = w.register_schema(typ, "ros2msg", MSGDEFS[typ].encode())
-            chans.append(w.register_channel(topic, "cdr", schema_ids[typ]))
-        # interleave the topics in time order, as a recorder would
-        all_t = np.concatenate([st for _, _, st, _ in topics]) if topics else np.zeros(0)
-        which = np.concatenate([np.full(st.size, i) for i, (_, _, st, _) in
-                                enumerate(topics)]) if topics else np.zeros(0, int)
-        row = np.concatenate([np.arange(st.size) for _, _, st, _ in topics]) if topics \
-            else np.zeros(0, int)
-        order = np.lexsort((which, all_t))
-        raw = [p for _, _, _, p in topics]
-        add = w.add_message
-        for i, j, ts in zip(which[order].tolist(), row[order].tolist(),
-                            all_t[order].tolist(), strict=True):
-            add(channel_id=chans[i], log_time=ts, publish_time=ts, sequence=j,
-                data=raw[i][j].tobytes())
-        w.finish()
+    return topics
+
+
+def _add_messages(w: Any, topics: list[tuple[str, str, np.ndarray, np.ndarray]],
+                  chans: list[int]) -> None:
+    """The messages of ``topics``, interleaved in time order as a recorder would."""
+    all_t = np.concatenate([st for _, _, st, _ in topics]) if topics else np.zeros(0)
+    which = np.concatenate([np.full(st.size, i) for i, (_, _, st, _) in
+                            enumerate(topics)]) if topics else np.zeros(0, int)
+    row = np.concatenate([np.arange(st.size) for _, _, st, _ in topics]) if topics \
+        else np.zeros(0, int)
+    order = np.lexsort((which, all_t))
+    raw = [p for _, _, _, p in topics]
+    add = w.add_message
+    for i, j, ts in zip(which[order].tolist(), row[order].tolist(),
+                        all_t[order].tolist(), strict=True):
+        add(channel_id=chans[i], log_time=ts, publish_time=ts, sequence=j,
+            data=raw[i][j].tobytes())

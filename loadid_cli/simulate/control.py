@@ -74,7 +74,8 @@ def _sample(sines, t: np.ndarray, start: float) -> tuple[np.ndarray, np.ndarray]
 
 
 def desired_motion(
-    motion: MotionSpec, t: np.ndarray, position0: np.ndarray, rotation0: np.ndarray
+    motion: MotionSpec, t: np.ndarray, position0: np.ndarray, rotation0: np.ndarray,
+    *, fast: bool = False,
 ) -> DesiredMotion:
     """Sample the desired twist and integrate the desired pose of {O}.
 
@@ -87,6 +88,10 @@ def desired_motion(
         Control point at ``t[0]`` (world).
     rotation0 : ndarray, shape (3, 3)
         Rotation of {O} at ``t[0]``.
+    fast : bool
+        Form the rotation steps, chain them and project them onto SO(3) in a compiled kernel
+        (:func:`loadid_cli.simulate.fast.rk4_rotations`, Newton–Schulz instead of the SVD):
+        the same rotations to rounding.
 
     Notes
     -----
@@ -104,20 +109,25 @@ def desired_motion(
     # Ṙ = S(ω) R is linear in R: one RK4 step is R_{k+1} = Φ_k R_k with the 3×3 matrix
     # Φ_k = I + h/6 (K1 + 2 K2 + 2 K3 + K4) built from S(ω) at the start, middle and end, so
     # all the steps are formed at once and only their product is sequential
-    s0, sm, s1 = skew(w[:-1]), skew(wm[:-1]), skew(w[1:])
-    eye = np.eye(3)
-    k1 = s0
-    k2 = sm @ (eye + 0.5 * dt * k1)
-    k3 = sm @ (eye + 0.5 * dt * k2)
-    k4 = s1 @ (eye + dt * k3)
-    phi = eye + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    rot = np.empty((t.size, 3, 3))
-    rot[0] = rotation0
-    rk = np.asarray(rotation0, dtype=float)
-    for k in range(t.size - 1):
-        rk = phi[k] @ rk
-        rot[k + 1] = rk
-    rot = orthonormalize(rot)
+    if fast:
+        from .fast import rk4_rotations
+
+        rot = rk4_rotations(w, wm[:-1], dt, rotation0)
+    else:
+        s0, sm, s1 = skew(w[:-1]), skew(wm[:-1]), skew(w[1:])
+        eye = np.eye(3)
+        k1 = s0
+        k2 = sm @ (eye + 0.5 * dt * k1)
+        k3 = sm @ (eye + 0.5 * dt * k2)
+        k4 = s1 @ (eye + dt * k3)
+        phi = eye + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        rot = np.empty((t.size, 3, 3))
+        rot[0] = rotation0
+        rk = np.asarray(rotation0, dtype=float)
+        for k in range(t.size - 1):
+            rk = phi[k] @ rk
+            rot[k + 1] = rk
+        rot = orthonormalize(rot)
     return DesiredMotion(
         t=t,
         rotation=rot,
@@ -299,8 +309,10 @@ class AdaptiveController:
         if adaptation is not None:
             theta0 = np.zeros(len(self.parameter_names))
             theta0[:10] = self.theta_nominal
+            # the numpy recursion: the simulator's reference path; the compiled loop
+            # (simulate/fast.py) has its own and only starts from this one's state
             self.rls = OnlineRLS(len(theta0), forgetting=adaptation.forgetting, theta0=theta0,
-                                 p0=adaptation.p0)
+                                 p0=adaptation.p0, fast=False)
         self.theta = self.theta_nominal.copy()
 
     # -- kinematic coordination (2.38) --------------------------------------------------------

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,10 +20,10 @@ from .control import (
     desired_motion,
 )
 from .dynamics import BodyState, ConstrainedDynamics, MultiBody, cross
-from .scenario import Contact, Scenario
+from .scenario import Contact, Scenario, with_seed
 
-__all__ = ["SimulationResult", "SimulationTruth", "simulate", "true_theta", "truth",
-           "contact_wrench", "CONTACT_COLUMNS"]
+__all__ = ["SimulationResult", "SimulationTruth", "simulate", "simulate_seeds", "true_theta",
+           "truth", "contact_wrench", "CONTACT_COLUMNS"]
 
 _WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
 #: Extra log columns of the external (contact) wrench on the load: world axes, at the origin of
@@ -296,12 +297,13 @@ def _controller(scenario: Scenario) -> AdaptiveController:
     )
 
 
-def _desired(scenario: Scenario, t: np.ndarray) -> DesiredMotion:
+def _desired(scenario: Scenario, t: np.ndarray, fast: bool = False) -> DesiredMotion:
     motion = scenario.motion
     if motion.trajectory is not None:
         return desired_from_trajectory(motion.trajectory, t, motion.point)
     r1 = scenario.initial_rotation
-    return desired_motion(motion, t, scenario.initial_position + r1 @ motion.point, r1)
+    return desired_motion(motion, t, scenario.initial_position + r1 @ motion.point, r1,
+                          fast=fast)
 
 
 def simulate(scenario: Scenario, *, fast: bool | None = None) -> SimulationResult:
@@ -311,9 +313,10 @@ def simulate(scenario: Scenario, *, fast: bool | None = None) -> SimulationResul
     ----------
     scenario : Scenario
     fast : bool, optional
-        Run the control loop compiled with numba (:mod:`loadid_cli.simulate.fast`) instead of
-        the numpy reference. The default is the compiled loop when numba is installed. Both
-        give the same log to rounding (about 1e-12 relative).
+        Run the control loop (and chain the desired rotations) compiled with numba
+        (:mod:`loadid_cli.simulate.fast`) instead of the numpy reference. The default is the
+        compiled loop when numba is installed. Both give the same log to rounding (about
+        1e-12 relative).
 
     Returns
     -------
@@ -332,27 +335,69 @@ def simulate(scenario: Scenario, *, fast: bool | None = None) -> SimulationResul
     A contact wrench (:class:`~loadid_cli.simulate.scenario.Contact`) acts on the load in the
     dynamics, held over each step like the control, and is not known to the controller.
     """
-    n = len(scenario.arms)
+    fast = _fast_available() if fast is None else fast
+    return _run_one(scenario, _setup(scenario, fast), fast)
+
+
+def simulate_seeds(scenario: Scenario, seeds: Iterable[int], *,
+                   fast: bool | None = None) -> Iterator[SimulationResult]:
+    """Run ``scenario`` once per seed of the sensor noise, sharing the set-up.
+
+    The desired motion, the plant's constant matrices and the compiled kernels are made once;
+    each run is that of ``simulate(with_seed(scenario, seed))`` (the same log, bit for bit).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    seeds : iterable of int
+        Non-negative seeds, run in this order.
+    fast : bool, optional
+        As in :func:`simulate`.
+
+    Yields
+    ------
+    SimulationResult
+        One per seed, as each run ends (a long batch holds one run in memory at a time).
+    """
+    fast = _fast_available() if fast is None else fast
+    setup = _setup(scenario, fast)
+    for seed in seeds:
+        yield _run_one(with_seed(scenario, seed), setup, fast)
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What a run needs that does not depend on the seed: the time base, the plant, the
+    desired motion."""
+
+    t: np.ndarray
+    dyn: ConstrainedDynamics
+    dmot: DesiredMotion
+
+
+def _setup(scenario: Scenario, fast: bool) -> _Setup:
     rate = scenario.control.rate
     steps = int(round(scenario.duration * rate))
     t = np.arange(steps + 1) * (1.0 / rate)
-    body = _plant(scenario)
-    dyn = ConstrainedDynamics(body)
-    dmot = _desired(scenario, t)
+    return _Setup(t=t, dyn=ConstrainedDynamics(_plant(scenario)),
+                  dmot=_desired(scenario, t, fast))
+
+
+def _run_one(scenario: Scenario, setup: _Setup, fast: bool) -> SimulationResult:
+    n = len(scenario.arms)
+    t, dyn, dmot = setup.t, setup.dyn, setup.dmot
     controller = _controller(scenario)
     rng = np.random.default_rng(scenario.seed)
-    noise = rng.standard_normal((steps + 1, n, 6)) * np.array([a.noise_std for a in scenario.arms])
+    noise = rng.standard_normal((t.size, n, 6)) * np.array([a.noise_std for a in scenario.arms])
     offsets = np.array([a.offset for a in scenario.arms])
     log = _RunLog.empty(t, n)
     if scenario.contacts:
         log.contact[:] = contact_wrench(scenario.contacts, t)
-    if fast is None:
-        fast = _fast_available()
     if fast:
         from .fast import run_loop
 
         final = run_loop(scenario, dyn, controller, dmot, log, offsets, noise,
-                         _initial_state(scenario, dmot, body))
+                         _initial_state(scenario, dmot, dyn.body))
     else:
         final = _run(scenario, dyn, controller, dmot, log, offsets, noise)
     return _assemble(scenario, controller, dmot, log, final)
@@ -424,15 +469,15 @@ def _extras(scenario: Scenario, dmot: DesiredMotion, log: _RunLog, internal: np.
     extras: dict[str, np.ndarray] = {}
     if scenario.output.extras:
         # the actual object twist: ω of the load and the velocity of the control point
-        pos, omg = log.pos, log.omg
-        p_point = pos[:, 1] + log.rots[:, 1] @ scenario.motion.point
-        v_point = log.vel[:, 0] + np.cross(omg[:, 0], p_point - pos[:, 0])
+        pos, omg = log.pos[idx], log.omg[idx]  # only the logged samples
+        p_point = pos[:, 1] + log.rots[idx, 1] @ scenario.motion.point
+        v_point = log.vel[idx, 0] + np.cross(omg[:, 0], p_point - pos[:, 0])
         for j, ax in enumerate("xyz"):
             extras[f"obj.w{ax}_d"] = dmot.angular_velocity[idx, j]
-            extras[f"obj.w{ax}_a"] = omg[idx, 0, j]
+            extras[f"obj.w{ax}_a"] = omg[:, 0, j]
         for j, ax in enumerate("xyz"):
             extras[f"obj.v{ax}_d"] = dmot.velocity[idx, j]
-            extras[f"obj.v{ax}_a"] = v_point[idx, j]
+            extras[f"obj.v{ax}_a"] = v_point[:, j]
         for j, name in enumerate(PARAMETER_NAMES):
             extras[f"est.{name}"] = log.theta_used[idx, j]
         for i, a in enumerate(scenario.arms):

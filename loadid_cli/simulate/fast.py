@@ -11,7 +11,14 @@ give the same ``RᵀR`` and θ, up to the signs of the rows of ``R``), and the p
 SO(3) takes Newton–Schulz steps (the reference's SVD; both give the polar factor). The order
 of the floating-point operations differs from the reference, so a run agrees with it to
 rounding (``tests/simulate/test_fast.py`` checks the whole log to 1e-9; the difference is
-about 1e-11), not bit for bit.
+about 1e-12), not bit for bit.
+
+Every scratch array is made once per run (``_eval_space``, ``_rk4_space`` and in ``_loop``),
+so a step allocates nothing. The helpers of the loop are inlined into it
+(``inline="always"``), so a run loads two cached kernels: ``_loop`` and ``_rk4_rotations``
+(the desired rotations of the set-up, :func:`rk4_rotations`). Loading a cached kernel is
+cheap; the first one of a process also makes numba import and prepare its typing context,
+which is most of what a fresh ``loadid simulate`` pays for numba (docs/simulate.md, Speed).
 
 numba is an optional dependency (``pip install 'loadid[fast]'``); without it
 :data:`AVAILABLE` is False and the simulator runs the numpy reference. Compiled kernels are
@@ -32,77 +39,34 @@ except ImportError:  # pragma: no cover
     numba = None
     AVAILABLE = False
 
-__all__ = ["AVAILABLE", "run_loop"]
+__all__ = ["AVAILABLE", "run_loop", "rk4_rotations"]
 
 
 def _jit(func):
     return numba.njit(cache=True, fastmath=False)(func) if AVAILABLE else func
 
 
-@_jit
-def _cross(a, b):
-    out = np.empty(3)
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-    return out
+def _jit_inline(func):
+    return numba.njit(cache=True, fastmath=False, inline="always")(func) if AVAILABLE else func
 
 
 @_jit
-def _mv(m, x):
+def _mv_into(m, x, out):
+    """``out = m x``, each component summed from 0 in the order of the columns."""
     rows, cols = m.shape
-    out = np.zeros(rows)
     for i in range(rows):
-        s = 0.0
+        acc_i = 0.0
         for j in range(cols):
-            s += m[i, j] * x[j]
-        out[i] = s
-    return out
+            acc_i += m[i, j] * x[j]
+        out[i] = acc_i
 
 
 @_jit
-def _mtv(m, x):
-    """``mᵀ x``."""
-    rows, cols = m.shape
-    out = np.zeros(cols)
-    for j in range(cols):
-        s = 0.0
-        for i in range(rows):
-            s += m[i, j] * x[i]
-        out[j] = s
-    return out
-
-
-@_jit
-def _mm(a, b):
-    n, k = a.shape
-    m = b.shape[1]
-    out = np.zeros((n, m))
-    for i in range(n):
-        for j in range(m):
-            s = 0.0
-            for q in range(k):
-                s += a[i, q] * b[q, j]
-            out[i, j] = s
-    return out
-
-
-@_jit
-def _axial(m):
-    out = np.empty(3)
-    out[0] = 0.5 * (m[2, 1] - m[1, 2])
-    out[1] = 0.5 * (m[0, 2] - m[2, 0])
-    out[2] = 0.5 * (m[1, 0] - m[0, 1])
-    return out
-
-
-@_jit
-def _skew(v):
-    s = np.zeros((3, 3))
-    s[0, 1], s[0, 2] = -v[2], v[1]
-    s[1, 0], s[1, 2] = v[2], -v[0]
-    s[2, 0], s[2, 1] = -v[1], v[0]
-    return s
+def _tv(m, x):
+    """``mᵀ x`` for a 3×3 ``m``, as a tuple, summed from 0 as :func:`_mv_into` sums."""
+    return (((0.0 + m[0, 0] * x[0]) + m[1, 0] * x[1]) + m[2, 0] * x[2],
+            ((0.0 + m[0, 1] * x[0]) + m[1, 1] * x[1]) + m[2, 1] * x[2],
+            ((0.0 + m[0, 2] * x[0]) + m[1, 2] * x[1]) + m[2, 2] * x[2])
 
 
 @_jit
@@ -128,9 +92,9 @@ def _c3(a0, a1, a2, b0, b1, b2):
 
 
 @_jit
-def _schulz_step(rl):
-    """One Newton–Schulz step ``R (3I − RᵀR)/2`` (the reference's, on the load's rotation)."""
-    r0 = np.empty((3, 3))
+def _schulz_step(rl, r0):
+    """One Newton–Schulz step ``R (3I − RᵀR)/2`` into ``r0`` (the reference's, on the load's
+    rotation)."""
     for a in range(3):
         for b in range(3):
             acc_ab = 0.0
@@ -138,13 +102,12 @@ def _schulz_step(rl):
                 rtr = rl[0, c] * rl[0, b] + rl[1, c] * rl[1, b] + rl[2, c] * rl[2, b]
                 acc_ab += rl[a, c] * ((3.0 if c == b else 0.0) - rtr)
             r0[a, b] = 0.5 * acc_ab
-    return r0
 
 
 @_jit
-def _grasp_angle_error(r0, ri, gt):
-    """The axial vector of ``R₀ᵀ R_i R_0iᵀ`` (``gt = R_0iᵀ``), as a tuple."""
-    m = np.empty((3, 3))
+def _grasp_angle_error(r0, ri, gt, m):
+    """The axial vector of ``R₀ᵀ R_i R_0iᵀ`` (``gt = R_0iᵀ``), as a tuple; ``m`` a 3×3
+    scratch array."""
     for a in range(3):
         for b in range(3):
             acc_ab = 0.0
@@ -156,35 +119,34 @@ def _grasp_angle_error(r0, ri, gt):
 
 
 @_jit
-def _affine6(m, x, b, sign):
-    """``m x + sign · b`` for a 6×6 ``m``."""
-    out = np.empty(6)
+def _affine6(m, x, b, sign, out):
+    """``out = m x + sign · b`` for a 6×6 ``m``."""
     for a in range(6):
         acc_a = sign * b[a]
         for q in range(6):
             acc_a += m[a, q] * x[q]
         out[a] = acc_a
-    return out
 
 
-@_jit
+@_jit_inline
 def _evaluate(  # noqa: PLR0913 - a compiled kernel takes arrays, not objects
-    p, rot, v, w, u, ext, has_ext, dyn, mats, out_acc, out_dom, out_lw, out_drift,
+    p, rot, v, w, u, ext, has_ext, dyn, mats, out_acc, out_dom, out_lw, out_drift, ws,
 ):
     """``ConstrainedDynamics.evaluate``; ``dyn = (mass, alpha)``, ``mats`` its constants.
 
     Fills the world-axes accelerations (N+1, 3), the wrenches on the load (N, 6) and the
-    drift (N, 2): largest position and angle components.
+    drift (N, 2): largest position and angle components. ``ws`` is the scratch space of
+    :func:`_eval_space` (no array is allocated per call).
     """
     inertia, gpos, grot_t, mi, ji, tmat, tt, ttm, cinv, gravity = mats
+    r0, rhs, hs, beta, drift, v6, m33, a0, ai, lam = ws
     mass, alpha = dyn[0], dyn[1]
     n = gpos.shape[0]
-    r0 = _schulz_step(rot[0])
+    _schulz_step(rot[0], r0)
     w0 = _t3(r0, w[0])
     g = _t3(r0, gravity)
     iw = _m3(inertia, w0[0], w0[1], w0[2])
     gy = _c3(w0[0], w0[1], w0[2], iw[0], iw[1], iw[2])
-    rhs = np.empty(6)
     rhs[0], rhs[1], rhs[2] = mass * g[0], mass * g[1], mass * g[2]
     rhs[3], rhs[4], rhs[5] = -gy[0], -gy[1], -gy[2]
     if has_ext:
@@ -194,9 +156,6 @@ def _evaluate(  # noqa: PLR0913 - a compiled kernel takes arrays, not objects
         for a in range(3):
             rhs[a] += fe[a]
             rhs[3 + a] += te[a] + rf[a]
-    hs = np.empty((n, 6))
-    beta = np.empty((n, 6))
-    drift = np.empty((n, 6))
     a2 = alpha * alpha
     for i in range(n):
         we = _t3(r0, w[i + 1])
@@ -209,7 +168,7 @@ def _evaluate(  # noqa: PLR0913 - a compiled kernel takes arrays, not objects
         r = gpos[i]
         w0r = _c3(w0[0], w0[1], w0[2], r[0], r[1], r[2])
         cen = _c3(w0[0], w0[1], w0[2], w0r[0], w0r[1], w0r[2])
-        cr = _grasp_angle_error(r0, rot[i + 1], grot_t[i])
+        cr = _grasp_angle_error(r0, rot[i + 1], grot_t[i], m33)
         for a in range(3):
             cp = dp[a] - r[a]
             hs[i, a] = fu[a]
@@ -218,15 +177,18 @@ def _evaluate(  # noqa: PLR0913 - a compiled kernel takes arrays, not objects
             beta[i, 3 + a] = -2.0 * alpha * (we[a] - w0[a]) - a2 * cr[a]
             drift[i, a] = cp
             drift[i, 3 + a] = cr[a]
-        rhs += _affine6(tt[i], hs[i], _mv(ttm[i], beta[i]), -1.0)
-    a0 = _mv(cinv, rhs)
+        _mv_into(ttm[i], beta[i], v6)
+        _affine6(tt[i], hs[i], v6, -1.0, ai)
+        for a in range(6):
+            rhs[a] += ai[a]
+    _mv_into(cinv, rhs, a0)
     x = _m3(r0, a0[0], a0[1], a0[2])
     y = _m3(r0, a0[3], a0[4], a0[5])
     for a in range(3):
         out_acc[0, a], out_dom[0, a] = x[a], y[a]
     for i in range(n):
-        ai = _affine6(tmat[i], a0, beta[i], 1.0)  # ẍ_i = T_i ẍ₀ + β_i
-        lam = _affine6(mi[i], ai, hs[i], -1.0)  # λ_i = M_i ẍ_i − h_i^Σ
+        _affine6(tmat[i], a0, beta[i], 1.0, ai)  # ẍ_i = T_i ẍ₀ + β_i
+        _affine6(mi[i], ai, hs[i], -1.0, lam)  # λ_i = M_i ẍ_i − h_i^Σ
         x = _m3(r0, ai[0], ai[1], ai[2])
         y = _m3(r0, ai[3], ai[4], ai[5])
         f = _m3(r0, lam[0], lam[1], lam[2])
@@ -240,23 +202,22 @@ def _evaluate(  # noqa: PLR0913 - a compiled kernel takes arrays, not objects
         out_drift[i, 1] = max(abs(drw[0]), abs(drw[1]), abs(drw[2]))
 
 
-@_jit
-def _distributed(k, dm, lever, pinv, gravity, theta, rot1):
-    """``AdaptiveController.distributed_wrench`` at step ``k``: ``G⁺ φ θ̂``, shape (6N,)."""
+@_jit_inline
+def _distributed(k, dm, lever, pinv, gravity, theta, rot1, ws):  # noqa: PLR0913 - kernel
+    """``AdaptiveController.distributed_wrench`` at step ``k``: ``G⁺ φ θ̂`` into ``hd`` (6N,)."""
     d_rot, _, _, d_acc, d_w, d_dw = dm
+    hd, a1, inertia, h0 = ws
     rd, wd, dwd = d_rot[k], d_w[k], d_dw[k]
     r = _m3(rd, lever[0, 0], lever[0, 1], lever[0, 2])
     wr = _c3(wd[0], wd[1], wd[2], r[0], r[1], r[2])
     c1 = _c3(dwd[0], dwd[1], dwd[2], r[0], r[1], r[2])
     c2 = _c3(wd[0], wd[1], wd[2], wr[0], wr[1], wr[2])
-    a1 = np.empty(3)
     for a in range(3):
         a1[a] = d_acc[k, a] + c1[a] + c2[a] - gravity[a]
     acc = _t3(rot1, a1)
     w1 = _t3(rot1, wd)
     dw1 = _t3(rot1, dwd)
     m, mx, my, mz = theta[0], theta[1], theta[2], theta[3]
-    inertia = np.empty((3, 3))
     inertia[0, 0], inertia[0, 1], inertia[0, 2] = theta[4], theta[5], theta[6]
     inertia[1, 0], inertia[1, 1], inertia[1, 2] = theta[5], theta[7], theta[8]
     inertia[2, 0], inertia[2, 1], inertia[2, 2] = theta[6], theta[8], theta[9]
@@ -267,23 +228,22 @@ def _distributed(k, dm, lever, pinv, gravity, theta, rot1):
     iw = _m3(inertia, w1[0], w1[1], w1[2])
     t3 = _c3(w1[0], w1[1], w1[2], iw[0], iw[1], iw[2])
     t4 = _c3(mx, my, mz, acc[0], acc[1], acc[2])
-    h0 = np.empty(6)
     for a in range(3):
         h0[a] = m * acc[a] + t1[a] + t2[a]
         h0[3 + a] = idw[a] + t3[a] + t4[a]
-    return _mv(pinv, h0)
+    _mv_into(pinv, h0, hd)
 
 
-@_jit
-def _command(k, dm, ctl, theta, rots, pos, vel, omg):
-    """``AdaptiveController.command``: the control wrenches (N, 6), world axes."""
+@_jit_inline
+def _command(k, dm, ctl, theta, rots, pos, vel, omg, ws):  # noqa: PLR0913 - kernel
+    """``AdaptiveController.command``: the control wrenches into ``u`` (N, 6), world axes."""
     d_rot, d_pos, d_vel, d_acc, d_w, d_dw = dm
     lever, grasp_rot, pinv, gains, gravity = ctl
+    u, err, rdi, me, lin, ang, dist = ws  # err: a^d, v^d − v, p^d − p, ω̇^d, ω^d − ω, e
+    hd = dist[0]
     n = lever.shape[0]
     rd, wd, dwd = d_rot[k], d_w[k], d_dw[k]
-    hd = _distributed(k, dm, lever, pinv, gravity, theta, rots[0])
-    u = np.empty((n, 6))
-    err = np.empty((6, 3))  # a^d, v^d − v, p^d − p, ω̇^d, ω^d − ω, e in world axes
+    _distributed(k, dm, lever, pinv, gravity, theta, rots[0], dist)
     for i in range(n):
         ri = rots[i]
         r = _m3(rd, lever[i, 0], lever[i, 1], lever[i, 2])
@@ -292,11 +252,9 @@ def _command(k, dm, ctl, theta, rots, pos, vel, omg):
         c2 = _c3(wd[0], wd[1], wd[2], wr[0], wr[1], wr[2])
         # orientation error: axial vector of R_i^d R_iᵀ with R_i^d = R^d R_1i
         gr = grasp_rot[i]
-        rdi = np.empty((3, 3))
         for a in range(3):
             for b in range(3):
                 rdi[a, b] = rd[a, 0] * gr[0, b] + rd[a, 1] * gr[1, b] + rd[a, 2] * gr[2, b]
-        me = np.empty((3, 3))
         for a in range(3):
             for b in range(3):
                 me[a, b] = rdi[a, 0] * ri[b, 0] + rdi[a, 1] * ri[b, 1] + rdi[a, 2] * ri[b, 2]
@@ -312,8 +270,6 @@ def _command(k, dm, ctl, theta, rots, pos, vel, omg):
         m_i, d_i, k_i = gains[0, i], gains[1, i], gains[2, i]
         la, lv, lp = _t3(ri, err[0]), _t3(ri, err[1]), _t3(ri, err[2])
         ldw, lw, le = _t3(ri, err[3]), _t3(ri, err[4]), _t3(ri, err[5])
-        lin = np.empty(3)
-        ang = np.empty(3)
         for a in range(3):
             lin[a] = la[a] * m_i[a] + lv[a] * d_i[a] + lp[a] * k_i[a] + hd[6 * i + a]
             ang[a] = (ldw[a] * m_i[3 + a] + lw[a] * d_i[3 + a] + le[a] * k_i[3 + a]
@@ -326,13 +282,12 @@ def _command(k, dm, ctl, theta, rots, pos, vel, omg):
         for a in range(3):
             u[i, a] = f[a]
             u[i, 3 + a] = t[a] + g[a]
-    return u
 
 
 @_jit
-def _regressor(a, w, dw, g):
-    """``models.regressor`` for one sample, shape (6, 10)."""
-    phi = np.zeros((6, 10))
+def _regressor(a, w, dw, g, phi):
+    """``models.regressor`` for one sample into ``phi`` (6, 10); the vectors as tuples."""
+    phi[:] = 0.0
     ax, ay, az = a[0] - g[0], a[1] - g[1], a[2] - g[2]
     wx, wy, wz = w[0], w[1], w[2]
     bx, by, bz = dw[0], dw[1], dw[2]
@@ -344,10 +299,12 @@ def _regressor(a, w, dw, g):
     phi[3, 2], phi[3, 3] = az, -ay
     phi[4, 1], phi[4, 3] = -az, ax
     phi[5, 1], phi[5, 2] = ay, -ax
-    phi[3, 4:] = np.array([bx, by - wx * wz, bz + wx * wy, -wy * wz, wyy - wzz, wy * wz])
-    phi[4, 4:] = np.array([wx * wz, bx + wy * wz, wzz - wxx, by, bz - wx * wy, -wx * wz])
-    phi[5, 4:] = np.array([-wx * wy, wxx - wyy, bx - wy * wz, wx * wy, by + wx * wz, bz])
-    return phi
+    phi[3, 4], phi[3, 5], phi[3, 6] = bx, by - wx * wz, bz + wx * wy
+    phi[3, 7], phi[3, 8], phi[3, 9] = -wy * wz, wyy - wzz, wy * wz
+    phi[4, 4], phi[4, 5], phi[4, 6] = wx * wz, bx + wy * wz, wzz - wxx
+    phi[4, 7], phi[4, 8], phi[4, 9] = by, bz - wx * wy, -wx * wz
+    phi[5, 4], phi[5, 5], phi[5, 6] = -wx * wy, wxx - wyy, bx - wy * wz
+    phi[5, 7], phi[5, 8], phi[5, 9] = wx * wy, by + wx * wz, bz
 
 
 @_jit
@@ -359,7 +316,7 @@ def _givens_row(rls_r, rls_z, row, y):
         if b == 0.0:
             continue
         a = rls_r[j, j]
-        r = np.hypot(a, b)
+        r = np.sqrt(a * a + b * b)  # not hypot (3x slower): |a| >= the prior, b != 0
         c, s = a / r, b / r
         rls_r[j, j] = r
         row[j] = 0.0
@@ -373,12 +330,13 @@ def _givens_row(rls_r, rls_z, row, y):
 
 
 @_jit
-def _rls_update(rls_r, rls_z, r0, z0, rows, rhs, lam):
+def _rls_update(rls_r, rls_z, r0, z0, rows, rhs, lam, scratch, theta):  # noqa: PLR0913
     """``OnlineRLS._update_rows``: the square-root information update, then θ = R⁻¹ z.
 
     The QR of the stacked array of ``OnlineRLS``'s notes, done row by row with Givens
     rotations on the triangular factor (the same ``R`` up to the signs of its rows, which
-    leave ``RᵀR`` and θ unchanged), without allocating.
+    leave ``RᵀR`` and θ unchanged), without allocating: ``rows`` are rotated in place,
+    ``scratch`` (p,) holds a prior row, θ goes into ``theta``.
     """
     n = rls_r.shape[0]
     if lam < 1.0:
@@ -389,56 +347,74 @@ def _rls_update(rls_r, rls_z, r0, z0, rows, rhs, lam):
                 rls_r[i, q] *= sl
         f = np.sqrt(1.0 - lam)
         for i in range(n):
-            _givens_row(rls_r, rls_z, f * r0[i], f * z0[i])
+            for q in range(n):
+                scratch[q] = f * r0[i, q]
+            _givens_row(rls_r, rls_z, scratch, f * z0[i])
     for k in range(rows.shape[0]):
-        _givens_row(rls_r, rls_z, rows[k].copy(), rhs[k])
-    theta = np.empty(n)
+        _givens_row(rls_r, rls_z, rows[k], rhs[k])
     for i in range(n - 1, -1, -1):
         acc = rls_z[i]
         for q in range(i + 1, n):
             acc -= rls_r[i, q] * theta[q]
         theta[i] = acc / rls_r[i, i]
-    return theta
 
 
-@_jit
-def _observe(j0, j1, log, est, rls, theta_ctl):
-    """``AdaptiveController.observe`` of the samples ``j0 … j1 − 1``; updates ``theta_ctl``."""
+@_jit_inline
+def _observe(j0, j1, log, est, rls, theta_ctl, ws):  # noqa: PLR0913 - compiled kernel
+    """``AdaptiveController.observe`` of the samples ``j0 … j1 − 1``; updates ``theta_ctl``.
+
+    ``ws = (rows, rhs, phi, y, scratch)``: room for ``estimator_every`` samples' rows.
+    """
     measured, rots, acc, omg, dom = log
     transforms, pinv, gravity, net, lam = est
     rls_r, rls_z, r0, z0, rls_theta = rls
     n = measured.shape[1]
     n_rows = 6 if net else 6 * n
-    p = rls_r.shape[0]
     t = j1 - j0
-    rows = np.zeros((t * n_rows, p))
-    rhs = np.zeros(t * n_rows)
+    rows = ws[0][:t * n_rows]
+    rhs = ws[1][:t * n_rows]
+    phi0, y, scratch = ws[2], ws[3], ws[4]
+    rows[:] = 0.0
     for s in range(t):
         j = j0 + s
         r1 = rots[j, 1]
-        phi0 = _regressor(_mtv(r1, acc[j, 1]), _mtv(r1, omg[j, 1]), _mtv(r1, dom[j, 1]),
-                          _mtv(r1, gravity))
+        _regressor(_tv(r1, acc[j, 1]), _tv(r1, omg[j, 1]), _tv(r1, dom[j, 1]),
+                   _tv(r1, gravity), phi0)
         weight = np.sqrt(lam ** (t - 1 - s)) if t > 1 else 1.0
         base = s * n_rows
         if net:
-            y = np.zeros(6)
+            y[:6] = 0.0
             for i in range(n):
-                y += _mv(transforms[i], measured[j, i])
+                mi = measured[j, i]
+                ti = transforms[i]
+                for a in range(6):
+                    acc_a = 0.0
+                    for q in range(6):
+                        acc_a += ti[a, q] * mi[q]
+                    y[a] += acc_a
             rows[base:base + 6, :10] = phi0
         else:
-            y = measured[j].reshape(6 * n).copy()
-            rows[base:base + n_rows, :10] = _mm(pinv, phi0)
+            for i in range(n):
+                for a in range(6):
+                    y[6 * i + a] = measured[j, i, a]
+            for a in range(n_rows):  # G⁺ φ
+                for b in range(10):
+                    acc_ab = 0.0
+                    for q in range(6):
+                        acc_ab += pinv[a, q] * phi0[q, b]
+                    rows[base + a, b] = acc_ab
         for q in range(n_rows):
             rows[base + q, 10 + q] = 1.0
         rows[base:base + n_rows] *= weight
-        rhs[base:base + n_rows] = y * weight
-    theta = _rls_update(rls_r, rls_z, r0, z0, rows, rhs, lam ** t if t > 1 else lam)
-    rls_theta[:] = theta
-    ok = theta[0] > 0
+        for q in range(n_rows):
+            rhs[base + q] = y[q] * weight
+    _rls_update(rls_r, rls_z, r0, z0, rows, rhs, lam ** t if t > 1 else lam, scratch,
+                rls_theta)
+    ok = rls_theta[0] > 0
     for q in range(10):
-        ok = ok and np.isfinite(theta[q])
+        ok = ok and np.isfinite(rls_theta[q])
     if ok:
-        theta_ctl[:] = theta[:10]
+        theta_ctl[:] = rls_theta[:10]
 
 
 #: Newton–Schulz steps X ← X (3I − XᵀX)/2 converge quadratically to the polar factor (the
@@ -449,10 +425,9 @@ _POLAR_TOL = 1e-15
 
 
 @_jit
-def _orthonormalize(m, out):
-    """The nearest rotation to ``m`` into ``out`` (Newton–Schulz, SVD as the fallback)."""
-    x = np.empty((3, 3))
-    y = np.empty((3, 3))
+def _orthonormalize(m, out, x, y):
+    """The nearest rotation to ``m`` into ``out`` (Newton–Schulz, SVD as the fallback);
+    ``x`` and ``y`` are 3×3 scratch arrays."""
     x[:] = m
     for _ in range(_POLAR_STEPS):
         off = 0.0
@@ -472,7 +447,12 @@ def _orthonormalize(m, out):
                 out[a, b] = 0.5 * (r0 * y[0, b] + r1 * y[1, b] + r2 * y[2, b])
         x[:] = out
     u, _, vt = np.linalg.svd(m)
-    out[:] = _mm(u, vt)
+    for a in range(3):
+        for b in range(3):
+            acc_ab = 0.0
+            for q in range(3):
+                acc_ab += u[a, q] * vt[q, b]
+            out[a, b] = acc_ab
 
 
 @_jit
@@ -484,22 +464,17 @@ def _rot_rate(w, rot, out):
             out[b, 0, c], out[b, 1, c], out[b, 2, c] = col
 
 
-@_jit
-def _rk4(state, u, ext, has_ext, dyn, mats, first, dt):  # noqa: PLR0913 - compiled kernel
+@_jit_inline
+def _rk4(state, u, ext, has_ext, dyn, mats, first, dt, new, ws):  # noqa: PLR0913 - kernel
     """``ConstrainedDynamics.rk4_step``; ``first`` = the accelerations at ``state``.
 
-    ``state = (p, R, v, w)``; returns the state at the end of the step (new arrays).
+    ``state = (p, R, v, w)``; the state at the end of the step goes into ``new`` (arrays of
+    the same shapes); ``ws`` is the scratch space of :func:`_rk4_space`.
     """
     p, rot, v, w = state
+    p_new, r_new, v_new, w_new = new
+    kp, kr, kv, kw, sp, sr, sv, sw, lw, drift, x33, y33, ev = ws  # k[s]: (ṗ, Ṙ, v̇, ω̇) of stage s
     nb = p.shape[0]
-    # k[s] = (ṗ, Ṙ, v̇, ω̇) of stage s
-    kp = np.empty((4, nb, 3))
-    kr = np.empty((4, nb, 3, 3))
-    kv = np.empty((4, nb, 3))
-    kw = np.empty((4, nb, 3))
-    sp, sr, sv, sw = np.empty((nb, 3)), np.empty((nb, 3, 3)), np.empty((nb, 3)), np.empty((nb, 3))
-    lw = np.empty((nb - 1, 6))
-    drift = np.empty((nb - 1, 2))
     kp[0] = v
     _rot_rate(w, rot, kr[0])
     kv[0], kw[0] = first
@@ -512,12 +487,11 @@ def _rk4(state, u, ext, has_ext, dyn, mats, first, dt):  # noqa: PLR0913 - compi
                 sw[b, a] = w[b, a] + h * kw[stage - 1, b, a]
                 for c in range(3):
                     sr[b, a, c] = rot[b, a, c] + h * kr[stage - 1, b, a, c]
-        _evaluate(sp, sr, sv, sw, u, ext, has_ext, dyn, mats, kv[stage], kw[stage], lw, drift)
+        _evaluate(sp, sr, sv, sw, u, ext, has_ext, dyn, mats, kv[stage], kw[stage], lw, drift,
+                  ev)
         kp[stage] = sv
         _rot_rate(sw, sr, kr[stage])
     h = dt / 6.0
-    p_new, v_new, w_new = np.empty((nb, 3)), np.empty((nb, 3)), np.empty((nb, 3))
-    r_new = np.empty((nb, 3, 3))
     for b in range(nb):
         for a in range(3):
             p_new[b, a] = p[b, a] + h * (kp[0, b, a] + 2.0 * (kp[1, b, a] + kp[2, b, a])
@@ -529,45 +503,160 @@ def _rk4(state, u, ext, has_ext, dyn, mats, first, dt):  # noqa: PLR0913 - compi
             for c in range(3):
                 sr[b, a, c] = rot[b, a, c] + h * (kr[0, b, a, c] + 2.0 * (
                     kr[1, b, a, c] + kr[2, b, a, c]) + kr[3, b, a, c])
-        _orthonormalize(sr[b], r_new[b])
-    return p_new, r_new, v_new, w_new
+        _orthonormalize(sr[b], r_new[b], x33, y33)
+
+
+@_jit
+def _eval_space(n):
+    """Scratch arrays of :func:`_evaluate` for ``n`` arms."""
+    return (np.empty((3, 3)), np.empty(6), np.empty((n, 6)), np.empty((n, 6)),
+            np.empty((n, 6)), np.empty(6), np.empty((3, 3)), np.empty(6), np.empty(6),
+            np.empty(6))
+
+
+@_jit
+def _rk4_space(nb):
+    """Scratch arrays of :func:`_rk4` for ``nb`` bodies (the load and the arms)."""
+    return (np.empty((4, nb, 3)), np.empty((4, nb, 3, 3)), np.empty((4, nb, 3)),
+            np.empty((4, nb, 3)), np.empty((nb, 3)), np.empty((nb, 3, 3)), np.empty((nb, 3)),
+            np.empty((nb, 3)), np.empty((nb - 1, 6)), np.empty((nb - 1, 2)), np.empty((3, 3)),
+            np.empty((3, 3)), _eval_space(nb - 1))
 
 
 @_jit
 def _loop(  # noqa: PLR0913 - a compiled kernel takes arrays and tuples of them, not objects
     state, dm, ctl, dyn, mats, est, rls, theta_ctl, errors, contact, has_ext, every, dt, out,
 ):
-    """The control loop of ``engine._run``; fills ``out``."""
-    p, rot, v, w = state
+    """The control loop of ``engine._run``; fills ``out``.
+
+    Every scratch array is made once here, so that a step allocates nothing.
+    """
+    p0, rot0, v0, w0 = state
     offsets, noise = errors
     pos_l, rots_l, vel_l, omg_l, acc_l, dom_l, true_w, measured, theta_used, dr_p, dr_r = out
     steps = pos_l.shape[0] - 1
-    nb = p.shape[0]
+    nb = p0.shape[0]
     n = nb - 1
+    p, rot, v, w = p0.copy(), rot0.copy(), v0.copy(), w0.copy()
+    nxt = (np.empty_like(p), np.empty_like(rot), np.empty_like(v), np.empty_like(w))
     acc = np.empty((nb, 3))
     dom = np.empty((nb, 3))
     lw = np.empty((n, 6))
     drift = np.empty((n, 2))
+    ev_ws = _eval_space(n)
+    rk_ws = _rk4_space(nb)
+    u = np.empty((n, 6))
+    cmd_ws = (u, np.empty((6, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(3),
+              np.empty(3), (np.empty(6 * n), np.empty(3), np.empty((3, 3)), np.empty(6)))
     use_rls = rls[0].shape[0] > 0
+    n_rows = 6 if est[3] else 6 * n
+    n_par = max(rls[0].shape[0], 1)
+    obs_ws = (np.empty((every * n_rows, n_par)), np.empty(every * n_rows), np.empty((6, 10)),
+              np.empty(6 * n), np.empty(n_par))
     for k in range(steps + 1):
-        u = _command(k, dm, ctl, theta_ctl, rot[1:], p[1:], v[1:], w[1:])
+        _command(k, dm, ctl, theta_ctl, rot[1:], p[1:], v[1:], w[1:], cmd_ws)
         theta_used[k] = theta_ctl
         ext = contact[k]
-        _evaluate(p, rot, v, w, u, ext, has_ext, dyn, mats, acc, dom, lw, drift)
+        _evaluate(p, rot, v, w, u, ext, has_ext, dyn, mats, acc, dom, lw, drift, ev_ws)
         for i in range(n):
             ri = rot[i + 1]
-            true_w[k, i, :3] = _mtv(ri, lw[i, :3])
-            true_w[k, i, 3:] = _mtv(ri, lw[i, 3:])
-            measured[k, i] = true_w[k, i] + offsets[i] + noise[k, i]
+            for a in range(3):  # the wrench on the load in the sensor frame: R_iᵀ f, R_iᵀ τ
+                f_a = 0.0
+                t_a = 0.0
+                for q in range(3):
+                    f_a += ri[q, a] * lw[i, q]
+                    t_a += ri[q, a] * lw[i, 3 + q]
+                true_w[k, i, a] = f_a
+                true_w[k, i, 3 + a] = t_a
+            for a in range(6):
+                measured[k, i, a] = true_w[k, i, a] + offsets[i, a] + noise[k, i, a]
         pos_l[k], rots_l[k], vel_l[k], omg_l[k] = p, rot, v, w
         acc_l[k], dom_l[k] = acc, dom
         dr_p[k] = drift[:, 0].max()
         dr_r[k] = drift[:, 1].max()
         if use_rls and (k % every == every - 1 or k == steps):
             _observe(k - k % every, k + 1, (measured, rots_l, acc_l, omg_l, dom_l), est, rls,
-                     theta_ctl)
+                     theta_ctl, obs_ws)
         if k < steps:
-            p, rot, v, w = _rk4((p, rot, v, w), u, ext, has_ext, dyn, mats, (acc, dom), dt)
+            _rk4((p, rot, v, w), u, ext, has_ext, dyn, mats, (acc, dom), dt, nxt, rk_ws)
+            p[:], rot[:], v[:], w[:] = nxt
+
+
+@_jit
+def _rk4_rotations(w, wm, dt, out):
+    """``out[k+1] = Φ_k out[k]`` from ``out[0]`` (``Φ_k`` of ``desired_motion``), then every
+    ``out[k]`` projected onto SO(3)."""
+    s0, sm, s1 = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    k2, k3, k4 = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    phi, tmp, nxt = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    rk = out[0].copy()
+    for k in range(wm.shape[0]):
+        _skew_into(w[k], s0)
+        _skew_into(wm[k], sm)
+        _skew_into(w[k + 1], s1)
+        _rate_step(sm, s0, 0.5 * dt, tmp, k2)  # K2 = S(ω_m)(I + h/2 K1), K1 = S(ω_k)
+        _rate_step(sm, k2, 0.5 * dt, tmp, k3)  # K3 = S(ω_m)(I + h/2 K2)
+        _rate_step(s1, k3, dt, tmp, k4)  # K4 = S(ω_k+1)(I + h K3)
+        for a in range(3):
+            for b in range(3):
+                phi[a, b] = (1.0 if a == b else 0.0) + dt / 6.0 * (
+                    s0[a, b] + 2.0 * k2[a, b] + 2.0 * k3[a, b] + k4[a, b])
+        for a in range(3):
+            for b in range(3):
+                nxt[a, b] = phi[a, 0] * rk[0, b] + phi[a, 1] * rk[1, b] + phi[a, 2] * rk[2, b]
+        rk[:] = nxt
+        out[k + 1] = nxt
+    m, x, y = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    for k in range(out.shape[0]):
+        m[:] = out[k]
+        _orthonormalize(m, out[k], x, y)
+
+
+@_jit
+def _skew_into(v, s):
+    s[0, 0], s[0, 1], s[0, 2] = 0.0, -v[2], v[1]
+    s[1, 0], s[1, 1], s[1, 2] = v[2], 0.0, -v[0]
+    s[2, 0], s[2, 1], s[2, 2] = -v[1], v[0], 0.0
+
+
+@_jit
+def _rate_step(s, k, h, tmp, out):
+    """``out = s (I + h k)`` for 3×3 matrices; ``tmp`` scratch."""
+    for a in range(3):
+        for b in range(3):
+            tmp[a, b] = (1.0 if a == b else 0.0) + h * k[a, b]
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = s[a, 0] * tmp[0, b] + s[a, 1] * tmp[1, b] + s[a, 2] * tmp[2, b]
+
+
+def rk4_rotations(w: np.ndarray, wm: np.ndarray, dt: float,
+                  rotation0: np.ndarray) -> np.ndarray:
+    """RK4 of ``Ṙ = S(ω) R`` from ``rotation0``, each rotation projected onto SO(3).
+
+    The compiled form of the rotation part of
+    :func:`~loadid_cli.simulate.control.desired_motion` (which projects with the SVD; here
+    Newton–Schulz steps, the same polar factor to rounding).
+
+    Parameters
+    ----------
+    w : ndarray, shape (K + 1, 3)
+        Angular velocity at the steps (world axes, rad/s).
+    wm : ndarray, shape (K, 3)
+        Angular velocity at the middle of each step.
+    dt : float
+        Step (s).
+    rotation0 : ndarray, shape (3, 3)
+
+    Returns
+    -------
+    ndarray, shape (K + 1, 3, 3)
+    """
+    out = np.empty((w.shape[0], 3, 3))
+    out[0] = rotation0
+    f64 = np.ascontiguousarray
+    _rk4_rotations(f64(w, dtype=float), f64(wm, dtype=float), float(dt), out)
+    return out
 
 
 def run_loop(scenario: Any, dyn: Any, controller: Any, dmot: Any, log: Any,

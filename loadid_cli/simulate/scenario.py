@@ -14,13 +14,12 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError
 from ..types import STANDARD_GRAVITY
@@ -41,6 +40,7 @@ __all__ = [
     "EXCITATIONS",
     "preset_path",
     "load_scenario",
+    "with_seed",
     "scenario_from_dict",
 ]
 
@@ -381,6 +381,19 @@ def load_scenario(
     return scenario_from_dict(raw, source=str(path), trajectory=traj)
 
 
+def with_seed(scenario: Scenario, seed: int) -> Scenario:
+    """``scenario`` with the noise seed ``seed`` (also in its :attr:`~Scenario.spec`).
+
+    Raises
+    ------
+    ScenarioError
+        A seed that is not a non-negative integer.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ScenarioError(f"seed: expected a non-negative integer, not {seed!r}")
+    return replace(scenario, seed=int(seed), spec={**scenario.spec, "seed": int(seed)})
+
+
 def _apply_overrides(raw: dict, ov: Overrides) -> Trajectory | None:
     """Write ``ov`` into the TOML dictionary ``raw``; the trajectory read, if any."""
     if ov.duration is not None:
@@ -496,6 +509,8 @@ class _Reader:
 
     def rotation(self, key: str) -> np.ndarray:
         """A rotation given as ``rotvec_deg = [..]`` (axis × angle, degrees) or a 3×3 matrix."""
+        from scipy.spatial.transform import Rotation  # here: ``simulate --help`` needs no scipy
+
         if f"{key}_matrix" in self.table:
             m = self.matrix(f"{key}_matrix")
             if not np.allclose(m @ m.T, np.eye(3), atol=1e-6) or np.linalg.det(m) < 0:

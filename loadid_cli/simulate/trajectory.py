@@ -13,11 +13,14 @@ import io
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import DataFormatError
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 __all__ = [
     "TRAJECTORY_COLUMNS",
@@ -146,6 +149,8 @@ def read_trajectory(path: str | Path) -> Trajectory:
         row = int(np.argmax(off))
         raise DataFormatError(f"{path}: columns qw,qx,qy,qz, row {row + 2}: not a unit "
                               f"quaternion (norm {norm[row]:.6g})")
+    from scipy.spatial.transform import Rotation  # here: importing the module needs no scipy
+
     return Trajectory(
         t=t.copy(),
         position=data[:, 1:4].copy(),

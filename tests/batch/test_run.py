@@ -25,6 +25,7 @@ def _by_path(outcome):
     return {Path(r.job.path).as_posix(): r.estimate for r in outcome.results}
 
 
+@pytest.mark.slow
 def test_pool_and_serial_give_identical_results(fleet, tmp_path):
     folder, _ = fleet
     logs = sorted(str(p) for p in folder.glob("cell-a/*.csv"))[:6]
@@ -35,6 +36,7 @@ def test_pool_and_serial_give_identical_results(fleet, tmp_path):
                                   two.frame.drop(columns="elapsed"))
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_identical_results(fleet, tmp_path):
     pytest.importorskip("dask.distributed", reason="dask[distributed] is not installed")
     folder, _ = fleet
@@ -58,6 +60,7 @@ def test_rerun_skips_what_is_done_and_force_redoes_it(fleet, tmp_path):
     assert len(forced.computed) == 5
 
 
+@pytest.mark.slow
 def test_killed_batch_resumes_with_only_the_unfinished_logs(fleet, tmp_path):
     folder, _ = fleet
     out = tmp_path / "out"
@@ -82,6 +85,7 @@ def test_killed_batch_resumes_with_only_the_unfinished_logs(fleet, tmp_path):
     assert not list(runs.glob(".*.tmp")), "a killed write left a temporary file"
 
 
+@pytest.mark.slow
 def test_fleet_flags_the_change_and_the_drift_only(fleet, tmp_path):
     folder, events = fleet
     outcome = run_batch([str(folder)], tmp_path / "out", EstimateSettings(),
@@ -106,6 +110,7 @@ def test_fleet_flags_the_change_and_the_drift_only(fleet, tmp_path):
     assert list(csv.columns) == list(table.columns)
 
 
+@pytest.mark.slow
 def test_cli_batch_writes_the_fleet_page_and_reports_failures(fleet, tmp_path):
     folder, events = fleet
     logs = tmp_path / "logs"
@@ -146,6 +151,7 @@ def test_cli_batch_refuses_an_output_it_did_not_write(tmp_path, fleet):
     assert result.exit_code == 2
 
 
+@pytest.mark.slow
 def test_cli_batch_dask_without_a_scheduler_is_one_line(fleet, tmp_path, monkeypatch):
     pytest.importorskip("dask.distributed", reason="dask[distributed] is not installed")
     monkeypatch.setattr("loadid_cli.batch.engine.SCHEDULER_TIMEOUT", "1s")

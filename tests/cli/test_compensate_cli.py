@@ -96,6 +96,7 @@ def test_user_mistakes_are_one_line_exit_2(tmp_path):
     assert "unobservable I_xx set from 0 identifiable combination(s)" in r.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("writer", ["rosbags", "bag folder", "json"])
 def test_mcap_from_independent_writers(tmp_path, writer):
     """Logs written by rosbags (CDR) and by the mcap library with JSON messages."""

@@ -49,6 +49,17 @@ def test_table_output(log):
     assert "model net" in r.output and "mass" in r.output and "±" in r.output
 
 
+def test_window_longer_than_the_motion_is_warned(log):
+    # the log has no accelerations: they are derived with the Savitzky–Golay window
+    path, _ = log
+    r = CliRunner().invoke(main, ["estimate", str(path), "--sg-window", "100", "--json"])
+    assert r.exit_code == 0, r.output
+    assert "Savitzky–Golay window (100 s, --sg-window) covers 100 % of the log" in r.stderr
+    json.loads(r.stdout)  # the warning stays off stdout
+    r = CliRunner().invoke(main, ["estimate", str(path), "--json"])
+    assert r.exit_code == 0 and "--sg-window" not in r.stderr
+
+
 def test_json_output_recovers_truth(log, tmp_path):
     path, tr = log
     out = tmp_path / "est.json"

@@ -27,3 +27,13 @@ def test_fewest_samples(tmp_path, rows, model, code):
     if code == 2:
         assert "sample" in result.stderr and "short.csv" in result.stderr
         assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_too_few_held_poses_says_poses_not_samples():
+    # --poses on a log in motion: its few still stretches are the "samples"; the message must
+    # count poses and point at --no-poses, not claim that a 3,000-sample log has 2 samples
+    result = CliRunner().invoke(main, ["estimate", str(ROOT / "data" / "thesis-sim.csv"),
+                                       "--poses", "--holdout", "0.2"])
+    assert result.exit_code == 2, result.output
+    assert "held pose(s)" in result.stderr and "--no-poses" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1

@@ -70,6 +70,7 @@ def test_net_model_with_internal_wrenches_is_exact_and_stacked_warns(rng):
     assert not any("internal" in w for w in net.warnings)
 
 
+@pytest.mark.slow
 def test_standard_errors_are_honest(rng):
     """Over repeated noisy logs, errors / reported std have unit RMS (chi-square bounds)."""
     load = random_load(rng, 2)
@@ -90,6 +91,7 @@ def test_standard_errors_are_honest(rng):
     assert 0.85 < rms < 1.15, rms
 
 
+@pytest.mark.slow
 def test_correlated_noise_inflates_standard_errors(rng):
     """Low-passed sensor noise (correlated in time) must not give optimistic errors."""
     from scipy.signal import butter, sosfiltfilt

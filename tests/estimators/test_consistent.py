@@ -180,6 +180,7 @@ def test_consistent_estimate_equals_the_unconstrained_one_when_it_is_consistent(
     assert abs(ce.values["mass"] - tr["mass"]) < 5 * ce.std["mass"]
 
 
+@pytest.mark.slow
 def test_inconsistent_estimate_is_projected_onto_the_cone_optimally(rng):
     """A thin plate with noisy data: the free estimate leaves the cone; the constrained one is
     on its boundary and no feasible point found by a second solver does better."""
@@ -257,6 +258,7 @@ def test_data_determined_directions_ignore_a_wrong_prior(rng):
         assert abs(wrong.values[key] - plain.values[key]) < 0.25 * plain.std[key] + 1e-12, key
 
 
+@pytest.mark.slow
 def test_standard_errors_of_data_quantities_are_honest_under_a_rough_prior(rng):
     """40 noisy short logs of a box, a box prior 25-50 % off: the quantities labelled ``data``
     have z-scores against the truth with an RMS in [0.8, 1.25]."""
@@ -385,6 +387,7 @@ def test_cli_bad_prior_is_one_line_exit_2(spec, message):
     assert "Traceback" not in res.output
 
 
+@pytest.mark.slow
 def test_report_with_a_box_prior_writes_a_consistent_urdf(tmp_path):
     """The experiment's own bar as a box prior: payload.urdf.xml exists, its inertia is
     positive definite, its comment names the prior's entries, and the entries that the data

@@ -15,7 +15,16 @@ from scipy.spatial.transform import Rotation
 
 from loadid_cli.estimators.base import make_problem
 from loadid_cli.estimators.batch import BatchLeastSquares
-from loadid_cli.estimators.core import load_scales, misfit_warning, residual_weights
+from loadid_cli.estimators.core import (
+    _bartlett_smooth,
+    kernel_truncation_factor,
+    load_scales,
+    misfit_warning,
+    newey_west_fit_correction,
+    newey_west_meat,
+    residual_correlation_length,
+    residual_weights,
+)
 from loadid_cli.estimators.poses import average_poses, find_poses
 from loadid_cli.estimators.sequences import Sequence, restrict_to_sequence
 from loadid_cli.identifiability import DEFAULT_THRESHOLD
@@ -275,29 +284,144 @@ def _poses(seed):
 
 
 CLASSES = {"white": _white, "low-passed": _lowpassed, "pose set": _poses, "misfit": _misfit}
-N_LOGS = 48
+#: Logs per class. Issue 10 asks for at least 40; with 48 the RMS of one number has a sampling
+#: spread of 0.10 to 0.12, so even with exact standard errors (the white class) one of a
+#: class's 16 numbers falls outside [0.8, 1.25] in 6 of 20 batches of 48 logs
+#: (`python scripts/honest_errors.py`). With 200 the spread is about 0.05.
+N_LOGS = 200
 
 
-@pytest.mark.parametrize("kind", sorted(CLASSES))
-def test_standard_errors_are_honest_on_every_class_of_log(kind):
-    """Over N_LOGS logs, the RMS of (estimate − truth)/std of the reported numbers is in
-    [0.8, 1.25], and that of every parameter reported in most logs in [0.7, 1.4] (the RMS of
-    48 unit normals is within that range with probability 0.998)."""
+def class_z_scores(kind: str, n_logs: int = N_LOGS, start: int = 0
+                   ) -> tuple[np.ndarray, tuple[str, ...]]:
+    """(estimate − truth)/std of every parameter over logs ``start … start + n_logs − 1``
+    of a class (NaN where the parameter is not reported), and the parameter names."""
     make = CLASSES[kind]
-    z = []
-    for seed in range(N_LOGS):
+    z, names = [], ()
+    for seed in range(start, start + n_logs):
         rec, theta = make(seed)
         est = BatchLeastSquares().fit(make_problem(rec, model="single"))
-        zz = (est.theta - theta) / est.std
-        z.append(np.where(est.observable, zz, np.nan))
-    z = np.array(z)
+        names = est.parameter_names
+        z.append(np.where(est.observable, (est.theta - theta) / est.std, np.nan))
+    return np.array(z), names
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(CLASSES))
+def test_standard_errors_are_honest_on_every_class_of_log(kind):
+    """Over N_LOGS logs, the RMS of (estimate − truth)/std of every number reported in most
+    logs is in [0.8, 1.25] (issue 10), and over all of them in [0.9, 1.1]: a standard error
+    10 % off on average fails, which the per-number bound alone cannot see at this count
+    (the Newey–West errors before the fit correction gave 1.12 and 1.16)."""
+    z, names = class_z_scores(kind)
     reported = np.mean(np.isfinite(z), axis=0) >= 0.8
     assert np.sum(reported) >= 10  # mass, first moments and offsets at least
     pooled = float(np.sqrt(np.nanmean(z[:, reported] ** 2)))
-    assert 0.8 <= pooled <= 1.25, pooled
+    assert 0.9 <= pooled <= 1.1, pooled
     rms = np.sqrt(np.nanmean(z[:, reported] ** 2, axis=0))
-    assert np.all((rms >= 0.7) & (rms <= 1.4)), dict(
-        zip(np.array(est.parameter_names)[reported], np.round(rms, 2), strict=True))
+    assert np.all((rms >= 0.8) & (rms <= 1.25)), dict(
+        zip(np.array(names)[reported], np.round(rms, 2), strict=True))
+
+
+# -- the Newey–West sandwich of fitted residuals ----------------------------------------------
+
+
+@pytest.mark.parametrize("bandwidth", [0, 1, 3, 7, 40])
+def test_bartlett_smoothing_is_the_kernel_sum(bandwidth):
+    x = np.random.default_rng(bandwidth).normal(size=(23, 2, 3))
+    lags = np.abs(np.subtract.outer(np.arange(23), np.arange(23)))
+    k = np.maximum(0.0, 1.0 - lags / (bandwidth + 1.0))
+    np.testing.assert_allclose(_bartlett_smooth(x, bandwidth),
+                               np.einsum("bc,cij->bij", k, x), atol=1e-12)
+
+
+def _fit_correction_by_kernel_matrix(scores, grams, gram_diag, meat, bandwidth):
+    """The fixed point of newey_west_fit_correction with the B × B kernel matrix written out:
+    T₂ = Σ_bc K_bc G_b G⁻¹ D ḡ_c ĝ_cᵀ D, T₄ = Σ_bc K_bc G_b G⁻¹ D Q D G⁻¹ G_c."""
+    nb = scores.shape[0]
+    lags = np.abs(np.subtract.outer(np.arange(nb), np.arange(nb)))
+    kern = np.maximum(0.0, 1.0 - lags / (bandwidth + 1.0))
+    ginv = np.diag(1.0 / gram_diag)
+    gbar = kern @ scores
+    d = np.ones(scores.shape[1])
+    for _ in range(200):
+        dd = np.diag(d)
+        t2 = sum(kern[b, c] * grams[b] @ ginv @ dd @ np.outer(gbar[c], scores[c]) @ dd
+                 for b in range(nb) for c in range(nb))
+        t4 = sum(kern[b, c] * grams[b] @ ginv @ dd @ meat @ dd @ ginv @ grams[c]
+                 for b in range(nb) for c in range(nb))
+        corr = t2 + t2.T - t4
+        w, v = np.linalg.eigh(0.5 * (corr + corr.T))
+        corr = (v * np.maximum(w, 0.0)) @ v.T
+        d_new = np.sqrt(1.0 + np.minimum(np.diag(corr) / np.diag(meat), 1.0))
+        if np.max(np.abs(d_new - d)) < 1e-4:
+            break
+        d = d_new
+    shrink = np.sqrt(np.minimum(1.0, np.diag(meat) / np.diag(corr)))  # at most Q's variance
+    return shrink[:, None] * corr * shrink[None, :]
+
+
+@pytest.mark.parametrize(("nb", "bandwidth"), [(12, 2), (30, 1), (8, 6)])
+def test_the_fit_correction_is_its_double_sum(nb, bandwidth):
+    """The block-sum formulation against the B × B kernel matrix, the bound included (8 blocks
+    with a bandwidth of 6: the fit takes most of what the scores show)."""
+    rng = np.random.default_rng(nb)
+    k = 3
+    rows = rng.normal(size=(nb, 5, k)) * np.linspace(0.2, 2.0, nb)[:, None, None]
+    grams = np.einsum("bik,bil->bkl", rows, rows)
+    g = grams.sum(axis=0)
+    # coordinates where the whole Gram matrix is diagonal, as the batch scores are
+    w, v = np.linalg.eigh(g)
+    grams = np.einsum("ki,bkl,lj->bij", v, grams, v)
+    scores = np.einsum("bik,bi->bk", rows, rng.normal(size=(nb, 5))) @ v
+    meat = newey_west_meat(scores, bandwidth)
+    got = newey_west_fit_correction(scores, grams, w, meat, bandwidth)
+    want = _fit_correction_by_kernel_matrix(scores, grams, w, meat, bandwidth)
+    np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-3 * np.abs(want).max())
+    assert np.all(np.linalg.eigvalsh(got) >= -1e-9 * np.abs(got).max())  # semidefinite
+    assert np.all(np.diag(got) <= np.diag(meat) * (1 + 1e-9))  # the bound
+
+
+def test_the_corrected_newey_west_variance_of_a_short_fit_is_unbiased():
+    """Least squares on 512 samples of noise averaged over 8 samples, four smooth regressors
+    (one seen only in the first half): the Newey–West variance from the residual scores is
+    25–40 % short; with the fit correction and the kernel factor it is within 15 % for every
+    direction and 7 % on average, against the exact xᵀ Σ x (the half-log direction, 64 blocks
+    for four parameters, keeps the largest shortfall)."""
+    rng = np.random.default_rng(0)
+    n, micro, width = 512, 8, 8
+    t = np.arange(n) / n
+    x = np.linalg.qr(np.column_stack([np.ones(n), np.sin(2 * np.pi * t),
+                                      np.cos(2 * np.pi * t),
+                                      np.sin(6 * np.pi * t) * (t < 0.5)]))[0]  # G = I
+    acf = np.r_[np.arange(width, 0, -1) / width, np.zeros(n - width)]
+    exact = np.diag(x.T @ acf[np.abs(np.subtract.outer(np.arange(n), np.arange(n)))] @ x)
+    xb = x.reshape(n // micro, micro, 4)
+    grams = np.einsum("bik,bil->bkl", xb, xb)
+    raw, fixed = [], []
+    for _ in range(300):
+        eps = np.convolve(rng.normal(size=n + width - 1), np.ones(width), "valid") / np.sqrt(width)
+        e = eps - x @ (x.T @ eps)
+        scores = np.einsum("bik,bi->bk", xb, e.reshape(-1, micro))
+        lag, rho = residual_correlation_length(e[:, None])
+        band = int(np.ceil(3 * lag / micro))
+        q = newey_west_meat(scores, band)
+        corr = newey_west_fit_correction(scores, grams, np.ones(4), q, band)
+        raw.append(np.diag(q) / exact)
+        fixed.append(np.diag(q + corr) * kernel_truncation_factor(rho, micro * (band + 1))
+                     / exact)
+    raw, fixed = np.mean(raw, axis=0), np.mean(fixed, axis=0)
+    assert np.all(raw < 0.8), raw
+    assert np.all(np.abs(fixed - 1) < 0.15) and abs(np.mean(fixed) - 1) < 0.07, fixed
+
+
+def test_the_kernel_factor_of_a_moving_average():
+    """Bartlett weights 1 − l/32 on the triangular autocorrelation of an 8-sample average."""
+    rho = np.r_[np.arange(8, 0, -1) / 8, 0.0]
+    ll = np.arange(1, 8)
+    kept = 1 + 2 * np.sum((1 - ll / 8) * (1 - ll / 32))
+    assert kernel_truncation_factor(rho, 32) == pytest.approx(8 / kept)
+    assert kernel_truncation_factor(np.array([1.0]), 32) == 1.0
+    assert kernel_truncation_factor(np.array([1.0, -0.3]), 8) == 1.0  # never below 1
 
 
 @settings(max_examples=25)

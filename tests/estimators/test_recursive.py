@@ -115,6 +115,7 @@ def test_large_initial_covariance(sim6):
     assert np.linalg.norm(est.theta - ols) < 1e-8 * np.linalg.norm(ols)
 
 
+@pytest.mark.slow
 def test_forgetting_099_with_weak_excitation_stays_spd():
     """A still load (weak excitation) with λ = 0.99 at 1 kHz for 20 s: no wind-up."""
     rng = np.random.default_rng(5)
@@ -135,6 +136,7 @@ def test_forgetting_099_with_weak_excitation_stays_spd():
     assert {"I_xx", "I_yy", "I_zz", "mc_z"} <= set(rp.estimate.unobservable)
 
 
+@pytest.mark.slow
 def test_payload_change_is_detected_and_tracked():
     """1 kg added at t = 30 s: a reset at the change, the new mass within 2 % by 33 s."""
     rng = np.random.default_rng(7)
@@ -157,6 +159,7 @@ def test_payload_change_is_detected_and_tracked():
     np.testing.assert_allclose(rp.estimate.theta[0], after["mass"], rtol=2e-3)
 
 
+@pytest.mark.slow
 def test_payload_change_is_tracked_with_a_short_memory():
     rng = np.random.default_rng(8)
     rec, _, after = payload_change_log(rng, duration=34.0, t_change=30.0)

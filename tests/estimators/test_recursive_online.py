@@ -72,7 +72,8 @@ def _weak_excitation(rng, t, p=6, r=2):
     return phi, y, basis, theta
 
 
-def test_forgetting_with_weak_excitation_stays_spd_and_bounded(rng):
+@pytest.mark.parametrize("fast", [False, True], ids=["numpy", "compiled"])
+def test_forgetting_with_weak_excitation_stays_spd_and_bounded(rng, fast):
     p0 = 1e2
     phi, y, basis, theta = _weak_excitation(rng, 5000)
     # the textbook covariance form is indefinite after 5 s at 1 kHz with λ = 0.99 …
@@ -82,7 +83,7 @@ def test_forgetting_with_weak_excitation_stays_spd_and_bounded(rng):
         0.5 * (cov_tb + cov_tb.T))[0] < 0
     assert bad
     # … while the square-root form stays symmetric positive definite and below P₀ (no wind-up)
-    est = OnlineRLS(6, forgetting=0.99, p0=p0)
+    est = OnlineRLS(6, forgetting=0.99, p0=p0, fast=_numba_or_skip(fast))
     for k in range(phi.shape[0]):
         est.update(phi[k], y[k])
         if k % 500 == 0:
@@ -94,12 +95,20 @@ def test_forgetting_with_weak_excitation_stays_spd_and_bounded(rng):
     np.testing.assert_allclose(basis @ est.theta, basis @ theta, rtol=0, atol=0.05)
 
 
-def test_ten_million_steps_stay_spd(rng):
+def _numba_or_skip(fast):
+    if fast:
+        pytest.importorskip("numba")
+    return fast
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fast", [False, True], ids=["numpy", "compiled"])
+def test_ten_million_steps_stay_spd(rng, fast):
     """10⁷ samples (as blocks, which equal sequential steps) with λ < 1 and rank-1 rows."""
     p, p0, lam = 3, 10.0, 0.999
     direction = np.array([1.0, 2.0, -0.5])
     theta = np.array([0.3, -1.0, 2.0])
-    est = OnlineRLS(p, forgetting=lam, p0=p0)
+    est = OnlineRLS(p, forgetting=lam, p0=p0, fast=_numba_or_skip(fast))
     block = 20_000
     for _ in range(500):
         a = rng.normal(size=(block, 1, 1))

@@ -32,6 +32,7 @@ def _read(path):
     return header, np.loadtxt(path, delimiter=",", skiprows=1)
 
 
+@pytest.mark.slow
 def test_files_and_columns(plan_dir):
     for name in ("trajectory.csv", "trajectory.arm1.csv", "trajectory.arm2.csv", "plan.json",
                  "excite.png", "excite.svg"):
@@ -43,6 +44,7 @@ def test_files_and_columns(plan_dir):
     assert np.allclose(np.linalg.norm(data[:, 4:8], axis=1), 1.0)
 
 
+@pytest.mark.slow
 def test_arm_files_follow_the_grasp(plan_dir):
     _, load = _read(plan_dir / "trajectory.csv")
     _, arm2 = _read(plan_dir / "trajectory.arm2.csv")
@@ -55,6 +57,7 @@ def test_arm_files_follow_the_grasp(plan_dir):
     assert np.allclose(load[:, 11:14], arm2[:, 11:14])
 
 
+@pytest.mark.slow
 def test_plan_json(plan_dir):
     plan = json.loads((plan_dir / "plan.json").read_text())
     for key in ("criterion", "criterion_value", "O", "sigma_min", "limits", "coefficients",
@@ -64,6 +67,15 @@ def test_plan_json(plan_dir):
     assert len(plan["prediction"]["std"]) == 16
     assert np.asarray(plan["coefficients"]["rotvec"]["A"]).shape == (3, 2)
     assert all(v <= 1.0 for v in plan["limit_usage"].values())
+    # the criterion is the worst-se of the prediction; the floors bound its inertia from below
+    pred, full = plan["prediction"], plan["prediction_full_covariance_weighting"]
+    assert plan["criterion_value"] == pytest.approx(pred["worst_se"])
+    floor = plan["inertia_floor"]
+    for name in ("I_xx", "I_yy", "I_zz"):
+        assert full["std"][name] >= floor["best_weighting"][name]
+        assert pred["std"][name] >= full["std"][name] * (1 - 1e-9)
+    assert max(pred["std"][n] for n in ("I_xx", "I_yy", "I_zz")) >= \
+        floor["worst_of_three_estimator_weighting"]
 
 
 def test_compare_prints_the_prediction_of_a_log(tmp_path):

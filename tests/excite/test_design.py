@@ -31,6 +31,7 @@ def test_every_limit_holds_on_a_dense_grid(small_plan):
     assert max(small_plan.usage.values()) > 0.9
 
 
+@pytest.mark.slow
 def test_same_seed_same_plan(experiment, small_plan):
     _, setup, limits = experiment
     again = design(setup, limits, duration=20.0, period=10.0, harmonics=3, starts=1, seed=3,
@@ -93,6 +94,7 @@ def test_bad_limits():
                acceleration=1.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("criterion", ["logdet", "O", "sigma-min", "worst-se"])
 def test_every_criterion_improves_on_its_start(experiment, criterion):
     _, setup, limits = experiment

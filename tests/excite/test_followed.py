@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from loadid_cli.estimators.base import make_problem
 from loadid_cli.estimators.batch import BatchLeastSquares
@@ -12,6 +13,7 @@ from loadid_cli.simulate.engine import simulate
 from loadid_cli.simulate.scenario import load_scenario
 
 
+@pytest.mark.slow
 def test_simulated_plan_gives_the_predicted_standard_errors(tmp_path):
     sc = load_scenario("thesis-sim")
     setup = setup_from_scenario(sc, kind="net", offsets=True)

@@ -145,6 +145,25 @@ def make_recording(
                      source="<newton-euler>")
 
 
+def _left_products(steps: np.ndarray) -> np.ndarray:
+    """Quaternions (x, y, z, w) of identity, q₁, q₂q₁, q₃q₂q₁, … for the rows q_j of ``steps``.
+
+    A sequential product (not a scan: rounding then accumulates as in a step-by-step
+    integration), in plain floats, since a Rotation object per substep costs ~100× more.
+    """
+    out = np.empty((steps.shape[0] + 1, 4))
+    x, y, z, w = 0.0, 0.0, 0.0, 1.0
+    out[0] = (x, y, z, w)
+    for j, (px, py, pz, pw) in enumerate(steps.tolist(), start=1):
+        # Hamilton product p ⊗ r of the step p and the rotation so far r
+        x, y, z, w = (pw * x + px * w + py * z - pz * y,
+                      pw * y - px * z + py * w + pz * x,
+                      pw * z + px * y - py * x + pz * w,
+                      pw * w - px * x - py * y - pz * z)
+        out[j] = (x, y, z, w)
+    return out
+
+
 def smooth_motion(t: np.ndarray, amplitude=(1.0, 1.0, 1.0), periods=(5.0, 3.0, 2.0),
                   linear=0.0):
     """A consistent smooth trajectory: ω = a sin(2πt/P) in world axes, integrated finely.
@@ -156,18 +175,14 @@ def smooth_motion(t: np.ndarray, amplitude=(1.0, 1.0, 1.0), periods=(5.0, 3.0, 2
     k = 2 * np.pi / per
     w = amp * np.sin(np.outer(t, k))
     dw = amp * k * np.cos(np.outer(t, k))
-    # integrate the orientation with a fine substep (exponential map of the mean ω)
+    # integrate the orientation with a fine substep (exponential map of the mean ω): every
+    # substep's rotation at once, then their product in time order
     sub = 20
-    rot = Rotation.identity()
-    rots = [rot]
-    for i in range(1, t.size):
-        ts = np.linspace(t[i - 1], t[i], sub + 1)
-        for a, b in zip(ts[:-1], ts[1:], strict=True):
-            tm = 0.5 * (a + b)
-            wm = amp * np.sin(k * tm)
-            rot = Rotation.from_rotvec(wm * (b - a)) * rot
-        rots.append(rot)
-    rot0 = Rotation.concatenate(rots)
+    ts = np.linspace(t[:-1], t[1:], sub + 1, axis=1)  # (n - 1, sub + 1)
+    a, b = ts[:, :-1], ts[:, 1:]
+    wm = amp * np.sin(k * (0.5 * (a + b))[..., None])  # mean ω of each substep
+    steps = Rotation.from_rotvec((wm * (b - a)[..., None]).reshape(-1, 3)).as_quat()
+    rot0 = Rotation.from_quat(_left_products(steps)[::sub])
     lin_k = 2 * np.pi / 4.0
     pos_c = linear * np.column_stack([np.sin(lin_k * t), np.cos(lin_k * t), np.sin(2 * lin_k * t)])
     vel_c = linear * np.column_stack([lin_k * np.cos(lin_k * t), -lin_k * np.sin(lin_k * t),

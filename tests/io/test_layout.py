@@ -9,12 +9,13 @@ PKG = Path(__file__).resolve().parents[2] / "loadid_cli" / "io"
 
 # a module may import only modules of a lower layer
 LAYERS = [
-    {"messages", "mapping"},
+    {"messages", "mapping", "csv_write"},
     {"common", "align"},
     {"decode_cdr", "decode_json"},
     {"mcap_container"},
     {"assemble", "tf_tree", "urdf"},
     {"csv", "mcap", "ros_csv", "mcap_write"},
+    {"mcap_stream"},
     {"rosbag"},
     {"formats"},
     {"__init__", "inspect"},

@@ -32,7 +32,8 @@ try:
 except BrowserNotFound:
     BROWSER = None
 
-pytestmark = pytest.mark.skipif(BROWSER is None, reason=f"no headless browser: {INSTALL_HINT}")
+pytestmark = [pytest.mark.skipif(BROWSER is None, reason=f"no headless browser: {INSTALL_HINT}"),
+              pytest.mark.slow]  # a browser and a report per test
 
 REPORTS = Path(__file__).resolve().parents[2] / "reports"
 COMMITTED = sorted(p.parent.name for p in REPORTS.glob("*/index.html"))

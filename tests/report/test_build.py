@@ -13,6 +13,9 @@ from loadid_cli.estimators.batch import BatchLeastSquares
 from loadid_cli.report import ReportSettings, build_report
 from loadid_cli.report.content import ReportContent, estimate_rows
 
+# every test builds a whole report (seconds each: the figures are rendered)
+pytestmark = pytest.mark.slow
+
 
 def test_a_log_without_tracking_columns_says_so(logs):
     _, _, rec, _ = logs["static"]

@@ -104,6 +104,7 @@ def test_an_output_that_cannot_be_written_is_one_line_exit_2(logs, tmp_path, mak
     assert "Traceback" not in r.output and "internal error" not in r.output
 
 
+@pytest.mark.slow
 def test_replacing_a_report_removes_only_its_own_files(reports, tmp_path):
     with_urdf, without = reports
     out = tmp_path / "out"
@@ -122,6 +123,7 @@ def test_replacing_a_report_removes_only_its_own_files(reports, tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.")]
 
 
+@pytest.mark.slow
 def test_a_manifest_that_names_files_outside_the_report_is_refused(reports, tmp_path):
     victim = tmp_path / "victim.txt"
     victim.write_text("keep")
@@ -154,6 +156,7 @@ def _kill_at(monkeypatch, k: int) -> list[int]:
     return calls
 
 
+@pytest.mark.slow
 def test_a_kill_at_any_rename_leaves_the_old_or_the_new_report(reports, tmp_path,
                                                               monkeypatch):
     old_rep, new_rep = reports
@@ -195,6 +198,7 @@ def test_a_kill_at_any_rename_leaves_the_old_or_the_new_report(reports, tmp_path
     assert k > len(new) - 2  # every rename of the replacement was a kill point
 
 
+@pytest.mark.slow
 def test_a_new_folder_appears_whole_or_not_at_all(reports, tmp_path, monkeypatch):
     out = tmp_path / "fresh"
     calls = _kill_at(monkeypatch, 1)  # the manifest goes in, the folder's rename is killed
@@ -205,6 +209,7 @@ def test_a_new_folder_appears_whole_or_not_at_all(reports, tmp_path, monkeypatch
     assert not list(tmp_path.iterdir())  # and the staging folder is gone
 
 
+@pytest.mark.slow
 def test_write_report_refuses_a_foreign_folder(reports, tmp_path):
     out = tmp_path / "foreign"
     out.mkdir()

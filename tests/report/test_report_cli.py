@@ -49,6 +49,7 @@ def _results(out):
     return json.loads((out / "results.json").read_text())
 
 
+@pytest.mark.slow
 def test_all_files_exist_and_every_figure_is_referenced(dynamic_report):
     out, _ = dynamic_report
     for name in ("index.html", "results.json", "payload.urdf.xml"):
@@ -72,6 +73,7 @@ def test_all_files_exist_and_every_figure_is_referenced(dynamic_report):
     assert not re.search(r'(src|href)="(https?:)?//', html)
 
 
+@pytest.mark.slow
 def test_results_match_loadid_estimate_json(dynamic_report, logs):
     out, _ = dynamic_report
     log, *_ = logs["dynamic"]
@@ -80,6 +82,7 @@ def test_results_match_loadid_estimate_json(dynamic_report, logs):
     assert {k: v for k, v in res.items() if k != "report"} == est
 
 
+@pytest.mark.slow
 def test_sequences_match_loadid_estimate_on_each_segment(sequence_report, logs):
     out, _ = sequence_report
     log, *_ = logs["mixed"]
@@ -94,6 +97,7 @@ def test_sequences_match_loadid_estimate_on_each_segment(sequence_report, logs):
             k: v for k, v in est.items() if k != "span"}
 
 
+@pytest.mark.slow
 def test_urdf_parses_and_inertia_is_spd(dynamic_report):
     out, _ = dynamic_report
     res = _results(out)
@@ -112,6 +116,7 @@ def test_urdf_parses_and_inertia_is_spd(dynamic_report):
     np.testing.assert_allclose(inertia, 0.5 * (ref + ref.T), rtol=1e-7, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_truth_errors_are_estimate_minus_truth(dynamic_report, logs):
     out, _ = dynamic_report
     _, _, _, truth = logs["dynamic"]
@@ -126,6 +131,7 @@ def test_truth_errors_are_estimate_minus_truth(dynamic_report, logs):
     assert abs(err["mass"]) < 5 * res["std"]["mass"]
 
 
+@pytest.mark.slow
 def test_tracking_rms_and_baseline(dynamic_report, logs):
     out, _ = dynamic_report
     _, _, rec, _ = logs["dynamic"]
@@ -138,6 +144,7 @@ def test_tracking_rms_and_baseline(dynamic_report, logs):
     assert runs["baseline"]["rms_error_norm"] > runs["with the estimator"]["rms_error_norm"]
 
 
+@pytest.mark.slow
 def test_rls_ends_where_batch_ends(dynamic_report):
     res = _results(dynamic_report[0])
     (run_,) = res["report"]["rls"]["runs"].values()
@@ -146,6 +153,7 @@ def test_rls_ends_where_batch_ends(dynamic_report):
             row["batch_std"] or 1.0)), row["key"]
 
 
+@pytest.mark.slow
 def test_sequences_are_marked_and_static_unobservable(sequence_report):
     out, _ = sequence_report
     res = _results(out)
@@ -161,6 +169,7 @@ def test_sequences_are_marked_and_static_unobservable(sequence_report):
     assert "static" in svg and "dynamic" in svg
 
 
+@pytest.mark.slow
 def test_static_log_has_no_urdf_and_says_why(logs, tmp_path):
     log, *_ = logs["static"]
     out = tmp_path / "static"
@@ -176,6 +185,7 @@ def test_static_log_has_no_urdf_and_says_why(logs, tmp_path):
     assert "tracking" in res["report"]["omitted"] and 'id="tracking"' not in html
 
 
+@pytest.mark.slow
 def test_quiet_and_no_tty_print_no_progress(dynamic_report, sequence_report):
     _, loud = dynamic_report
     _, quiet = sequence_report
@@ -220,6 +230,7 @@ def test_bad_sequence_is_a_usage_error(logs, tmp_path):
 DATA = Path(__file__).resolve().parents[2] / "data"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (DATA / "thesis-sim.csv").is_file(), reason="bundled data not built")
 def test_report_of_the_bundled_log(tmp_path):
     log, truth = DATA / "thesis-sim.csv", DATA / "thesis-sim.truth.json"
@@ -241,6 +252,7 @@ def test_report_of_the_bundled_log(tmp_path):
     assert err["inertia_com_relative_to_largest_moment"] < 0.02
 
 
+@pytest.mark.slow
 def test_mcap_log_lists_its_topics_and_rates(logs, tmp_path):
     from loadid_cli.io.mcap_write import write_mcap
 

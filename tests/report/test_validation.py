@@ -29,6 +29,7 @@ def held_report(logs, tmp_path_factory):
     return log, out, json.loads((out / "results.json").read_text())
 
 
+@pytest.mark.slow
 def test_the_section_has_the_numbers_of_estimate_holdout(held_report):
     log, _, res = held_report
     est = json.loads(_invoke(["estimate", log, "--holdout", "0.25", "--json"]).stdout)
@@ -56,6 +57,7 @@ def test_the_section_has_the_numbers_of_estimate_holdout(held_report):
     assert all(a < b for a, b in blocks)
 
 
+@pytest.mark.slow
 def test_the_page_shows_the_table_and_numbered_figures(held_report):
     _, out, res = held_report
     page = (out / "index.html").read_text()
@@ -82,6 +84,7 @@ def test_the_page_shows_the_table_and_numbered_figures(held_report):
         assert f"{axis.split('.')[1]} {ratio:.2f}" in html.unescape(resid_alt)
 
 
+@pytest.mark.slow
 def test_zero_turns_it_off(logs, tmp_path):
     log, *_ = logs["static"]
     out = tmp_path / "rep"
@@ -93,6 +96,7 @@ def test_zero_turns_it_off(logs, tmp_path):
     assert res["settings"]["holdout"] == 0
 
 
+@pytest.mark.slow
 def test_a_split_too_small_is_omitted_with_the_reason(logs, tmp_path):
     log, *_ = logs["dynamic"]
     out = tmp_path / "rep"
@@ -116,6 +120,7 @@ def test_a_bad_fraction_is_a_usage_error(logs, tmp_path, value):
     assert r.exit_code == 2 and "--holdout" in r.stderr
 
 
+@pytest.mark.slow
 def test_a_stacked_check_has_one_pair_of_figures_per_sensor(logs):
     _, _, rec, _ = logs["dynamic"]
     rep = build_report(rec, settings=ReportSettings(model="stacked", holdout=0.2))

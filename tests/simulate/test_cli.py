@@ -126,3 +126,69 @@ def test_outputs_are_checked_before_the_run(output, truth, message, tmp_path, mo
     assert message in res.output
     assert "Traceback" not in res.output
     assert scenario.read_bytes() == before
+
+
+def test_seeds_write_one_log_and_truth_per_seed(tmp_path):
+    """Issue 13: ``--seeds`` runs the scenario once per seed in one process; each log is the
+    log of ``--seed N`` alone."""
+    runner = CliRunner()
+    common = ["simulate", "--preset", "thesis-sim", "--duration", "0.2"]
+    res = runner.invoke(main, common + ["--seeds", "4,1-2,4", "-o", str(tmp_path / "s.csv"),
+                                        "--truth", str(tmp_path / "t-{seed}.json")])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "s-1.csv", "s-2.csv", "s-4.csv", "t-1.json", "t-2.json", "t-4.json"]
+    assert [line.split(":")[0] for line in res.output.splitlines() if "samples" in line] == [
+        "thesis-sim seed 4", "thesis-sim seed 1", "thesis-sim seed 2"]
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    res = runner.invoke(main, common + ["--seed", "2", "-q", "-o", str(alone / "a.csv")])
+    assert res.exit_code == 0, res.output
+    assert (alone / "a.csv").read_bytes() == (tmp_path / "s-2.csv").read_bytes()
+    assert json.loads((tmp_path / "t-4.json").read_text())["scenario"]["seed"] == 4
+    forces = [load(tmp_path / f"s-{s}.csv").sensor("arm1").force for s in (1, 2)]
+    assert not np.allclose(forces[0], forces[1])  # other noise
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--seeds", "0-2", "--seed", "1"], "give --seed or --seeds, not both"),
+        (["--seeds", "3-1"], "'3-1': the range A-B needs A <= B"),
+        (["--seeds", "1,x"], "'x' in '1,x' is not a seed N or a range A-B"),
+        (["--seeds", "-1"], "is not a seed N or a range A-B"),
+        (["--seeds", "0-10000"], "more than 10000 seeds"),
+    ],
+)
+def test_bad_seeds_exit_2_before_any_run(args, message, tmp_path, monkeypatch):
+    import loadid_cli.simulate.engine as engine
+
+    def never(*a, **kw):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(engine, "simulate_seeds", never)
+    res = CliRunner().invoke(main, ["simulate", "--preset", "thesis-sim", *args,
+                                    "-o", str(tmp_path / "x.csv")])
+    assert res.exit_code == 2, res.output
+    assert message in res.output
+    assert "Traceback" not in res.output
+    assert not list(tmp_path.iterdir())
+
+
+def test_seeds_outputs_are_checked_before_the_runs(tmp_path, monkeypatch):
+    """A seed's log that would replace the scenario file is refused before any run."""
+    import loadid_cli.simulate.engine as engine
+
+    def never(*a, **kw):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(engine, "simulate_seeds", never)
+    scenario = tmp_path / "s-3.csv"
+    scenario.write_text(preset_path("thesis-sim").read_text())
+    toml = tmp_path / "run.toml"
+    toml.write_text(preset_path("thesis-sim").read_text())
+    res = CliRunner().invoke(main, ["simulate", str(toml), "--seeds", "2-3",
+                                    "--trajectory", str(scenario), "-o", str(tmp_path / "s.csv")])
+    assert res.exit_code == 2, res.output
+    assert "s-3.csv" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "s-2.csv").exists()

@@ -143,6 +143,7 @@ def _free_motion(body, state, dt, t_end):
     return state
 
 
+@pytest.mark.slow
 def test_free_tumbling_conserves_energy_and_momentum(rng):
     # a translational mass is a point mass: isotropic (an anisotropic apparent mass of an
     # impedance controller is allowed, but does not conserve energy as it turns)
@@ -168,6 +169,7 @@ def test_free_tumbling_conserves_energy_and_momentum(rng):
     assert ev.position_error.max() < 1e-9 and ev.angle_error.max() < 1e-9
 
 
+@pytest.mark.slow
 def test_plant_integrator_is_fourth_order(rng):
     body, state = _system(rng, n_arms=2, baumgarte=0.0)
     ref = _free_motion(body, state, 1.25e-3 / 4, 0.5)

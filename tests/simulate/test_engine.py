@@ -195,3 +195,22 @@ def test_estimate_refresh_every_k_steps_still_adapts():
     # θ̂ changes only at multiples of 10 control steps, i.e. every other logged sample
     changes = np.flatnonzero(np.diff(est) != 0) + 1
     assert changes.size > 10 and np.all(changes % 2 == 0)
+
+
+def test_simulate_seeds_equals_one_run_per_seed():
+    """The shared set-up of :func:`simulate_seeds` changes nothing: each run is bit for bit the
+    run of its seed alone, for the compiled loop and the numpy reference."""
+    from loadid_cli.simulate.engine import simulate_seeds
+    from loadid_cli.simulate.scenario import load_scenario, with_seed
+
+    sc = load_scenario("thesis-sim", duration=0.15)
+    for fast in (True, False):
+        runs = list(simulate_seeds(sc, [5, 0], fast=fast))
+        for seed, got in zip([5, 0], runs, strict=True):
+            want = simulate(with_seed(sc, seed), fast=fast)
+            assert got.truth.scenario["seed"] == seed
+            np.testing.assert_array_equal(got.true_wrench, want.true_wrench)
+            for a, b in zip(got.recording.sensors, want.recording.sensors, strict=True):
+                np.testing.assert_array_equal(a.wrench, b.wrench)
+    assert not np.array_equal(runs[0].recording.sensors[0].force,
+                              runs[1].recording.sensors[0].force)

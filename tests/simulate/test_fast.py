@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -93,3 +94,25 @@ def test_fast_is_the_default_when_numba_is_installed(monkeypatch):
     monkeypatch.setattr(fast, "AVAILABLE", False)
     simulate(sc)
     assert called == [True]  # without numba the numpy reference runs
+
+
+def test_compiled_desired_rotations_equal_the_numpy_ones():
+    """The compiled RK4 chain of the desired rotations (Newton–Schulz projection) against
+    ``desired_motion``'s numpy matrix products and SVD, over 20 000 steps of fast rotation."""
+    from loadid_cli.simulate.control import desired_motion
+    from loadid_cli.simulate.scenario import Sine
+
+    raw = _raw(duration=1.0)
+    motion = scenario_from_dict(raw, source="<rotations>").motion
+    fast_axes = tuple(Sine(amplitude=a, period=T, phase=0.3) for a, T in ((1.5, 1.4), (2.0, 0.8),
+                                                                          (0.8, 0.35)))
+    motion = dataclasses.replace(motion, angular=fast_axes)
+    t = np.arange(20_001) * 1e-3
+    r0 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    want = desired_motion(motion, t, np.zeros(3), r0).rotation
+    got = desired_motion(motion, t, np.zeros(3), r0, fast=True).rotation
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got @ np.swapaxes(got, 1, 2), np.broadcast_to(np.eye(3), got.shape),
+                               rtol=0, atol=1e-14)
+    assert np.all(np.linalg.det(got) > 0)
+    assert np.abs(want[-1] - r0).max() > 0.1  # it did rotate

@@ -100,3 +100,16 @@ def test_bad_scenarios_name_the_key(change, message):
     change(raw)
     with pytest.raises(ScenarioError, match=message):
         scenario_from_dict(raw, source="s.toml")
+
+
+def test_with_seed_changes_only_the_seed():
+    from loadid_cli.simulate.scenario import ScenarioError, load_scenario, with_seed
+
+    sc = load_scenario("thesis-sim", seed=2)
+    other = with_seed(sc, 7)
+    assert (other.seed, other.spec["seed"]) == (7, 7)
+    assert (sc.seed, sc.spec["seed"]) == (2, 2)  # the original is unchanged
+    assert other.spec["control"] == sc.spec["control"] and other.arms == sc.arms
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ScenarioError, match="seed: expected a non-negative integer"):
+            with_seed(sc, bad)

@@ -1,0 +1,632 @@
+"""Compiled kernels of the recursive least squares (the fast path of :mod:`.recursive`).
+
+Two kernels, each the same algebra as a numpy reference in :mod:`.recursive` that the tests
+compare it with (``tests/estimators/test_recursive_fast.py``, to 1e-10 relative):
+
+* :func:`sri_update` — one step of :class:`~loadid_cli.estimators.recursive.OnlineRLS`: the
+  QR factorisation of its stacked array (the reference calls LAPACK's ``dgeqrf``), here by
+  Householder reflections that use the triangular structure of the stacked array, on
+  preallocated arrays (no allocation per call).
+* :func:`replay_blocks` — a run of whole blocks of ``_BlockReplay`` with ``reset='none'``:
+  the weighted Gram matrix of every block (the rows' zero entries skipped), the
+  block-to-block recursion, and θ with ``diag P`` at the trajectory rows by a Jacobi-scaled
+  Cholesky factorisation, in one pass without temporaries (the reference: a batched
+  ``matmul``, a cumulative sum and batched Cholesky factorisations).
+
+The order of the floating-point operations differs from the references, so the results agree
+to rounding, not bit for bit. Loops are written so that the innermost one runs over contiguous
+memory (numba vectorises them; ``fastmath`` stays off, so no reduction is reordered).
+
+This module imports numba; :mod:`.recursive` imports it only when a kernel is first needed,
+and runs the numpy reference when numba is not installed. Compiled kernels are cached on disk
+(``cache=True``): only the first run on a machine pays the compilation.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["sri_update", "replay_blocks"]
+
+
+def _jit(func):
+    return numba.njit(cache=True, fastmath=False)(func)
+
+
+@_jit
+def _accumulate(mat, nrows, j, m, s):
+    """``s[j+1:m] += Σ_i mat[i, j] · mat[i, j+1:m]`` over the rows with a nonzero in column j."""
+    for i in range(nrows):
+        vi = mat[i, j]
+        if vi != 0.0:
+            for q in range(j + 1, m):
+                s[q] += vi * mat[i, q]
+
+
+@_jit
+def _apply(mat, nrows, j, m, s):
+    """``mat[i, j+1:m] += mat[i, j] · s[j+1:m]`` (the reflection on the rows it touches)."""
+    for i in range(nrows):
+        vi = mat[i, j]
+        if vi != 0.0:
+            for q in range(j + 1, m):
+                mat[i, q] += vi * s[q]
+
+
+@_jit
+def _reflect(j, rz, prior, n_prior, rows, s):
+    """Householder reflection of column ``j`` of ``[R z; P; Φ y]`` (in place).
+
+    ``rz`` is ``[R z]`` (p × p+1, upper), ``prior`` the (upper-triangular) prior block with
+    ``n_prior`` rows, ``rows`` the data rows ``[Φ y]``. Column ``j`` is nonzero in row ``j``
+    of ``R``, rows ``0…j`` of the prior block and the data rows; the reflection maps it onto
+    ``R[j, j]`` and is applied to the columns ``j+1 … p`` (``p``: the right-hand side). Rows
+    whose entry in column ``j`` is zero are left alone, so structural zeros (the identity
+    columns of the offsets, taken first) cost nothing.
+    """
+    k = rows.shape[0]
+    m = rz.shape[1]
+    m_prior = min(j + 1, n_prior)
+    x0 = rz[j, j]
+    ss = 0.0
+    for i in range(m_prior):
+        ss += prior[i, j] * prior[i, j]
+    for i in range(k):
+        ss += rows[i, j] * rows[i, j]
+    if ss == 0.0:
+        return
+    norm = np.sqrt(x0 * x0 + ss)
+    alpha = -norm if x0 >= 0.0 else norm
+    v0 = x0 - alpha
+    # v = x − α e₁ has vᵀv = −2 α v₀: the reflection is I + v vᵀ / (α v₀)
+    beta = 1.0 / (alpha * v0)
+    for q in range(j + 1, m):  # s = vᵀ[columns j+1…], row by row (contiguous, vectorised)
+        s[q] = v0 * rz[j, q]
+    _accumulate(prior, m_prior, j, m, s)
+    _accumulate(rows, k, j, m, s)
+    for q in range(j + 1, m):
+        s[q] *= beta
+        rz[j, q] += v0 * s[q]
+    _apply(prior, m_prior, j, m, s)
+    _apply(rows, k, j, m, s)
+    rz[j, j] = alpha
+
+
+@_jit
+def sri_update(rz, rz0, phi, y, perm, lam, theta, work):  # noqa: PLR0913 - compiled kernel
+    """One square-root information update of ``OnlineRLS``, in place; θ into ``theta``.
+
+    Parameters
+    ----------
+    rz : (p, p + 1)
+        ``[R z]`` in the column order ``perm``, overwritten with ``[R⁺ z⁺]``.
+    rz0 : (p, p + 1)
+        The prior's ``[R₀ R₀θ₀]`` in the same order.
+    phi, y : (k, p), (k,)
+        The sample's rows in the user's column order (not modified).
+    perm : (p,) int
+        Column ``q`` of the factor is parameter ``perm[q]``.
+    lam : float
+        Forgetting factor of the step.
+    theta : (p,)
+        Output θ = R⁺⁻¹ z⁺, in the user's order.
+    work : (p + 1 + k', p + 1), k' ≥ k
+        Work rows: the prior block, the vector of the reflection, the data rows.
+
+    Returns
+    -------
+    int
+        0, or 1 when a diagonal entry of ``R⁺`` is zero (θ not computed).
+    """
+    n = rz.shape[0]
+    k = phi.shape[0]
+    prior = work[:n]
+    s = work[n]
+    rows = work[n + 1 : n + 1 + k]
+    for i in range(k):
+        for q in range(n):
+            rows[i, q] = phi[i, perm[q]]
+        rows[i, n] = y[i]
+    n_prior = 0
+    if lam < 1.0:
+        sl = np.sqrt(lam)
+        f = np.sqrt(1.0 - lam)
+        for i in range(n):
+            for q in range(i, n + 1):
+                rz[i, q] *= sl
+                prior[i, q] = f * rz0[i, q]
+        n_prior = n
+    for j in range(n):
+        _reflect(j, rz, prior, n_prior, rows, s)
+    for i in range(n - 1, -1, -1):  # back substitution R θ = z (θ in s, then unpermuted)
+        d = rz[i, i]
+        if d == 0.0:
+            return 1
+        acc = rz[i, n]
+        for q in range(i + 1, n):
+            acc -= rz[i, q] * s[q]
+        s[i] = acc / d
+    for q in range(n):
+        theta[perm[q]] = s[q]
+    return 0
+
+
+@_jit
+def _scaled_upper(a, perm, d, u):
+    """``u = D Pᵀ A P D`` (upper triangle) with ``D = diag(Pᵀ A P)^{-1/2}``; 1 if not SPD."""
+    n = a.shape[0]
+    for i in range(n):
+        v = a[perm[i], perm[i]]
+        if not v > 0.0:
+            return 1
+        d[i] = 1.0 / np.sqrt(v)
+    for i in range(n):
+        pi = perm[i]
+        for q in range(i, n):
+            pq = perm[q]
+            v = a[pi, pq] if pi <= pq else a[pq, pi]  # the upper triangle of A only
+            u[i, q] = v * d[i] * d[q]
+    return 0
+
+
+@_jit
+def _cholesky_upper(u):
+    """``u ← U`` with ``UᵀU = u`` (right-looking, on the upper triangle); 1 if not SPD.
+
+    The trailing update skips the rows whose multiplier is zero: with the parameters ordered
+    sparsest first, the offsets' rows of ``U`` stay zero outside the diagonal.
+    """
+    n = u.shape[0]
+    for k in range(n):
+        piv = u[k, k]
+        if not piv > 0.0:
+            return 1
+        piv = np.sqrt(piv)
+        inv = 1.0 / piv
+        u[k, k] = piv
+        for q in range(k + 1, n):
+            u[k, q] *= inv
+        for i in range(k + 1, n):
+            f = u[k, i]
+            if f != 0.0:
+                for q in range(i, n):
+                    u[i, q] -= f * u[k, q]
+    return 0
+
+
+@_jit
+def _upper_inverse(u, x):
+    """``x = U⁻¹`` (upper), row by row from the bottom (zero multipliers skipped)."""
+    n = u.shape[0]
+    for i in range(n - 1, -1, -1):
+        inv = 1.0 / u[i, i]
+        for q in range(n):
+            x[i, q] = 0.0
+        x[i, i] = inv
+        for k in range(i + 1, n):
+            f = u[i, k]
+            if f != 0.0:
+                f *= inv
+                for q in range(k, n):
+                    x[i, q] -= f * x[k, q]
+
+
+@_jit
+def _cholesky_solve(a, b, perm, u, x, d, w, theta, var):  # noqa: PLR0913 - compiled kernel
+    """θ = A⁻¹ b and ``diag A⁻¹`` by a Jacobi-scaled Cholesky factorisation.
+
+    In the order ``perm``: ``D Pᵀ A P D = UᵀU``, ``X = U⁻¹``, ``P A⁻¹ Pᵀ = D X Xᵀ D``. Only
+    the upper triangle of ``a`` is read; ``theta`` and ``var`` are in the parameters' order.
+    Returns 0, or 1 when the scaled matrix is not positive definite to rounding.
+    """
+    n = a.shape[0]
+    if _scaled_upper(a, perm, d, u) or _cholesky_upper(u):
+        return 1
+    _upper_inverse(u, x)
+    for i in range(n):  # diag: d_i² ‖X[i, i:]‖²
+        acc = 0.0
+        for q in range(i, n):
+            acc += x[i, q] * x[i, q]
+        var[perm[i]] = acc * d[i] * d[i]
+    for q in range(n):
+        w[q] = 0.0
+    for i in range(n):  # w = Xᵀ D Pᵀ b
+        bi = d[i] * b[perm[i]]
+        for q in range(i, n):
+            w[q] += x[i, q] * bi
+    for i in range(n):  # θ = P D X w
+        acc = 0.0
+        for q in range(i, n):
+            acc += x[i, q] * w[q]
+        theta[perm[i]] = d[i] * acc
+    return 0
+
+
+@_jit
+def supports(phi, cols, counts):
+    """The columns that are nonzero in row ``i`` of any sample: ``cols[i, :counts[i]]``.
+
+    ``cols[i, counts[i]:]`` lists the other columns (zero in every sample of ``phi``).
+    """
+    t, nr, p = phi.shape
+    seen = np.zeros((nr, p), dtype=np.bool_)
+    for j in range(t):
+        for i in range(nr):
+            for q in range(p):
+                if phi[j, i, q] != 0.0:
+                    seen[i, q] = True
+    for i in range(nr):
+        m = 0
+        for q in range(p):
+            if seen[i, q]:
+                cols[i, m] = q
+                m += 1
+        counts[i] = m
+        for q in range(p):
+            if not seen[i, q]:
+                cols[i, m] = q
+                m += 1
+
+
+@_jit
+def _gram_tiles(xw, x, n, m, mc, g):
+    """``g[a, c] = Σ_j xw[j, a] x[j, c]`` for ``a < m`` and ``a ≤ c < mc`` (tiles of four).
+
+    Four independent sums per pass keep the tile in registers; ``x`` has at least ``mc + 3``
+    columns (what lies beyond ``mc`` only fills unused entries of ``g``).
+    """
+    for a in range(m):
+        c = a
+        while c < mc:
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            for j in range(n):
+                v = xw[j, a]
+                s0 += v * x[j, c]
+                s1 += v * x[j, c + 1]
+                s2 += v * x[j, c + 2]
+                s3 += v * x[j, c + 3]
+            g[a, c] = s0
+            g[a, c + 1] = s1
+            g[a, c + 2] = s2
+            g[a, c + 3] = s3
+            c += 4
+
+
+@_jit
+def _gather(phi, j, i, ci, m, out, jj):
+    """``out[jj, :m] = phi[j, i, ci[:m]]``; False when a column outside the support is nonzero."""
+    for a in range(m):
+        out[jj, a] = phi[j, i, ci[a]]
+    for a in range(m, phi.shape[2]):  # same cache lines: the check costs no memory traffic
+        if phi[j, i, ci[a]] != 0.0:
+            return False
+    return True
+
+
+@_jit
+def _block_sums(phi, y, ell, j0, j1, cols, counts, s, bv, g, xw, x):  # noqa: PLR0913
+    """``S = Σ_j w_j Φ_jᵀΦ_j`` (upper triangle) and ``Σ_j w_j Φ_jᵀy_j`` of samples j0…j1−1.
+
+    ``w_j = exp(Σ_{i>j} ℓ_i)`` over the block; returns ``Σ_j ℓ_j`` (the log of ``W``). Row
+    ``i`` of the samples is gathered on its support ``cols[i]`` (a compact block ``x``, and
+    ``xw = w x``), its Gram computed by :func:`_gram_tiles` and added into ``S``.
+    """
+    p = s.shape[0]
+    nr = phi.shape[1]
+    nj = j1 - j0
+    for i in range(p):
+        bv[i] = 0.0
+        for q in range(i, p):
+            s[i, q] = 0.0
+    unweighted = True
+    for j in range(j0, j1):
+        if ell[j] != 0.0:
+            unweighted = False
+    logw = 0.0
+    for i in range(nr):
+        m = counts[i]
+        ci = cols[i]
+        logw = 0.0
+        for jj in range(nj - 1, -1, -1):
+            j = j0 + jj
+            w = np.exp(logw) if logw != 0.0 else 1.0
+            logw += ell[j]
+            if not _gather(phi, j, i, ci, m, x, jj):
+                return np.nan
+            x[jj, m] = y[j, i]  # the measurement as column m: its products are Φᵀy
+            if not unweighted:
+                for a in range(m):
+                    xw[jj, a] = w * x[jj, a]
+        _gram_tiles(x if unweighted else xw, x, nj, m, m + 1, g)
+        for a in range(m):
+            ia = ci[a]
+            bv[ia] += g[a, m]
+            for c in range(a, m):
+                s[ia, ci[c]] += g[a, c]
+    return logw
+
+
+@_jit
+def replay_blocks(phi, y, ell, n, first_block, every, perm, cols, counts,  # noqa: PLR0913
+                  a, b, a0, b0, out_theta, out_var):
+    """Blocks of ``n`` samples of ``_BlockReplay`` (``reset='none'``), compiled.
+
+    Parameters
+    ----------
+    phi, y, ell : (T, r, p), (T, r), (T,)
+        Whitened rows, measurements and ``ln λ`` of every sample (``T`` a multiple of ``n``).
+    n : int
+        Samples per block.
+    first_block : int
+        Global index of the first block (the trajectory rows are blocks ``g % every == 0``).
+    every : int
+    perm : (p,) int
+        Order of the parameters in the factorisations (sparsest columns first).
+    cols, counts : (r, p), (r,) int
+        The support of every row (:func:`supports`), e.g. of the first samples; a sample
+        with a nonzero entry outside it stops the run (returns −2).
+    a, b : (p, p), (p,)
+        Information and information vector, updated in place (full symmetric ``a``).
+    a0, b0 : (p, p), (p,)
+        The prior's information and ``A₀ θ₀``.
+    out_theta, out_var : (K, p)
+        θ and ``diag P`` of the trajectory rows of this run, in order.
+
+    Returns
+    -------
+    int
+        The number of rows written; −1 when an information matrix was not positive definite
+        to rounding (the caller then takes the numpy path), −2 when a row left its support.
+    """
+    t = phi.shape[0]
+    p = a.shape[0]
+    nb = t // n
+    s = np.empty((p, p))
+    u = np.empty((p, p))
+    xi = np.empty((p, p))
+    g = np.empty((p + 5, p + 5))
+    xw = np.zeros((n, p + 5))
+    x = np.zeros((n, p + 5))
+    bv = np.empty(p)
+    d = np.empty(p)
+    w = np.empty(p)
+    row = 0
+    for blk in range(nb):
+        logw = _block_sums(phi, y, ell, blk * n, (blk + 1) * n, cols, counts, s, bv, g, xw, x)
+        if np.isnan(logw):
+            return -2
+        if logw == 0.0:
+            for i in range(p):
+                b[i] += bv[i]
+                for q in range(i, p):
+                    a[i, q] += s[i, q]
+        else:
+            wb = np.exp(logw)
+            for i in range(p):
+                b[i] = wb * b[i] + (1.0 - wb) * b0[i] + bv[i]
+                for q in range(i, p):
+                    a[i, q] = wb * a[i, q] + (1.0 - wb) * a0[i, q] + s[i, q]
+        if (first_block + blk) % every == 0:
+            if _cholesky_solve(a, b, perm, u, xi, d, w, out_theta[row], out_var[row]):
+                return -1
+            row += 1
+    for i in range(p):  # the lower triangle, for the caller
+        for q in range(i + 1, p):
+            a[q, i] = a[i, q]
+    return row
+
+
+# -- the trajectory's CSV text: printf's %.6f and %.10g, compiled -----------------------------
+#
+# Python formats about 4·10⁶ numbers a second; a 10-minute log with rows every 10 ms has
+# 2.8·10⁶ of them. The kernels below write the same text as ``"%.6f" % t`` and ``"%.10g" % v``:
+# the decimal mantissa is ``rint(|v| · 10^k)`` with an exact power of ten, whose one rounding
+# error (below 1.2e-6 of a unit in the last digit) can decide the last digit only when the
+# scaled value lies within 1e-5 of a half-integer; those values (a few in 10⁴), and what lies
+# beyond the exact powers of ten, are formatted by Python (:func:`fallbacks`).
+
+_POW10 = np.array([10.0**k for k in range(23)])
+_AMBIGUOUS = 1e-5
+
+
+@_jit
+def _scaled(ax, k):
+    """``ax · 10^k`` rounded once, or −1 when ``10^|k|`` is not exact in double."""
+    if 0 <= k <= 22:
+        return ax * _POW10[k]
+    if -22 <= k < 0:
+        return ax / _POW10[-k]
+    return -1.0
+
+
+@_jit
+def _g10_parts(v):
+    """``(mantissa, exponent, ok)``: ``|v| ≈ m · 10^(e−9)`` with ``10⁹ ≤ m < 10¹⁰``."""
+    ax = abs(v)
+    if not (ax > 0.0 and ax < np.inf):
+        return 0, 0, ax == 0.0
+    e = int(np.floor(np.log10(ax)))
+    for _ in range(3):  # log10 can be off by one next to a power of ten
+        mf = _scaled(ax, 9 - e)
+        if mf < 0.0:
+            return 0, 0, False
+        if mf < 999999999.5:
+            e -= 1
+        elif mf >= 9999999999.5:
+            e += 1
+        else:
+            frac = mf - np.floor(mf)
+            if abs(frac - 0.5) < _AMBIGUOUS:
+                return 0, 0, False
+            m = int(np.rint(mf))
+            if m >= 10000000000:  # pragma: no cover - excluded by the range test above
+                m //= 10
+                e += 1
+            return m, e, True
+    return 0, 0, False  # pragma: no cover
+
+
+@_jit
+def _f6_parts(v):
+    """``(units, ok)`` with ``|v| ≈ units · 10⁻⁶``."""
+    ax = abs(v)
+    if not ax < 1e8:  # NaN, inf, or where the product's rounding reaches the digits
+        return 0, False
+    mf = ax * 1e6
+    frac = mf - np.floor(mf)
+    if abs(frac - 0.5) < _AMBIGUOUS:
+        return 0, False
+    return int(np.rint(mf)), True
+
+
+@_jit
+def fallbacks(values):
+    """Which entries of ``values`` (column 0: ``%.6f``, others: ``%.10g``) Python must format."""
+    rows, cols = values.shape
+    out = np.zeros((rows, cols), dtype=np.bool_)
+    for i in range(rows):
+        out[i, 0] = not _f6_parts(values[i, 0])[1]
+        for j in range(1, cols):
+            v = values[i, j]
+            out[i, j] = np.isfinite(v) and not _g10_parts(v)[2]
+    return out
+
+
+@_jit
+def _put_int(buf, at, m, width):
+    """Write the non-negative ``m`` with at least ``width`` digits; return the new end."""
+    n = 1
+    top = 10
+    while m >= top and n < 19:
+        n += 1
+        top *= 10
+    if n < width:
+        n = width
+    for q in range(n - 1, -1, -1):
+        buf[at + q] = 48 + m % 10
+        m //= 10
+    return at + n
+
+
+@_jit
+def _put_special(buf, at, v):
+    """``nan``, ``inf`` or ``-inf``, as Python writes them (``nan`` for a negative NaN too)."""
+    if v < 0.0:
+        buf[at] = 45
+        at += 1
+    if np.isnan(v):
+        buf[at], buf[at + 1], buf[at + 2] = 110, 97, 110
+    else:
+        buf[at], buf[at + 1], buf[at + 2] = 105, 110, 102
+    return at + 3
+
+
+@_jit
+def _put_fixed(buf, at, digits, nd, e):
+    """The digits of ``%g``'s fixed notation, ``-4 ≤ e < 10`` (trailing zeros stripped)."""
+    if e >= 0:
+        for q in range(e + 1):
+            buf[at] = digits[q]
+            at += 1
+        if nd > e + 1:
+            buf[at] = 46  # '.'
+            at += 1
+            for q in range(e + 1, nd):
+                buf[at] = digits[q]
+                at += 1
+        return at
+    buf[at] = 48
+    buf[at + 1] = 46
+    at += 2
+    for _ in range(-e - 1):
+        buf[at] = 48
+        at += 1
+    for q in range(nd):
+        buf[at] = digits[q]
+        at += 1
+    return at
+
+
+@_jit
+def _put_g10(buf, at, v, digits):
+    if not np.isfinite(v):
+        return _put_special(buf, at, v)
+    m, e, _ = _g10_parts(v)
+    if v < 0.0 or (v == 0.0 and np.signbit(v)):
+        buf[at] = 45  # '-'
+        at += 1
+    if m == 0:
+        buf[at] = 48
+        return at + 1
+    for q in range(9, -1, -1):
+        digits[q] = 48 + m % 10
+        m //= 10
+    nd = 10
+    while nd > 1 and digits[nd - 1] == 48:
+        nd -= 1
+    if -4 <= e < 10:
+        return _put_fixed(buf, at, digits, nd, e)
+    buf[at] = digits[0]
+    at += 1
+    if nd > 1:
+        buf[at] = 46
+        at += 1
+        for q in range(1, nd):
+            buf[at] = digits[q]
+            at += 1
+    buf[at] = 101  # 'e'
+    buf[at + 1] = 45 if e < 0 else 43
+    return _put_int(buf, at + 2, abs(e), 2)
+
+
+@_jit
+def _put_f6(buf, at, v):
+    units, _ = _f6_parts(v)
+    if v < 0.0 or (v == 0.0 and np.signbit(v)):
+        buf[at] = 45
+        at += 1
+    at = _put_int(buf, at, units // 1000000, 1)
+    buf[at] = 46
+    return _put_int(buf, at + 1, units % 1000000, 6)
+
+
+@_jit
+def write_rows(values, counts, mask, fb_bytes, fb_offsets, buf):  # noqa: PLR0913
+    """The CSV rows ``%.6f,%.10g,…,%.10g,%d`` of ``values`` and ``counts`` into ``buf``.
+
+    Entries flagged in ``mask`` (:func:`fallbacks`) are copied, in row-major order, from
+    ``fb_bytes[fb_offsets[k]:fb_offsets[k+1]]``. Returns the number of bytes written.
+    """
+    rows, cols = values.shape
+    digits = np.empty(10, dtype=np.uint8)
+    at = 0
+    k = 0
+    for i in range(rows):
+        for j in range(cols):
+            if j:
+                buf[at] = 44  # ','
+                at += 1
+            if mask[i, j]:
+                for q in range(fb_offsets[k], fb_offsets[k + 1]):
+                    buf[at] = fb_bytes[q]
+                    at += 1
+                k += 1
+            elif j == 0:
+                at = _put_f6(buf, at, values[i, j])
+            else:
+                at = _put_g10(buf, at, values[i, j], digits)
+        buf[at] = 44
+        at += 1
+        c = counts[i]
+        if c < 0:
+            buf[at] = 45
+            at += 1
+            c = -c
+        at = _put_int(buf, at, c, 1)
+        buf[at] = 10  # '\n'
+        at += 1
+    return at

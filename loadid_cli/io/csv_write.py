@@ -1,0 +1,108 @@
+"""Writer of the canonical CSV log format (the format that :func:`~loadid_cli.io.csv.read_csv`
+reads).
+
+Kept apart from the reader so that writing a log (``loadid simulate``) does not import pandas:
+the rows are formatted by one ``%``-format per row over a float table, which gives the same bytes
+as ``pandas.DataFrame.to_csv(float_format="%.10g")`` (NaN as an empty field) about eight times
+faster. Columns that are not floating point (integers, booleans, text) are written by pandas.
+"""
+
+from __future__ import annotations
+
+import csv as _csv
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .._atomic import atomic_path
+from ..types import Recording
+
+__all__ = ["write_csv", "recording_columns", "write_table", "FLOAT_FORMAT"]
+
+#: Format of every floating-point value: ten significant digits, as pandas' ``float_format``.
+FLOAT_FORMAT = "%.10g"
+_BLOCK = 20_000  # rows formatted per write: bounds the memory of the text of a long log
+
+
+def recording_columns(recording: Recording, extras: bool = True) -> dict[str, np.ndarray]:
+    """The columns of the canonical CSV of ``recording``, by name, in file order.
+
+    ``t``, then per sensor ``<name>.fx … tz, px … pz, qw … qz, vx … vz, wx … wz`` and, when the
+    recording has them, ``ax … az, dwx … dwz``; then the extras (when ``extras``).
+    """
+    cols: dict[str, np.ndarray] = {"t": recording.t}
+    for s in recording.sensors:
+        q = s.rotation.as_quat()
+        parts = {
+            "fx": s.force[:, 0], "fy": s.force[:, 1], "fz": s.force[:, 2],
+            "tx": s.torque[:, 0], "ty": s.torque[:, 1], "tz": s.torque[:, 2],
+            "px": s.position[:, 0], "py": s.position[:, 1], "pz": s.position[:, 2],
+            "qw": q[:, 3], "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2],
+            "vx": s.linear_velocity[:, 0], "vy": s.linear_velocity[:, 1],
+            "vz": s.linear_velocity[:, 2],
+            "wx": s.angular_velocity[:, 0], "wy": s.angular_velocity[:, 1],
+            "wz": s.angular_velocity[:, 2],
+        }
+        if s.linear_acceleration is not None:
+            parts.update(ax=s.linear_acceleration[:, 0], ay=s.linear_acceleration[:, 1],
+                         az=s.linear_acceleration[:, 2])
+        if s.angular_acceleration is not None:
+            parts.update(dwx=s.angular_acceleration[:, 0], dwy=s.angular_acceleration[:, 1],
+                         dwz=s.angular_acceleration[:, 2])
+        cols.update({f"{s.name}.{k}": v for k, v in parts.items()})
+    if extras:
+        cols.update(recording.extras)
+    return cols
+
+
+def _row(values: list[float]) -> str:
+    """One row with NaN as an empty field (pandas' ``na_rep``)."""
+    return ",".join("" if v != v else FLOAT_FORMAT % v for v in values)
+
+
+def write_table(path: str | Path, columns: dict[str, np.ndarray]) -> None:
+    """Write ``columns`` (name → 1-D array, all of one length) as CSV to ``path`` (not atomic).
+
+    Notes
+    -----
+    The header is written by :mod:`csv` (minimal quoting, as pandas does); every value by
+    ``FLOAT_FORMAT % value``, NaN as an empty field, line ends ``os.linesep``.
+    """
+    names = list(columns)
+    arrays = [np.asarray(v) for v in columns.values()]
+    if not all(a.ndim == 1 and a.dtype.kind == "f" for a in arrays):
+        import pandas as pd  # integers, booleans or text: pandas' own rules
+
+        pd.DataFrame(dict(zip(names, arrays, strict=True))).to_csv(
+            path, index=False, float_format=FLOAT_FORMAT)
+        return
+    sizes = {a.size for a in arrays}
+    if len(sizes) > 1:
+        raise ValueError(f"columns of different lengths {sorted(sizes)}")
+    rows = sizes.pop() if sizes else 0
+    table = np.empty((rows, len(arrays)))
+    for j, a in enumerate(arrays):
+        table[:, j] = a
+    line = ",".join([FLOAT_FORMAT] * len(names)) + os.linesep
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        _csv.writer(fh, lineterminator=os.linesep).writerow(names)
+        for start in range(0, rows, _BLOCK):
+            block = table[start:start + _BLOCK]
+            gaps = np.isnan(block).any(axis=1)
+            values = block.tolist()
+            if not gaps.any():
+                fh.write("".join([line % tuple(r) for r in values]))
+                continue
+            fh.write("".join([_row(r) + os.linesep if gap else line % tuple(r)
+                              for r, gap in zip(values, gaps.tolist(), strict=True)]))
+
+
+def write_csv(recording: Recording, path: str | Path, extras: bool = True) -> None:
+    """Write ``recording`` in the canonical format (world-frame twist, wrench on the load).
+
+    The file is written to a temporary name in the same folder and renamed into place.
+    """
+    cols = recording_columns(recording, extras)
+    with atomic_path(path) as tmp:
+        write_table(tmp, cols)

@@ -1,0 +1,197 @@
+"""The compiled RLS kernels (numba) against the numpy reference path they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from loadid_cli.estimators.base import make_problem
+from loadid_cli.estimators.recursive import (
+    OnlineRLS,
+    RecursiveLeastSquares,
+    Trajectory,
+    replay_arrays,
+)
+from tests.helpers.payload_change import thesis_sim
+
+pytest.importorskip("numba")
+
+
+def _stacked_like(rng, t, r=12, q=10):
+    """Rows like the stacked model's: ``q`` dense columns, then the identity of the offsets."""
+    phi = np.zeros((t, r, q + r))
+    phi[:, :, :q] = rng.normal(size=(t, r, q)) * rng.uniform(0.1, 10.0, size=q)
+    phi[:, :, q:] = np.eye(r) * rng.uniform(0.5, 2.0, size=r)
+    theta = rng.normal(size=q + r)
+    y = np.einsum("trp,p->tr", phi, theta) + 0.1 * rng.normal(size=(t, r))
+    return phi, y
+
+
+def _rel(a, b, floor):
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), floor)))
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.97])
+@pytest.mark.parametrize("p0", ["scalar", "vector", "matrix"])
+def test_online_update_agrees_with_the_reference(rng, lam, p0):
+    phi, y = _stacked_like(rng, 400)
+    p = phi.shape[2]
+    prior = {"scalar": 50.0, "vector": rng.uniform(1.0, 100.0, size=p),
+             "matrix": np.eye(p) * 20.0 + 0.5}[p0]
+    theta0 = rng.normal(size=p)
+    fast = OnlineRLS(p, forgetting=lam, theta0=theta0, p0=prior, fast=True)
+    ref = OnlineRLS(p, forgetting=lam, theta0=theta0, p0=prior, fast=False)
+    for k in range(phi.shape[0]):
+        out_f = fast.update(phi[k], y[k])
+        out_r = ref.update(phi[k], y[k])
+        if k % 97 == 0:
+            assert _rel(out_f, out_r, 1e-6) < 1e-10
+    assert _rel(fast.theta, ref.theta, 1e-6) < 1e-10
+    cov_r = ref.covariance
+    assert _rel(fast.covariance, cov_r, 1e-6 * np.max(np.abs(cov_r))) < 1e-10
+    np.testing.assert_allclose(fast.information, ref.information, rtol=1e-10,
+                               atol=1e-10 * np.max(np.abs(ref.information)))
+    assert fast.n_updates == ref.n_updates == phi.shape[0]
+
+
+def test_online_fast_path_permutes_internally_but_reads_in_parameter_order(rng):
+    """The factor is kept sparsest-column first; R and z read back in the user's order."""
+    phi, y = _stacked_like(rng, 50)
+    p = phi.shape[2]
+    fast = OnlineRLS(p, forgetting=0.99, p0=10.0, fast=True)
+    ref = OnlineRLS(p, forgetting=0.99, p0=10.0, fast=False)
+    for k in range(phi.shape[0]):
+        fast.update(phi[k], y[k])
+        ref.update(phi[k], y[k])
+    assert not np.array_equal(fast._fs.perm, np.arange(p))  # the offsets' columns first
+    r = fast.sqrt_information
+    assert np.allclose(r, np.triu(r))
+    np.testing.assert_allclose(r.T @ r, ref.information, rtol=1e-10,
+                               atol=1e-12 * np.max(np.abs(ref.information)))
+    # θ = R⁻¹ z in the parameters' order
+    np.testing.assert_allclose(np.linalg.solve(fast._r, fast._z), ref.theta, rtol=1e-9)
+
+
+def test_online_update_many_reset_and_single_rows(rng):
+    phi, y = _stacked_like(rng, 120, r=3, q=4)
+    p = phi.shape[2]
+    fast = OnlineRLS(p, forgetting=0.95, p0=3.0, fast=True)
+    ref = OnlineRLS(p, forgetting=0.95, p0=3.0, fast=False)
+    for est in (fast, ref):
+        est.update_many(phi[:50], y[:50])
+        est.update(phi[50, 0], y[50, 0])  # one row given as shape (p,)
+        est.reset(p0=np.arange(1.0, p + 1))
+        est.update_many(phi[51:], y[51:])
+    assert _rel(fast.theta, ref.theta, 1e-6) < 1e-10
+    np.testing.assert_allclose(fast.covariance, ref.covariance, rtol=1e-9, atol=1e-14)
+    assert fast.n_updates == ref.n_updates
+
+
+def _chunks(phi, y, sizes):
+    t = np.arange(phi.shape[0]) * 1e-3
+    at = 0
+    for n in sizes:
+        yield t[at : at + n], phi[at : at + n], y[at : at + n]
+        at += n
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"forgetting": 0.999}, {"memory": 0.5}])
+@pytest.mark.parametrize("block, every", [(10, 1), (7, 3), (1, 5)])
+def test_replay_kernel_agrees_with_the_reference(rng, kwargs, block, every):
+    """Chunks that cut blocks, a row whose support changes mid-log, every setting of λ."""
+    phi, y = _stacked_like(rng, 2500)
+    phi[1800:, 0, 5] = 0.0  # a support that shrinks …
+    phi[2100:, 3, 11] = 0.7  # … and one that grows after the first samples of a chunk
+    sizes = [1, 333, 1000, 7, 1159]
+    p = phi.shape[2]
+    p0 = rng.uniform(1.0, 1e4, size=p)
+    out = {}
+    for fast in (True, False):
+        out[fast] = replay_arrays(_chunks(phi, y, sizes), n_parameters=p, p0=p0, block=block,
+                                  every_blocks=every, fast=fast, **kwargs)
+    f, r = out[True], out[False]
+    assert _rel(f.theta, r.theta, 1e-6) < 1e-10
+    assert _rel(f.cov, r.cov, 1e-9 * np.max(np.abs(r.cov))) < 1e-9
+    assert _rel(f.a, r.a, 1e-12 * np.max(np.abs(r.a))) < 1e-11
+    names = tuple(f"p{i}" for i in range(p))
+    tf, tr = f.trajectory(names), r.trajectory(names)
+    np.testing.assert_array_equal(tf.t, tr.t)
+    np.testing.assert_array_equal(tf.resets, tr.resets)
+    # early rows are barely determined: compare against each row's own uncertainty
+    assert np.max(np.abs(tf.theta - tr.theta) / tr.std) < 1e-8
+    np.testing.assert_allclose(tf.std, tr.std, rtol=1e-8)
+
+
+def test_estimator_fast_and_reference_give_the_same_estimate():
+    rec, _, _ = thesis_sim(4.0, rng=np.random.default_rng(7))
+    prob = make_problem(rec, model="stacked", offsets=True)
+    fast = RecursiveLeastSquares(memory=2.0, chunk_size=1500, fast=True).replay(prob)
+    ref = RecursiveLeastSquares(memory=2.0, chunk_size=1500, fast=False).replay(prob)
+    np.testing.assert_array_equal(fast.estimate.observable, ref.estimate.observable)
+    obs = ref.estimate.observable
+    np.testing.assert_allclose(fast.estimate.theta[obs], ref.estimate.theta[obs], rtol=1e-9)
+    np.testing.assert_allclose(fast.estimate.std[obs], ref.estimate.std[obs], rtol=1e-8)
+    assert len(fast.trajectory) == len(ref.trajectory)
+
+
+_SPECIAL = np.array([0.0, -0.0, 1.0, -1.0, 3.0, 0.5, 1e-5, 1e-4, 9.9999999995e-5, 0.1, 2.5e-7,
+                     99999.99999, 123456789.0, 1234567890.0, 9999999999.5, 1e9, 1e10, 1e16,
+                     1e22, 1e-300, 5e-324, 1.00000000005, 1.00000000015, 999999999.95,
+                     np.nan, np.inf, -np.inf])
+
+
+def _trajectory(t, theta, std, resets):
+    names = tuple(f"p{i}" for i in range(theta.shape[1]))
+    return Trajectory(names, t, theta, std, resets)
+
+
+def test_trajectory_csv_kernel_writes_pythons_text(rng):
+    """The compiled writer gives the bytes of ``%.6f`` and ``%.10g``, edge cases included."""
+    k, p = 5000, 4
+    theta = rng.normal(size=(k, p)) * 10.0 ** rng.integers(-40, 40, size=(k, p))
+    theta[100:300] = np.round(theta[100:300], 3)  # short decimals, ties at the last digit
+    std = np.abs(rng.standard_cauchy(size=(k, p)))
+    theta.flat[: _SPECIAL.size] = _SPECIAL
+    std.flat[-_SPECIAL.size :] = -_SPECIAL
+    t = np.cumsum(rng.uniform(0.0, 0.02, size=k)) - 5.0
+    t[:6] = [-0.0, -1e-9, 5e-7, 1.5e-6, 1e7, 2.0000005]
+    tr = _trajectory(t, theta, std, rng.integers(0, 12, size=k))
+    assert tr.to_csv(fast=True) == tr.to_csv(fast=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.float64, (7, 3), elements=st.floats(allow_nan=True, allow_infinity=True)),
+       arrays(np.float64, 7, elements=st.floats(-1e7, 1e7)))
+def test_trajectory_csv_kernel_on_any_float(values, t):
+    tr = _trajectory(t, values, np.abs(values[:, ::-1]), np.arange(7))
+    assert tr.to_csv(fast=True) == tr.to_csv(fast=False)
+
+
+def test_trajectory_csv_kernel_without_deviations_and_empty():
+    """The gradient estimator's trajectory has no deviations (NaN); an empty one has no rows."""
+    t = np.arange(4) * 0.01
+    theta = np.array([[1.0, -2.5], [np.nan, 3.0], [np.inf, -np.inf], [-np.nan, 0.0]])
+    tr = _trajectory(t, theta, np.full((4, 2), np.nan), np.zeros(4, dtype=int))
+    assert tr.to_csv(fast=True) == tr.to_csv(fast=False)
+    empty = _trajectory(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=int))
+    assert empty.to_csv(fast=True) == empty.to_csv(fast=False) == "t,p0,p1,p0_std,p1_std,resets\n"
+
+
+def test_online_state_written_from_outside_is_taken_up(rng):
+    """Replacing ``R`` and ``z`` (as a caller restoring a saved state would) drops the
+    permuted copy of the compiled path: the next update starts from the new state."""
+    phi, y = _stacked_like(rng, 60)
+    p = phi.shape[2]
+    fast = OnlineRLS(p, p0=10.0, fast=True)
+    ref = OnlineRLS(p, p0=10.0, fast=False)
+    for k in range(30):
+        fast.update(phi[k], y[k])
+        ref.update(phi[k + 30], y[k + 30])
+    fast._r, fast._z = ref._r.copy(), ref._z.copy()
+    for k in range(30, 40):
+        out_f = fast.update(phi[k], y[k])
+        out_r = ref.update(phi[k], y[k])
+    assert _rel(out_f, out_r, 1e-6) < 1e-10
