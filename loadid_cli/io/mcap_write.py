@@ -109,7 +109,7 @@ def _decimate(t: np.ndarray, rate: float | None) -> np.ndarray:
 # PLR0913: past the two positional arguments every setting is keyword-only with a default,
 # which a settings dataclass would only move elsewhere
 def write_mcap(  # noqa: PLR0913
-    recording: Recording,
+    recording: Recording | Iterable[Recording],
     path: str | Path,
     *,
     rates: dict[str, float] | None = None,
@@ -122,6 +122,8 @@ def write_mcap(  # noqa: PLR0913
     chunk_size: int = 1 << 20,
 ) -> None:
     """Write ``recording`` as a ROS 2 MCAP log, atomically (temporary file + rename).
+
+    ``recording`` may also be consecutive pieces of one log (:func:`write_mcap_pieces`).
 
     Each sensor ``<arm>`` gets ``/<arm>/wrench`` (``geometry_msgs/msg/WrenchStamped``),
     ``/<arm>/pose`` (``PoseStamped``), ``/<arm>/twist`` (``TwistStamped``) and, when the
@@ -161,37 +163,9 @@ def write_mcap(  # noqa: PLR0913
         A negative stamp, an unknown option, a bad rate, or accelerations asked for that the
         recording does not have.
     """
-    write_mcap_pieces([recording], path, rates=rates, accel=accel, extras=extras,
-                      wrench=wrench, twist_frame=twist_frame, time_origin_ns=time_origin_ns,
-                      compression=compression, chunk_size=chunk_size)
-
-
-# PLR0913: as write_mcap
-def write_mcap_pieces(  # noqa: PLR0913
-    pieces: Iterable[Recording],
-    path: str | Path,
-    *,
-    rates: dict[str, float] | None = None,
-    accel: bool | None = None,
-    extras: bool = True,
-    wrench: str = "on-load",
-    twist_frame: str = "world",
-    time_origin_ns: int = 0,
-    compression: str = "zstd",
-    chunk_size: int = 1 << 20,
-) -> None:
-    """Write consecutive recordings (pieces of one log, in time order) as one MCAP log.
-
-    Only one piece is encoded at a time, so a log of any length is written in the memory of
-    a piece (benchmarks make hour-long logs this way). The options are those of
-    :func:`write_mcap`; a rate's clock starts again at each piece's first sample.
-
-    Raises
-    ------
-    DataFormatError
-        As :func:`write_mcap`.
-    """
     from mcap.writer import CompressionType, Writer
+
+    pieces = [recording] if isinstance(recording, Recording) else recording
 
     if wrench not in ("on-load", "on-sensor") or twist_frame not in ("world", "sensor"):
         raise DataFormatError("wrench must be on-load|on-sensor and twist_frame world|sensor")
@@ -215,6 +189,21 @@ def write_mcap_pieces(  # noqa: PLR0913
                 chans.append(chan_ids[topic])
             _add_messages(w, topics, chans)
         w.finish()
+
+
+def write_mcap_pieces(pieces: Iterable[Recording], path: str | Path, **options: Any) -> None:
+    """Write consecutive recordings (pieces of one log, in time order) as one MCAP log.
+
+    Only one piece is encoded at a time, so a log of any length is written in the memory of
+    a piece (benchmarks make hour-long logs this way). ``options`` are those of
+    :func:`write_mcap`; a rate's clock starts again at each piece's first sample.
+
+    Raises
+    ------
+    DataFormatError
+        As :func:`write_mcap`.
+    """
+    write_mcap(pieces, path, **options)
 
 
 def _topics(recording: Recording, rates: dict[str, float] | None, accel: bool | None,
