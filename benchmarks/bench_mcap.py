@@ -18,9 +18,11 @@ Issue-13 targets (``TARGET`` lines):
   faster than the generic decode of the same log. The generic decode runs at a constant rate
   per message, so it is timed on the 60 s log and scaled by the message counts (about two
   minutes on the 10-minute log itself; ``--full-baseline`` times it there).
-* Peak RSS of a fresh process that streams the one-hour log (about 14 M messages, with accel
-  topics; :func:`~loadid_cli.io.mcap_stream.stream_mcap`) into the chunked batch fit
-  (:meth:`~loadid_cli.estimators.batch.BatchLeastSquares.fit_stream`): <= 1.5 GB.
+* Peak RSS of ``loadid estimate`` of the one-hour log in a fresh process (18 M messages, with
+  accel topics): the CLI streams it (:func:`~loadid_cli.io.mcap_stream.stream_mcap` into
+  :meth:`~loadid_cli.estimators.batch.BatchLeastSquares.fit_stream`, the log read again for
+  each pass over its samples): <= 1.5 GB. Printed beside it, not targets: the same stream into
+  ``fit_stream`` keeping the reduced samples, and into bare normal equations.
 
 The 10-minute and one-hour logs are cached in ``benchmarks/_common.CACHE``; the one-hour log is
 written a minute at a time (:func:`~loadid_cli.io.mcap_write.write_mcap_pieces`), so its
@@ -255,7 +257,7 @@ def main() -> None:
           "messages")
     found = {}
     for mode, what in (("normal", "normal equations of the regressor"),
-                       ("fit", "BatchLeastSquares.fit_stream")):
+                       ("fit", "BatchLeastSquares.fit_stream (reduced samples kept)")):
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "out.txt"
             dt, mib = fresh_process([sys.executable, "-c", STREAM_FIT, str(hour), str(out), mode])
@@ -263,7 +265,11 @@ def main() -> None:
         found[mode] = mib
         print(f"stream_mcap -> {what}: streamed={streamed}, {windows} windows, mass "
               f"{float(mass):.4g} kg, {dt:.1f} s, peak RSS {mib:.0f} MiB")
-    target("1-hour MCAP streamed peak RSS", found["fit"] / 1024, "<=", 1.5, " GB")
+    # what a user runs: the CLI streams a file this large, reading it again for each pass
+    dt, mib = fresh_process([sys.executable, "-m", "loadid_cli", "estimate", str(hour),
+                             "--json"])
+    print(f"loadid estimate (streamed, read again per pass): {dt:.1f} s, peak RSS {mib:.0f} MiB")
+    target("1-hour MCAP streamed peak RSS (loadid estimate)", mib / 1024, "<=", 1.5, " GB")
 
 
 if __name__ == "__main__":

@@ -180,6 +180,9 @@ def _side_by_side(seqs: dict[str, dict[str, Any]]) -> str:
 
 #: MCAP logs larger than this are fitted window by window when nothing needs the whole log.
 STREAM_BYTES = 256 * 2**20
+#: Streamed logs of up to this many samples keep their reduced samples (200 bytes each for two
+#: arms) between the passes of the fit; longer ones are read again for each pass.
+KEEP_SAMPLES = 1 << 21
 
 
 def _check_method_options(method: str, lam, memory, reset, trajectory, truth) -> None:
@@ -225,8 +228,10 @@ def _streamed_estimate(log, mapping, reference, gravity, drop_nan, model, offset
     windows = stream_mcap(log, mapping, reference=reference, gravity=gravity,
                           drop_nan=drop_nan)
     estimator = BatchLeastSquares(threshold=threshold)
+    # a long log is read again for each pass over its samples rather than kept reduced
     reduced = stream_log(windows, segment=segment, chunk_size=estimator.chunk_size,
-                         t=windows.t, derivative=settings, warnings=windows.warnings)
+                         t=windows.t, derivative=settings, warnings=windows.warnings,
+                         keep=windows.t.size <= KEEP_SAMPLES)
     est = estimator.fit_stream(reduced, model=model, offsets=offsets)
     span = segment if segment is not None else (-math.inf, math.inf)
     return Identification("all", (float(span[0]), float(span[1])), est, None, (), None,

@@ -324,7 +324,10 @@ class StreamedLog:
     """
 
     def __init__(self, chunk_size: int, segment: tuple[float, float] | None = None,
-                 derivative: _Differentiator | None = None) -> None:
+                 derivative: _Differentiator | None = None, *, keep: bool = True,
+                 geometry: bool = True) -> None:
+        self._keep, self._geometry = keep, geometry
+        self._replay: Callable[[], Iterator[np.ndarray]] | None = None
         self._regroup = _Regroup(chunk_size)
         self._segment = segment
         self._diff = derivative
@@ -379,7 +382,8 @@ class StreamedLog:
         self._t_last = float(rec.t[-1])
         self._n_all += int(rec.t.size)
         self.warnings.extend(w for w in rec.warnings if w not in self.warnings)
-        self._grasp_sums(rec.ordered_sensors())  # the grasp is of the whole log
+        if self._geometry:
+            self._grasp_sums(rec.ordered_sensors())  # the grasp is of the whole log
         if not self.derived:
             self._reduce(rec)
             return
@@ -450,7 +454,12 @@ class StreamedLog:
 
     def _store(self, block: np.ndarray) -> None:
         self.zz = block.T @ block if self.zz is None else self.zz + block.T @ block
-        self.blocks.append(block)
+        if self._keep:
+            self.blocks.append(block)
+
+    def _blocks(self) -> Iterator[np.ndarray]:
+        """The z blocks in order: kept, or made again from the source (``keep=False``)."""
+        return iter(self.blocks) if self._replay is None else self._replay()
 
     def finish(self) -> None:
         """Close the stream: the last samples, the last short block and the grasp geometry."""
@@ -459,7 +468,7 @@ class StreamedLog:
             self._store(block)
         if self.zz is not None:
             self.zz = 0.5 * (self.zz + self.zz.T)
-        if not self.n_samples:
+        if not self.n_samples or not self._geometry:
             return
         rots, poss, dps, das = [], [], [], []
         for i in range(len(self.sensors)):
@@ -499,11 +508,11 @@ class StreamedLog:
             warns.extend(self.grasp.slips())
         return _Data(model=model, n_samples=self.n_samples, t_span=self.t_span,
                      warnings=tuple(warns), derived=self.derived, zz=self.zz,
-                     chunks=lambda: iter(self.blocks),
-                     measurements=lambda m: _z_map(self.blocks, m.basis_maps(n_s)[1].T),
+                     chunks=self._blocks,
+                     measurements=lambda m: _z_map(self._blocks(), m.basis_maps(n_s)[1].T),
                      scales=scales,
                      internal_wrench=lambda m: internal_wrench_summary(
-                         _z_map(self.blocks, _internal_map(m, n_s))),
+                         _z_map(self._blocks(), _internal_map(m, n_s))),
                      source=self.source)
 
 
@@ -548,10 +557,21 @@ class _Differentiator:
         return d[start:end]
 
 
+def _replayed_blocks(chunks: Iterable[Recording], twin: StreamedLog) -> Iterator[np.ndarray]:
+    """The z blocks of a stream made again by ``twin`` (a fresh reducer), one at a time."""
+    for rec in chunks:
+        twin.add(rec)
+        yield from twin.blocks
+        twin.blocks.clear()
+    twin._differentiate(final=True)
+    yield from twin.blocks
+    yield from twin._regroup.flush()
+
+
 def stream_log(chunks: Iterable[Recording], *, segment: tuple[float, float] | None = None,
                chunk_size: int = 20000, t: np.ndarray | None = None,
                derivative: DerivativeSettings | None = None,
-               warnings: Iterable[str] = ()) -> StreamedLog:
+               warnings: Iterable[str] = (), keep: bool = True) -> StreamedLog:
     """Consume consecutive, non-overlapping chunks of a log for a batch fit.
 
     Parameters
@@ -574,6 +594,13 @@ def stream_log(chunks: Iterable[Recording], *, segment: tuple[float, float] | No
         The Savitzky–Golay settings (default :class:`~loadid_cli.frames.DerivativeSettings`).
     warnings : iterable of str
         The log's own warnings (a stream that keeps them apart from its chunks).
+    keep : bool
+        Keep the reduced samples (z, 200 bytes per sample for two sensors) for the residual
+        statistics. ``False`` keeps only their sums and reads ``chunks`` again for each pass
+        that needs the samples (the residuals, the noise, the internal wrench): memory that
+        does not grow with the log, for one more read of it per pass. ``chunks`` must then be
+        re-iterable (a :class:`~loadid_cli.io.mcap_stream.McapStream`, a list), not an
+        iterator.
 
     Returns
     -------
@@ -588,14 +615,21 @@ def stream_log(chunks: Iterable[Recording], *, segment: tuple[float, float] | No
         spaced.
     """
     settings = derivative or DerivativeSettings()
-    diff = None
-    if t is not None:
-        diff = _Differentiator(t, settings, "stream")
-    out = StreamedLog(chunk_size, segment, diff)
+    if not keep and iter(chunks) is chunks:
+        raise EstimationError("stream_log(keep=False) reads its chunks again: give a "
+                              "re-iterable source (a McapStream or a list), not an iterator")
+
+    def reducer(**kwargs: bool) -> StreamedLog:
+        diff = None if t is None else _Differentiator(t, settings, "stream")
+        return StreamedLog(chunk_size, segment, diff, **kwargs)
+
+    out = reducer(keep=keep)
     out.warnings.extend(warnings)
     for rec in chunks:
         out.add(rec)
     out.finish()
+    if not keep:
+        out._replay = lambda: _replayed_blocks(chunks, reducer(geometry=False))
     if out.derived:
         out.warnings.extend(_window_warning(t, out.source, settings))
     return out

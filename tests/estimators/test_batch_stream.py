@@ -151,3 +151,28 @@ def test_streamed_fit_differentiates_the_twist_as_the_whole_log(rng, kind):
                      t=rec.t, derivative=settings)
     _assert_same_estimate(est.fit_stream(log, model=kind), whole)
     assert est.fit_stream(log, model=kind).details.accelerations == whole.details.accelerations
+
+
+@pytest.mark.parametrize("kind", ["stacked", "net"])
+def test_a_stream_read_again_per_pass_is_the_kept_stream(rng, kind):
+    # keep=False keeps only Σ z zᵀ and makes the blocks again from the source for each pass:
+    # the same blocks, so the same estimate; the twist is differentiated across the pieces
+    from loadid_cli.frames import DerivativeSettings
+
+    rec = _log(rng, n=2500, with_acceleration=False)
+    settings = DerivativeSettings(window=0.06)
+    est = BatchLeastSquares(chunk_size=300)
+    pieces = _pieces(rec, rng, max_size=90)
+    kept = stream_log(pieces, segment=(1.0, 8.0), chunk_size=300, t=rec.t,
+                      derivative=settings)
+    again = stream_log(pieces, segment=(1.0, 8.0), chunk_size=300, t=rec.t,
+                       derivative=settings, keep=False)
+    assert again.blocks == [] and again.n_samples == kept.n_samples
+    np.testing.assert_array_equal(again.zz, kept.zz)
+    for a, b in zip(again._blocks(), kept._blocks(), strict=True):
+        np.testing.assert_array_equal(a, b)
+    whole = est.fit(make_problem(rec, model=kind, segment=(1.0, 8.0), poses=False,
+                                 derivative=settings))
+    _assert_same_estimate(est.fit_stream(again, model=kind), whole)
+    with pytest.raises(EstimationError, match="re-iterable"):
+        stream_log(iter(pieces), chunk_size=300, t=rec.t, keep=False)
