@@ -302,11 +302,6 @@ def _theta_from_quantities(data: _MappingABC[str, Any], src: str) -> np.ndarray:
     raise DataFormatError(f"{src}: expected key inertia_com (3×3, about the centre of mass)")
 
 
-def _read_urdf(path: Path) -> np.ndarray:
-    """θ of a URDF ``<inertial>``, read by the one URDF reader (:func:`priors.read_urdf`)."""
-    return read_urdf(path).theta10()
-
-
 # `inertia` and `weight` are the keys of a `--prior` TOML file (loadid_cli.priors), so that one
 # payload file serves both; the weight of a prior does not apply to a prediction
 _TOML_KEYS = {"reference", "urdf", "mass", "com", "inertia_com", "inertia", "offsets", "weight"}
@@ -334,7 +329,7 @@ def _read_toml(path: Path) -> PayloadParameters:
         if not isinstance(data["urdf"], str):
             raise DataFormatError(f"{src}: key urdf must be a file name (relative to the TOML "
                                   f"file), not {data['urdf']!r}")
-        theta = _read_urdf(path.parent / data["urdf"])
+        theta = read_urdf(path.parent / data["urdf"]).theta10()
     else:
         theta = _theta_from_quantities(data, src)
     offs = data.get("offsets", {})
@@ -383,7 +378,7 @@ def read_parameters(path: str | Path) -> PayloadParameters:
         raise DataFormatError(f"{src}: no such parameter file")
     suffix = path.suffix.lower()
     if suffix in (".urdf", ".xml"):
-        return PayloadParameters(theta=_read_urdf(path), source=src)
+        return PayloadParameters(theta=read_urdf(path).theta10(), source=src)
     if suffix == ".toml":
         return _read_toml(path)
     try:

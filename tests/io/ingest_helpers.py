@@ -7,6 +7,7 @@ is tested against the ecosystem's bytes.
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -80,24 +81,47 @@ def json_numbers(d, out=None) -> list[float]:
     return out
 
 
+def mcap_records(data: bytes, start: int = 8, end: int | None = None):
+    """(opcode, start, end) of the records in ``data[start:end]``, parsed by hand (MCAP spec).
+
+    Stops after a footer (opcode 2) or where a record would run past ``end``.
+    """
+    end = len(data) if end is None else end
+    pos, out = start, []
+    while pos + 9 <= end:
+        op, n = struct.unpack_from("<BQ", data, pos)
+        out.append((op, pos, pos + 9 + n))
+        if op == 2:
+            break
+        pos += 9 + n
+    return out
+
+
 def _typestore():
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_HUMBLE)
 
 
-def rosbag_write(folder: Path, messages: list[tuple[str, str, int, object]]) -> Path:
-    """Write ``(topic, msgtype, log_time_ns, message)`` with rosbags; return the .mcap path."""
+def rosbag_write(folder: Path, messages: list[tuple[str, str, int, object]],
+                 storage: str = "mcap") -> Path:
+    """Write ``(topic, msgtype, log_time_ns, message)`` as a rosbag2 bag with rosbags.
+
+    ``storage`` ``"mcap"`` returns the bag's .mcap file, ``"sqlite3"`` the bag folder.
+    """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
+    plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}[storage]
     ts = _typestore()
-    w = Writer(folder, version=8, storage_plugin=StoragePlugin.MCAP)
+    w = Writer(folder, version=8, storage_plugin=plugin)
     conns = {}
     with w:
         for topic, typ, log, msg in messages:
             if topic not in conns:
                 conns[topic] = w.add_connection(topic, typ, typestore=ts)
             w.write(conns[topic], log, ts.serialize_cdr(msg, typ))
+    if storage == "sqlite3":
+        return folder
     (mcap,) = sorted(folder.glob("*.mcap"))
     return mcap
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from ingest_helpers import _typestore, json_numbers, make_recording, ros_messages, rosbag_write
+from ingest_helpers import json_numbers, make_recording, ros_messages, rosbag_write
 
 from loadid_cli.cli import main
 from loadid_cli.errors import DataFormatError
@@ -22,16 +22,7 @@ pytest.importorskip("rosbags")
 
 
 def _write_db3(folder: Path, messages) -> Path:
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
-    ts = _typestore()
-    conns = {}
-    with Writer(folder, version=8, storage_plugin=StoragePlugin.SQLITE3) as w:
-        for topic, typ, log, msg in messages:
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, typ, typestore=ts)
-            w.write(conns[topic], log, ts.serialize_cdr(msg, typ))
-    return folder
+    return rosbag_write(folder, messages, storage="sqlite3")
 
 
 def _to_ros1(msg, types):

@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import struct
 import warnings as pywarnings
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from ingest_helpers import make_recording, mcap_write, ros_messages, rosbag_write
+from ingest_helpers import make_recording, mcap_records, mcap_write, ros_messages, rosbag_write
 
 from loadid_cli.cli import main
 from loadid_cli.errors import DataFormatError, LoadidError, MappingError
@@ -21,19 +20,6 @@ from loadid_cli.io.inspect import inspect_log
 from loadid_cli.io.mcap_container import scan_mcap
 
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 3, 4, 5, 6
-
-
-def _records(data: bytes, start: int = 8, end: int | None = None):
-    """(opcode, start, end) of the records in ``data[start:end]``, parsed by hand (MCAP spec)."""
-    end = len(data) if end is None else end
-    pos, out = start, []
-    while pos + 9 <= end:
-        op, n = struct.unpack_from("<BQ", data, pos)
-        out.append((op, pos, pos + 9 + n))
-        if op == 2:
-            break
-        pos += 9 + n
-    return out
 
 
 def _cli(*args: str):
@@ -75,7 +61,7 @@ def csv_frame(tmp_path, rng) -> pd.DataFrame:
 @pytest.mark.parametrize("length", [2**63 - 1, 2**64 - 1, 2**40, 10**9])
 @pytest.mark.parametrize("which", ["schema", "channel", "message", "last message"])
 def test_record_length_past_the_end_of_file_is_damage(tmp_path, unchunked, length, which):
-    recs = _records(unchunked)
+    recs = mcap_records(unchunked)
     pick = {"schema": [r for r in recs if r[0] == OP_SCHEMA][0],
             "channel": [r for r in recs if r[0] == OP_CHANNEL][0],
             "message": [r for r in recs if r[0] == OP_MESSAGE][150],
@@ -97,7 +83,7 @@ def test_record_length_past_the_end_of_file_is_damage(tmp_path, unchunked, lengt
 def test_channel_string_longer_than_its_record_is_skipped_with_a_warning(tmp_path, unchunked,
                                                                          field):
     data = bytearray(unchunked)
-    op, s, e = [r for r in _records(unchunked) if r[0] == OP_CHANNEL][0]
+    op, s, e = [r for r in mcap_records(unchunked) if r[0] == OP_CHANNEL][0]
     p = s + 9 + 4  # channel id, schema id; then the topic string
     if field == "encoding":
         p += 4 + struct.unpack_from("<I", data, p)[0]
@@ -113,7 +99,7 @@ def test_channel_string_longer_than_its_record_is_skipped_with_a_warning(tmp_pat
 
 def test_schema_name_longer_than_its_record_is_skipped(tmp_path, unchunked):
     data = bytearray(unchunked)
-    op, s, e = [r for r in _records(unchunked) if r[0] == OP_SCHEMA][0]
+    op, s, e = [r for r in mcap_records(unchunked) if r[0] == OP_SCHEMA][0]
     struct.pack_into("<I", data, s + 9 + 2, 2**31)
     path = tmp_path / "bad.mcap"
     path.write_bytes(bytes(data))
@@ -134,7 +120,7 @@ def test_chunk_header_lengths_are_checked(tmp_path, messages, offset, what, comp
     full = _chunked(tmp_path, messages, compression)
     good = scan_mcap(tmp_path / "c.mcap").messages
     data = bytearray(full)
-    chunks = [r for r in _records(full) if r[0] == OP_CHUNK]
+    chunks = [r for r in mcap_records(full) if r[0] == OP_CHUNK]
     _, s, e = chunks[1]
     body = s + 9
     if offset is None:
@@ -154,11 +140,11 @@ def test_chunk_header_lengths_are_checked(tmp_path, messages, offset, what, comp
 def test_message_length_inside_a_chunk_past_its_end(tmp_path, messages):
     full = _chunked(tmp_path, messages)
     data = bytearray(full)
-    _, s, e = [r for r in _records(full) if r[0] == OP_CHUNK][0]
+    _, s, e = [r for r in mcap_records(full) if r[0] == OP_CHUNK][0]
     body = s + 9
     n = struct.unpack_from("<I", data, body + 28)[0]
     recs_at = body + 28 + 4 + n + 8
-    inner = _records(full, recs_at, e)
+    inner = mcap_records(full, recs_at, e)
     _, ms, _ = [r for r in inner if r[0] == OP_MESSAGE][5]
     struct.pack_into("<Q", data, ms + 1, 2**62)
     # the chunk CRC would now reject the whole chunk: clear it to reach the record walk
@@ -173,10 +159,10 @@ def test_message_index_offsets_past_the_chunk_are_not_trusted(tmp_path, messages
     full = _chunked(tmp_path, messages)
     data = bytearray(full)
     good = scan_mcap(tmp_path / "c.mcap")
-    idx = [r for r in _records(full) if r[0] == 7]
+    idx = [r for r in mcap_records(full) if r[0] == 7]
     for _, s, _ in idx[:3]:
         struct.pack_into("<Q", data, s + 9 + 6 + 8, 2**63 + 5)  # the first offset
-    (_, end, _), = [r for r in _records(full) if r[0] == 15]
+    (_, end, _), = [r for r in mcap_records(full) if r[0] == 15]
     struct.pack_into("<I", data, end + 9, 0)  # no data-section CRC: only the index is wrong
     p = tmp_path / "bad.mcap"
     p.write_bytes(bytes(data))
@@ -363,23 +349,8 @@ def test_mcap_time_base_with_a_huge_gap_and_no_twist(tmp_path, rng):
 # rosbag2 bag folders
 # ------------------------------------------------------------------------------------------
 
-def _db3_bag(folder: Path, msgs) -> Path:
-    from ingest_helpers import _typestore
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
-    ts = _typestore()
-    w = Writer(folder, version=8, storage_plugin=StoragePlugin.SQLITE3)
-    conns = {}
-    with w:
-        for topic, typ, log, msg in msgs:
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, typ, typestore=ts)
-            w.write(conns[topic], log, ts.serialize_cdr(msg, typ))
-    return folder
-
-
 def test_db3_bag_folder_is_not_taken_for_an_echo_folder(tmp_path, messages):
-    folder = _db3_bag(tmp_path / "db3bag", messages[1])
+    folder = rosbag_write(tmp_path / "db3bag", messages[1], storage="sqlite3")
     assert (folder / "metadata.yaml").is_file()
     from loadid_cli.io import detect_format
 

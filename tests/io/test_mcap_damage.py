@@ -7,7 +7,7 @@ import struct
 
 import numpy as np
 import pytest
-from ingest_helpers import make_recording, mcap_write, ros_messages
+from ingest_helpers import make_recording, mcap_records, mcap_write, ros_messages
 
 from loadid_cli.errors import DataFormatError
 from loadid_cli.io.mcap import read_mcap
@@ -18,18 +18,6 @@ from loadid_cli.io.mcap_container import scan_mcap
 def messages():
     rec = make_recording(np.random.default_rng(5), n_arms=1, n=600)
     return rec, ros_messages(rec)
-
-
-def _records(data: bytes):
-    """(opcode, start, end) of the top-level records, parsed by hand from the MCAP spec."""
-    pos, out = 8, []
-    while pos + 9 <= len(data):
-        op, n = struct.unpack_from("<BQ", data, pos)
-        out.append((op, pos, pos + 9 + n))
-        if op == 2:
-            break
-        pos += 9 + n
-    return out
 
 
 def _library_count(path) -> int:
@@ -49,7 +37,7 @@ def _library_count(path) -> int:
 
 def _message_ends(data: bytes) -> list[int]:
     """File offsets at which each top-level message record ends (unchunked files)."""
-    return [end for op, _, end in _records(data) if op == 5]
+    return [end for op, _, end in mcap_records(data) if op == 5]
 
 
 @pytest.mark.parametrize("variant", [dict(chunked=False), dict(compression="none"),
@@ -87,7 +75,7 @@ def test_partial_uncompressed_chunk_yields_its_complete_messages(tmp_path, messa
     _, msgs = messages
     full = mcap_write(tmp_path / "f.mcap", msgs, compression="none",
                       chunk_size=1 << 16).read_bytes()
-    chunks = [(s, e) for op, s, e in _records(full) if op == 6]
+    chunks = [(s, e) for op, s, e in mcap_records(full) if op == 6]
     s, e = chunks[1]
     p = tmp_path / "cut.mcap"
     p.write_bytes(full[: (s + e) // 2])
@@ -107,7 +95,7 @@ def test_crc_error_in_a_chunk_is_reported_and_the_chunk_skipped(tmp_path, messag
     _, msgs = messages
     full = bytearray(mcap_write(tmp_path / "f.mcap", msgs, compression="none",
                                 chunk_size=1 << 14).read_bytes())
-    chunks = [(s, e) for op, s, e in _records(bytes(full)) if op == 6]
+    chunks = [(s, e) for op, s, e in mcap_records(bytes(full)) if op == 6]
     s, e = chunks[2]
     full[e - 3] ^= 0x40  # inside the last record of the chunk: a double's byte
     p = tmp_path / "bad.mcap"
