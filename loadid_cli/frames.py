@@ -20,6 +20,8 @@ __all__ = [
     "grasp_geometry",
     "DerivativeSettings",
     "derivative",
+    "savgol_derivative_matrix",
+    "savgol_derivative",
     "ReferenceKinematics",
     "reference_kinematics",
     "SLIP_TOLERANCE_M",
@@ -133,28 +135,29 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
 
     The relative pose of a rigid grasp is constant; it is estimated as the mean over the log
     (chordal mean of the rotations), and the largest departure from it is kept for the slip
-    check.
+    check. The reference sensor's own relative pose is the identity, exactly.
     """
     sensors = recording.ordered_sensors()
     ref = sensors[0]
-    ref_inv = ref.rotation.inv()
-    ref_t = ref.rotation.as_matrix().transpose(0, 2, 1)
-    rots, poss, dps, das = [], [], [], []
-    for s in sensors:
-        # R₁ᵢ = R₁ᵀ Rᵢ with matrices: composing scipy Rotations element by element is far
-        # slower on long logs.
-        rel_rot = np.matmul(ref_t, s.rotation.as_matrix())
-        rel_pos = ref_inv.apply(s.position - ref.position)
+    ref_m = ref.rotation.as_matrix()
+    rots, poss = [np.eye(3)], [np.zeros(3)]
+    dps, das = [0.0], [0.0]
+    for s in sensors[1:]:
+        # R₁ᵢ = R₁ᵀ Rᵢ and r₁ᵢ = R₁ᵀ (pᵢ − p₁) with matrices: composing scipy Rotations
+        # element by element is far slower on long logs
+        rel_rot = np.matmul(ref_m.transpose(0, 2, 1), s.rotation.as_matrix())
+        rel_pos = np.einsum("tji,tj->ti", ref_m, s.position - ref.position)
         # chordal mean: the rotation nearest (Frobenius) to the mean matrix
         u, _, vt = np.linalg.svd(rel_rot.mean(axis=0))
         mean_rot = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
         mean_pos = rel_pos.mean(axis=0)
         rots.append(mean_rot)
         poss.append(mean_pos)
-        dps.append(float(np.max(np.linalg.norm(rel_pos - mean_pos, axis=1))))
+        dev = rel_pos - mean_pos
+        dps.append(float(np.sqrt(np.max(np.einsum("ti,ti->t", dev, dev)))))
         # angle of mean_rotᵀ R₁ᵢ from its trace: cos θ = (tr − 1)/2
         tr = np.einsum("ij,tij->t", mean_rot, rel_rot)
-        das.append(float(np.max(np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0)))))
+        das.append(float(np.arccos(np.clip(0.5 * (np.min(tr) - 1.0), -1.0, 1.0))))
     return GraspGeometry(
         names=tuple(s.name for s in sensors),
         rotations=np.array(rots),
@@ -197,21 +200,87 @@ class DerivativeSettings:
 _MAX_GRID_FACTOR = 4
 
 
+def savgol_derivative_matrix(window: int, order: int) -> np.ndarray:
+    """The Savitzky–Golay first-derivative operator of one window, shape (window, window).
+
+    Row ``i`` gives the derivative (per sample step) at the window's sample ``i`` of the
+    polynomial of degree ``order`` fitted by least squares to the window's samples: the middle
+    row is the filter of the interior, the others are the edges (scipy's ``mode='interp'``).
+
+    Parameters
+    ----------
+    window : int
+        Odd number of samples.
+    order : int
+        Polynomial degree, below ``window``.
+
+    Notes
+    -----
+    With the positions ``s_j = (j − h)/h`` of the window (``h = window // 2``, scaled to
+    [−1, 1] so that the Vandermonde matrix ``V_jk = s_j^k`` stays well conditioned), the fitted
+    coefficients are ``V⁺ x`` and the derivative at every position is ``V' V⁺ x / h`` with
+    ``V'_jk = k s_j^(k−1)`` (Savitzky and Golay 1964). scipy's ``savgol_filter`` computes the
+    same operator (tests/test_frames.py compares them); it is built here because importing
+    ``scipy.signal`` takes about a second, more than differentiating an hour-long log.
+
+    References
+    ----------
+    .. [1] A. Savitzky, M. J. E. Golay, "Smoothing and differentiation of data by simplified
+       least squares procedures", Analytical Chemistry 36(8), 1964.
+    """
+    h = window // 2
+    s = (np.arange(window) - h) / max(h, 1)
+    k = np.arange(order + 1)
+    vander = s[:, None] ** k
+    dvander = np.zeros_like(vander)
+    dvander[:, 1:] = k[1:] * s[:, None] ** (k[1:] - 1)
+    return dvander @ np.linalg.pinv(vander) / max(h, 1)
+
+
+def savgol_derivative(x: np.ndarray, window: int, order: int, dt: float) -> np.ndarray:
+    """Savitzky–Golay derivative of the columns of uniformly sampled ``x``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (T, k)
+        Samples at the spacing ``dt``, ``T ≥ window``.
+    window, order : int
+        As for :func:`savgol_derivative_matrix`.
+    dt : float
+        Sample spacing (s).
+
+    Returns
+    -------
+    ndarray, shape (T, k)
+        The filter inside, the fitted polynomials of the first and last ``window`` samples at
+        the ends: ``scipy.signal.savgol_filter(x, window, order, deriv=1, delta=dt, axis=0,
+        mode='interp')``.
+    """
+    n, h = x.shape[0], window // 2
+    m = savgol_derivative_matrix(window, order) / dt
+    out = np.empty(x.shape)
+    for j in range(x.shape[1]):
+        out[h : n - h, j] = np.correlate(x[:, j], m[h], mode="valid")
+    out[:h] = m[:h] @ x[:window]
+    out[n - h :] = m[h + 1 :] @ x[n - window :]
+    return out
+
+
 def derivative(t: np.ndarray, x: np.ndarray, settings: DerivativeSettings) -> np.ndarray:
-    """Time derivative of ``x`` (T, k) by a Savitzky–Golay filter (``scipy.signal``).
+    """Time derivative of ``x`` (T, k) by a Savitzky–Golay filter.
 
     Notes
     -----
     A Savitzky–Golay filter fits a polynomial of order ``order`` over a sliding window by least
-    squares and differentiates it; for white noise of deviation σ on ``x`` the derivative noise
-    falls as ``window^(-3/2)``. The filter assumes equal spacing: when the stamps jitter by more
-    than 0.1 % the signal is interpolated onto a uniform grid, differentiated there and
-    interpolated back. The grid is at most ``4 T`` samples long: across long gaps in the stamps
-    its spacing grows beyond the median step (a coarser derivative there, rather than a grid
-    that a single gap of days in a log would make too large for memory).
+    squares and differentiates it (:func:`savgol_derivative_matrix`, the operator of
+    ``scipy.signal.savgol_filter(..., deriv=1, mode='interp')``); for white noise of
+    deviation σ on ``x`` the derivative noise falls as ``window^(-3/2)``. The filter assumes
+    equal spacing: when the stamps jitter by more than 0.1 % the signal is interpolated onto a
+    uniform grid, differentiated there and interpolated back. The grid is at most ``4 T``
+    samples long: across long gaps in the stamps its spacing grows beyond the median step (a
+    coarser derivative there, rather than a grid that a single gap of days in a log would make
+    too large for memory).
     """
-    from scipy.signal import savgol_filter  # imported here: scipy.signal takes ~1 s to load
-
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     n = t.shape[0]
@@ -223,13 +292,13 @@ def derivative(t: np.ndarray, x: np.ndarray, settings: DerivativeSettings) -> np
     w = settings.samples(dt, n)
     order = min(settings.order, w - 1)
     if uniform:
-        return savgol_filter(x, w, order, deriv=1, delta=dt, axis=0, mode="interp")
+        return savgol_derivative(x, w, order, dt)
     dt = max(dt, float(t[-1] - t[0]) / (_MAX_GRID_FACTOR * n))
     grid = np.arange(t[0], t[-1] + 0.5 * dt, dt)
     w = settings.samples(dt, grid.size)
     order = min(settings.order, w - 1)
     xg = np.column_stack([np.interp(grid, t, x[:, j]) for j in range(x.shape[1])])
-    dg = savgol_filter(xg, w, order, deriv=1, delta=dt, axis=0, mode="interp")
+    dg = savgol_derivative(xg, w, order, dt)
     return np.column_stack([np.interp(t, grid, dg[:, j]) for j in range(x.shape[1])])
 
 
@@ -273,11 +342,14 @@ def reference_kinematics(
         acc = derivative(recording.t, ref.linear_velocity, settings)
     if dw is None:
         dw = derivative(recording.t, ref.angular_velocity, settings)
-    inv = ref.rotation.inv()
+    # v in sensor axes is Rᵀ v: one batched product for the three vectors (Rotation.apply
+    # would rebuild the matrices for every vector)
+    r = ref.rotation.as_matrix()
+    body = np.matmul(np.stack([acc, ref.angular_velocity, dw], axis=2).transpose(0, 2, 1), r)
     return ReferenceKinematics(
-        acceleration=inv.apply(acc),
-        angular_velocity=inv.apply(ref.angular_velocity),
-        angular_acceleration=inv.apply(dw),
-        gravity=inv.apply(np.tile(np.asarray(recording.gravity, dtype=float), (acc.shape[0], 1))),
+        acceleration=body[:, 0],
+        angular_velocity=body[:, 1],
+        angular_acceleration=body[:, 2],
+        gravity=np.einsum("tji,j->ti", r, np.asarray(recording.gravity, dtype=float)),
         derived=derived,
     )

@@ -12,6 +12,9 @@ from loadid_cli.frames import (
     DerivativeSettings,
     derivative,
     grasp_geometry,
+    reference_kinematics,
+    savgol_derivative,
+    savgol_derivative_matrix,
     skew,
     wrench_transform,
 )
@@ -90,6 +93,51 @@ def test_savitzky_golay_derivative_matches_analytic():
     dx = np.column_stack([2 * np.pi / 3 * np.cos(2 * np.pi * t / 3), -np.pi * np.sin(np.pi * t)])
     d = derivative(t, x, DerivativeSettings())
     np.testing.assert_allclose(d[100:-100], dx[100:-100], atol=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), half=st.integers(0, 30), order=st.integers(0, 8),
+       extra=st.integers(0, 200), dt=st.floats(1e-4, 10.0))
+def test_savgol_derivative_is_scipys_filter(seed, half, order, extra, dt):
+    # the operator built in frames against scipy.signal's savgol_filter (mode='interp'), the
+    # reference it replaces only because scipy.signal is slow to import
+    from scipy.signal import savgol_filter
+
+    window = 2 * half + 1
+    order = min(order, window - 1)
+    if window <= order or window < 1:
+        return
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(window + extra, 3)).cumsum(axis=0)
+    want = savgol_filter(x, window, order, deriv=1, delta=dt, axis=0, mode="interp")
+    got = savgol_derivative(x, window, order, dt)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.max(np.abs(want)) + 1e-300)
+
+
+def test_savgol_derivative_matrix_is_exact_on_polynomials():
+    # every row differentiates a polynomial of the filter's order exactly, at its own sample
+    m = savgol_derivative_matrix(11, 3)
+    j = np.arange(11.0)
+    np.testing.assert_allclose(m @ (2 - j + 0.5 * j**2 - 0.1 * j**3),
+                               -1 + j - 0.3 * j**2, atol=1e-10)
+
+
+def test_reference_kinematics_rotates_into_sensor_axes(rng):
+    # the batched product against scipy's Rotation.apply of the inverse rotations
+    load = random_load(rng, 2)
+    t = np.arange(200) * 0.01
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc)
+    kin = reference_kinematics(rec)
+    ref = rec.reference_stream
+    inv = ref.rotation.inv()
+    np.testing.assert_allclose(kin.acceleration, inv.apply(ref.linear_acceleration), atol=1e-12)
+    np.testing.assert_allclose(kin.angular_velocity, inv.apply(ref.angular_velocity),
+                               atol=1e-12)
+    np.testing.assert_allclose(kin.angular_acceleration, inv.apply(ref.angular_acceleration),
+                               atol=1e-12)
+    np.testing.assert_allclose(kin.gravity, inv.apply(np.tile(rec.gravity, (t.size, 1))),
+                               atol=1e-12)
 
 
 def test_derivative_handles_jittered_stamps(rng):

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import EstimationError, OptionError
-from ..frames import DerivativeSettings, GraspGeometry, reference_kinematics
+from ..frames import DerivativeSettings, GraspGeometry, reference_kinematics, savgol_derivative
 from ..identifiability import (
     DEFAULT_THRESHOLD,
     Identifiability,
@@ -540,8 +540,6 @@ class _Differentiator:
 
     def push(self, x: np.ndarray, final: bool) -> np.ndarray | None:
         """Derivatives of the first rows of ``x`` (all of them when ``final``), or None."""
-        from scipy.signal import savgol_filter
-
         half = self.w // 2
         ext = np.concatenate([self.context, x])
         n_out = x.shape[0] if final else x.shape[0] - half
@@ -549,8 +547,7 @@ class _Differentiator:
             if final:
                 raise EstimationError("a streamed log shorter than its derivative window")
             return None
-        d = savgol_filter(ext, self.w, self.order, deriv=1, delta=self.dt, axis=0,
-                          mode="interp")
+        d = savgol_derivative(ext, self.w, self.order, self.dt)
         start = self.context.shape[0]
         end = start + n_out
         self.context = ext[max(0, end - (self.w - 1)) : end]

@@ -71,8 +71,10 @@ class PoseSet:
 def _held(recording: Recording) -> np.ndarray:
     held = np.ones(recording.n_samples, dtype=bool)
     for s in recording.sensors:
-        held &= np.linalg.norm(s.angular_velocity, axis=1) <= HELD_ANGULAR_SPEED
-        held &= np.linalg.norm(s.linear_velocity, axis=1) <= HELD_LINEAR_SPEED
+        # squared speeds against squared limits: no square root of every sample
+        w, v = s.angular_velocity, s.linear_velocity
+        held &= np.einsum("ti,ti->t", w, w) <= HELD_ANGULAR_SPEED**2
+        held &= np.einsum("ti,ti->t", v, v) <= HELD_LINEAR_SPEED**2
     return held
 
 

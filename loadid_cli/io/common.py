@@ -180,7 +180,7 @@ def quaternion_rotation(
     xyzw: np.ndarray, source: str, what: str, row_offset: int = 0
 ) -> Rotation:
     """Rotations from quaternions in scalar-last order, rejecting norms far from 1."""
-    norm = np.linalg.norm(xyzw, axis=1)
+    norm = np.sqrt(np.einsum("ti,ti->t", xyzw, xyzw))
     bad = np.flatnonzero(np.abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE)
     if bad.size:
         raise DataFormatError(
@@ -215,14 +215,15 @@ def sensor_stream(raw: SensorStream, conventions: SensorConventions) -> SensorSt
                "angular_acceleration": raw.angular_acceleration}
     if conventions.twist_frame == "sensor":
         vectors = {k: None if v is None else raw.rotation.apply(v) for k, v in vectors.items()}
+    # float64 arrays as they come (views of a reader's table stay views: no copy of the log)
     return SensorStream(
         name=raw.name,
-        force=np.ascontiguousarray(force, dtype=float),
-        torque=np.ascontiguousarray(torque, dtype=float),
-        position=np.ascontiguousarray(raw.position, dtype=float),
+        force=np.asarray(force, dtype=float),
+        torque=np.asarray(torque, dtype=float),
+        position=np.asarray(raw.position, dtype=float),
         rotation=raw.rotation,
-        linear_velocity=np.ascontiguousarray(vectors["linear_velocity"], dtype=float),
-        angular_velocity=np.ascontiguousarray(vectors["angular_velocity"], dtype=float),
+        linear_velocity=np.asarray(vectors["linear_velocity"], dtype=float),
+        angular_velocity=np.asarray(vectors["angular_velocity"], dtype=float),
         linear_acceleration=vectors["linear_acceleration"],
         angular_acceleration=vectors["angular_acceleration"],
     )

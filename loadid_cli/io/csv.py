@@ -229,9 +229,25 @@ def _finite_rows(data: dict[str, np.ndarray], used: list[str], src: str, drop_na
     return keep
 
 
-def _sensor_stream(s: str, data: dict[str, np.ndarray], mapping: Mapping, src: str
-                   ) -> SensorStream:
+def _table(df: pd.DataFrame) -> tuple[np.ndarray, dict[str, int]] | None:
+    """The frame as one (rows, columns) float64 array and the columns' positions, or None.
+
+    pandas' parallel reader of a large file yields one consolidated block: the array is then
+    a view of it, and a sensor's vectors are views of adjacent columns instead of copies.
+    """
+    if not all(d == np.float64 for d in df.dtypes):
+        return None
+    return df.to_numpy(), {c: i for i, c in enumerate(df.columns)}
+
+
+def _sensor_stream(s: str, data: dict[str, np.ndarray], mapping: Mapping, src: str,
+                   table: tuple[np.ndarray, dict[str, int]] | None = None) -> SensorStream:
     def vec(names: tuple[str, ...]) -> np.ndarray:
+        if table is not None:
+            values, pos = table
+            cols = [pos[f"{s}.{n}"] for n in names]
+            if cols == list(range(cols[0], cols[0] + len(cols))):
+                return values[:, cols[0] : cols[0] + len(cols)]
         return np.column_stack([data[f"{s}.{n}"] for n in names])
 
     rot = quaternion_rotation(vec(("qx", "qy", "qz", "qw")), src, f"columns {s}.qw..{s}.qz",
@@ -308,7 +324,8 @@ def read_csv(
     span = check_span(t, accelerations, src, "column t", row_offset=_HEADER_LINES)
     if span:
         warnings.append(span)
-    streams = tuple(_sensor_stream(s, data, mapping, src) for s in sensors)
+    table = _table(df) if keep is None else None
+    streams = tuple(_sensor_stream(s, data, mapping, src, table) for s in sensors)
     g = gravity if gravity is not None else mapping.gravity
     return Recording(
         t=t,

@@ -4,6 +4,10 @@ An MCAP file and a ROS 1 bag are known by their magic bytes; a folder with a
 ``metadata.yaml`` is a rosbag2 bag (MCAP or sqlite3, split or not); another folder holds
 ``ros2 topic echo --csv`` files; a CSV file is PlotJuggler's export when its column names are
 topic paths, else the canonical format.
+
+The CSV readers (:mod:`~loadid_cli.io.csv`, :mod:`~loadid_cli.io.ros_csv`) are imported
+where a CSV is read, not with this module: they import pandas, about 0.5 s that an MCAP or
+bag log never needs.
 """
 
 from __future__ import annotations
@@ -14,11 +18,9 @@ import numpy as np
 
 from ..errors import DataFormatError
 from ..types import Recording
-from .csv import read_csv
 from .mapping import Mapping, load_mapping
 from .mcap import read_mcap, recording_from_scan, wanted_channel
 from .mcap_container import MAGIC
-from .ros_csv import is_plotjuggler, read_folder, read_header, read_plotjuggler
 from .rosbag import ROS1_MAGIC, BagFolder, bag_folder, scan_bag_folder, scan_ros1_bags
 
 __all__ = ["FORMATS", "detect_format", "bag_data_file", "load"]
@@ -57,6 +59,8 @@ def detect_format(path: str | Path) -> str:
     if path.suffix.lower() == ".bag":
         raise DataFormatError(f"{path}: not a ROS 1 bag (its first bytes are not "
                               f"{ROS1_MAGIC!r}); expected a file from `rosbag record`")
+    from .ros_csv import is_plotjuggler, read_header
+
     if b"\x00" not in head and is_plotjuggler(read_header(path)):
         return "plotjuggler csv"
     return "csv"
@@ -126,6 +130,9 @@ def load(
     if kind == "ros1 bag":
         return recording_from_scan(str(path), scan_ros1_bags([path], wanted_channel(mapping)),
                                    mapping, **options)
+    from .csv import read_csv
+    from .ros_csv import read_folder, read_plotjuggler
+
     if kind == "echo folder":
         mcaps = sorted(path.glob("*.mcap"))
         if len(mcaps) == 1:  # a bag folder whose metadata.yaml was not copied
