@@ -312,26 +312,78 @@ class LinearModel:
         return sum(w @ x.T for w, x in zip(wrenches, xs, strict=True))
 
     def regressor_rows(
-        self, kinematics: ReferenceKinematics, index: slice | np.ndarray = slice(None)
+        self,
+        kinematics: ReferenceKinematics,
+        index: slice | np.ndarray = slice(None),
+        sigma: np.ndarray | None = None,
     ) -> np.ndarray:
-        """The model's regressor Φ over the samples ``index``, (T, n_outputs, n_parameters)."""
-        phi0 = regressor(
+        """The model's regressor Φ over the samples ``index``, (T, n_outputs, n_parameters).
+
+        Parameters
+        ----------
+        kinematics : ReferenceKinematics
+        index : slice or ndarray, optional
+            The samples.
+        sigma : ndarray, shape (n_outputs,), optional
+            When given, row ``j`` of every Φ_k is divided by ``sigma[j]`` (the whitened
+            regressor of a weighted fit), at no extra pass over Φ.
+
+        Notes
+        -----
+        Every entry of φ is a fixed combination of the twelve basis functions ``u`` of
+        :func:`regressor_basis` (``φ_k = L u_k``), and so is ``G₁⁺ φ`` of the stacked model
+        (2.11), the measured wrenches being the minimum-norm distribution of the net wrench.
+        Φ is therefore one matrix product ``u B`` with ``B = (G₁⁺) L`` (one GEMM over all
+        samples instead of a 6 × 10 product per sample), plus the constant offset columns.
+        ``tests/test_models.py`` checks it against :func:`regressor` and the explicit
+        ``G₁⁺ φ``.
+        """
+        u = self._basis(kinematics, index)
+        m, p = self.n_outputs, self.n_parameters
+        coef = np.zeros((BASIS_SIZE, m, p))
+        coef[:, :, :10] = self._linear().transpose(2, 0, 1)
+        scale = np.ones(m) if sigma is None else 1.0 / np.asarray(sigma, dtype=float)
+        coef *= scale[None, :, None]
+        phi = np.empty((u.shape[0], m, p))  # owned, so that callers may work on it in place
+        np.matmul(u, coef.reshape(BASIS_SIZE, m * p), out=phi.reshape(u.shape[0], m * p))
+        if self.offsets:
+            phi[:, np.arange(m), 10 + np.arange(m)] = scale
+        return phi
+
+    def predict(
+        self,
+        kinematics: ReferenceKinematics,
+        theta: np.ndarray,
+        index: slice | np.ndarray = slice(None),
+    ) -> np.ndarray:
+        """The model's measurements ``Φ_k θ`` over the samples ``index``, (T, n_outputs).
+
+        Notes
+        -----
+        ``Φ_k θ = (B θ)ᵀ u_k`` (see :meth:`regressor_rows`): a (T, 12) by (12, n_outputs)
+        product, without forming Φ, whose (T, n_outputs, n_parameters) array is 20 times
+        larger.
+        """
+        theta = np.asarray(theta, dtype=float)
+        u = self._basis(kinematics, index)
+        out = u @ np.einsum("jps,p->sj", self._linear(), theta[:10])
+        if self.offsets:
+            out += theta[10:]
+        return out
+
+    def _basis(self, kinematics: ReferenceKinematics, index: slice | np.ndarray) -> np.ndarray:
+        return regressor_basis(
             kinematics.acceleration[index],
             kinematics.angular_velocity[index],
             kinematics.angular_acceleration[index],
             kinematics.gravity[index],
         )
+
+    def _linear(self) -> np.ndarray:
+        """``L`` (6, 10, 12) of :func:`regressor_basis`, or ``G₁⁺ L`` (6N, 10, 12), stacked."""
         if self.kind == "stacked":
-            # (2.11): the measured wrenches are the minimum-norm distribution G₁⁺ of the net
-            # wrench; with non-aligned frames G₁ holds the full wrench transforms.
-            phi0 = np.matmul(np.linalg.pinv(self.grasp.grasp_matrix), phi0)
-        if not self.offsets:
-            return phi0
-        m = self.n_outputs
-        phi = np.zeros((phi0.shape[0], m, self.n_parameters))
-        phi[:, :, :10] = phi0
-        phi[:, :, 10:] = np.eye(m)
-        return phi
+            return np.einsum("ja,aps->jps", np.linalg.pinv(self.grasp.grasp_matrix), _BASIS)
+        return _BASIS
 
     def with_kind(self, kind: str) -> LinearModel:
         """The model of another ``kind`` on the same sensors, grasp and offsets choice."""
@@ -363,9 +415,7 @@ class LinearModel:
         n_all = len(self.grasp.names) if n_wrench_sensors is None else n_wrench_sensors
         d = BASIS_SIZE + 6 * n_all + 1
         m, p = self.n_outputs, self.n_parameters
-        lin = _BASIS
-        if self.kind == "stacked":
-            lin = np.einsum("ja,aps->jps", np.linalg.pinv(self.grasp.grasp_matrix), lin)
+        lin = self._linear()
         b = np.zeros((m, p, d))
         b[:, :10, :BASIS_SIZE] = lin
         if self.offsets:

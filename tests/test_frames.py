@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -111,7 +112,42 @@ def test_savgol_derivative_is_scipys_filter(seed, half, order, extra, dt):
     x = rng.normal(size=(window + extra, 3)).cumsum(axis=0)
     want = savgol_filter(x, window, order, deriv=1, delta=dt, axis=0, mode="interp")
     got = savgol_derivative(x, window, order, dt)
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.max(np.abs(want)) + 1e-300)
+    # scipy builds its coefficients from unscaled positions: for wide windows of high order
+    # they are off by up to ~1e-9 (relative; test_savgol_derivative_matrix_is_exact_rationally
+    # checks ours to 1e-13 against exact fractions), hence the tolerance
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-7 * np.max(np.abs(x)) / dt + 1e-300)
+
+
+def _exact_savgol_rows(window: int, order: int) -> np.ndarray:
+    """The derivative operator in exact rational arithmetic: ``V' (VᵀV)⁻¹ Vᵀ`` on the
+    positions ``j − h`` (Gauss–Jordan on fractions), as floats."""
+    from fractions import Fraction
+
+    h = window // 2
+    v = [[Fraction(j - h) ** k for k in range(order + 1)] for j in range(window)]
+    n = order + 1
+    g = [[sum(r[a] * r[b] for r in v) for b in range(n)] + [Fraction(int(a == c))
+         for c in range(n)] for a in range(n)]
+    for c in range(n):  # g ← [I | (VᵀV)⁻¹]
+        piv = next(r for r in range(c, n) if g[r][c] != 0)
+        g[c], g[piv] = g[piv], g[c]
+        g[c] = [x / g[c][c] for x in g[c]]
+        for r in range(n):
+            if r != c and g[r][c] != 0:
+                g[r] = [a - g[r][c] * b for a, b in zip(g[r], g[c], strict=True)]
+    inv = [row[n:] for row in g]
+    coef = [[sum(inv[a][k] * v[j][k] for k in range(n)) for j in range(window)]
+            for a in range(n)]  # (VᵀV)⁻¹ Vᵀ
+    rows = [[sum(k * Fraction(i - h) ** (k - 1) * coef[k][j] for k in range(1, n))
+             for j in range(window)] for i in range(window)]
+    return np.array([[float(x) for x in r] for r in rows])
+
+
+@pytest.mark.parametrize(("window", "order"), [(5, 2), (21, 3), (57, 5), (61, 8)])
+def test_savgol_derivative_matrix_is_exact_rationally(window, order):
+    want = _exact_savgol_rows(window, order)
+    got = savgol_derivative_matrix(window, order)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max())
 
 
 def test_savgol_derivative_matrix_is_exact_on_polynomials():

@@ -66,6 +66,11 @@ SLOW_CASES = {"study_excitation"}
 
 REL = 1e-8
 ABS = 1e-10
+#: Rounding diagnostics (the last correction of the iterative refinement, in units of the
+#: scales): their value is rounding noise that any reordering of sums changes. They are
+#: checked to stay at the rounding level, not against their recorded digits.
+ROUNDING_KEYS = {"refinement_step"}
+ROUNDING_LEVEL = 1e-6
 
 
 def _run(argv: list[str], monkeypatch) -> str:
@@ -89,6 +94,9 @@ def _compare(got, want, where: str = "$") -> None:
         assert got == want, f"{where}: {got!r} != {want!r}"
     elif isinstance(want, int | float):
         assert isinstance(got, int | float) and not isinstance(got, bool), where
+        if where.rsplit(".", 1)[-1] in ROUNDING_KEYS:
+            assert abs(got) < ROUNDING_LEVEL and abs(want) < ROUNDING_LEVEL, f"{where}: {got!r}"
+            return
         assert math.isclose(got, want, rel_tol=REL, abs_tol=ABS), f"{where}: {got!r} != {want!r}"
     else:  # pragma: no cover - JSON has no other types
         raise AssertionError(f"{where}: unexpected type {type(want)}")

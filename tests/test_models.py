@@ -108,3 +108,48 @@ def test_parameter_names():
 
     assert PARAMETER_NAMES == ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_xz", "I_yy",
                                "I_yz", "I_zz")
+
+
+@pytest.mark.parametrize("n_sensors", [1, 2, 3])
+@pytest.mark.parametrize("offsets", [True, False])
+def test_regressor_rows_are_the_explicit_per_sample_products(rng, n_sensors, offsets):
+    """``regressor_rows`` (one product on the kinematic basis) against φ of (2.5) per sample,
+    ``G₁⁺ φ`` for the stacked model (2.11) and identity blocks for the offsets."""
+    load = random_load(rng, n_sensors)
+    t = np.arange(25) * 0.01
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc)
+    kin = reference_kinematics(rec)
+    phi0 = regressor(kin.acceleration, kin.angular_velocity, kin.angular_acceleration,
+                     kin.gravity)
+    for kind in (["single"] if n_sensors == 1 else ["stacked", "net"]):
+        model = build_model(rec, kind, offsets=offsets)
+        got = model.regressor_rows(kin, slice(3, 20))
+        want = phi0[3:20]
+        if kind == "stacked":
+            pinv = np.linalg.pinv(model.grasp.grasp_matrix)
+            want = np.stack([pinv @ p for p in want])
+        if offsets:
+            m = model.n_outputs
+            eye = np.broadcast_to(np.eye(m), (want.shape[0], m, m))
+            want = np.concatenate([want, eye], axis=2)
+        assert got.shape == (17, model.n_outputs, model.n_parameters)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * (1 + np.abs(want).max()))
+
+
+@pytest.mark.parametrize("kind", ["stacked", "net"])
+def test_predict_and_whitened_rows_agree_with_the_regressor(rng, kind):
+    """``predict`` (no Φ formed) is Φ θ; ``sigma=`` divides Φ's rows, offsets included."""
+    load = random_load(rng, 2)
+    t = np.arange(20) * 0.01
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc)
+    kin = reference_kinematics(rec)
+    model = build_model(rec, kind)
+    theta = rng.normal(size=model.n_parameters)
+    phi = model.regressor_rows(kin)
+    np.testing.assert_allclose(model.predict(kin, theta), phi @ theta, rtol=0,
+                               atol=1e-12 * np.abs(phi).max() * np.abs(theta).sum())
+    sigma = rng.uniform(0.5, 2.0, size=model.n_outputs)
+    np.testing.assert_allclose(model.regressor_rows(kin, slice(2, 9), sigma=sigma),
+                               phi[2:9] / sigma[None, :, None], rtol=1e-14, atol=1e-15)

@@ -851,8 +851,8 @@ def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
     tail: list[np.ndarray] = []
     kept = 0
     for chunk in problem.chunks(chunk_size):
-        phi, y = model.system(problem.recording, problem.kinematics, chunk)
-        e = y - phi @ theta
+        e = model.measurements(problem.recording, chunk) - model.predict(
+            problem.kinematics, theta, chunk)
         ss += np.sum(e**2, axis=0)
         tail.append(e / sigma[None, :])
         kept += e.shape[0]

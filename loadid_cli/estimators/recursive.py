@@ -1220,9 +1220,9 @@ class RecursiveLeastSquares:
 
         def chunks():
             for chunk in problem.chunks(self.chunk_size):
-                phi, y = model.system(problem.recording, problem.kinematics, chunk)
-                yield (problem.recording.t[chunk], _whiten(phi, sigma[None, :, None]),
-                       _whiten(y, sigma[None, :]))
+                phi = model.regressor_rows(problem.kinematics, chunk, sigma=sigma)
+                y = model.measurements(problem.recording, chunk)
+                yield problem.recording.t[chunk], phi, _whiten(y, sigma[None, :])
 
         state = replay_arrays(
             chunks(), n_parameters=p, forgetting=self.forgetting, memory=self.memory,
