@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 import importlib.util
 import re
 import shutil
@@ -28,6 +29,17 @@ def test_ruff_is_clean():
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+@functools.cache
+def _parsed(path: Path, mtime_ns: int) -> ast.Module:
+    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+
+
+def _parse(path: Path) -> ast.Module:
+    """The syntax tree of ``path``, parsed once per version of the file (several tests walk
+    every module of the package)."""
+    return _parsed(path, path.stat().st_mtime_ns)
+
+
 def _modules():
     return [p for p in PKG.rglob("*.py")
             if "cli" not in p.relative_to(PKG).parts[:1] and p.name != "__main__.py"]
@@ -35,7 +47,7 @@ def _modules():
 
 def test_library_never_prints_or_exits():
     for path in _modules():
-        tree = ast.parse(path.read_text(), filename=str(path))
+        tree = _parse(path)
         for node in ast.walk(tree):
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
                 assert node.func.id not in ("print", "exit", "quit"), f"{path}:{node.lineno}"
@@ -113,7 +125,7 @@ def _imports(path: Path, modules: set[str]) -> set[str]:
     me = _module_name(path)
     package = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
     out: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+    for node in ast.walk(_parse(path)):
         targets: list[str] = []
         if isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
@@ -149,8 +161,14 @@ def _imports(path: Path, modules: set[str]) -> set[str]:
 
 def _graph() -> dict[str, set[str]]:
     paths = {_module_name(p): p for p in PKG.rglob("*.py")}
-    modules = set(paths)
-    return {m: _imports(p, modules) for m, p in paths.items()}
+    key = tuple(sorted((m, p.stat().st_mtime_ns) for m, p in paths.items()))
+    return {m: set(t) for m, t in _graph_of(PKG, key).items()}
+
+
+@functools.cache
+def _graph_of(pkg: Path, key: tuple) -> dict[str, frozenset[str]]:
+    paths = {_module_name(p): p for p in pkg.rglob("*.py")}
+    return {m: frozenset(_imports(p, set(paths))) for m, p in paths.items()}
 
 
 def _part(module: str) -> str:
@@ -189,7 +207,7 @@ def test_only_report_imports_matplotlib():
     for path in PKG.rglob("*.py"):
         if path.relative_to(PKG).parts[0] == "report":
             continue
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in ast.walk(_parse(path)):
             names = []
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
@@ -257,7 +275,7 @@ def test_the_graph_reader_sees_hidden_imports(tmp_path, monkeypatch):
 def test_every_module_has_future_annotations_and_all():
     for path in PKG.rglob("*.py"):
         text = path.read_text()
-        body = ast.parse(text).body
+        body = _parse(path).body
         if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
             body = body[1:]
         if path.name in ("__main__.py", "_version.py") or not body:
