@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .types import Recording
 
@@ -130,34 +131,70 @@ class GraspGeometry:
         return out
 
 
+def _conj_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``conj(a) ⊗ b`` of quaternions stored as rows (x, y, z, w), shape (4, T) each."""
+    x1, y1, z1, w1 = a
+    x2, y2, z2, w2 = b
+    return np.stack([w1 * x2 - x1 * w2 - y1 * z2 + z1 * y2,
+                     w1 * y2 + x1 * z2 - y1 * w2 - z1 * x2,
+                     w1 * z2 - x1 * y2 + y1 * x2 - z1 * w2,
+                     w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2])
+
+
+def _rotate_back(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``R(q)ᵀ v`` for unit quaternions ``q`` (4, T) and vectors ``v`` (3, T), as rows.
+
+    With ``u`` the vector part of ``q`` and ``t = 2 u × v``: ``R(q)ᵀ v = v − w t + u × t``.
+    """
+    u, w = q[:3], q[3]
+    t = 2.0 * np.cross(u, v, axis=0)
+    return v - w * t + np.cross(u, t, axis=0)
+
+
+def _mean_matrix(gram: np.ndarray) -> np.ndarray:
+    """The mean of ``R(q_k)`` over samples from ``gram = mean(q_k q_kᵀ)`` (4 × 4, x y z w):
+    every entry of ``R(q)`` is a quadratic form of ``q``."""
+    (xx, xy, xz, xw), (_, yy, yz, yw), (_, _, zz, zw), (_, _, _, ww) = gram
+    return np.array([
+        [ww + xx - yy - zz, 2 * (xy - zw), 2 * (xz + yw)],
+        [2 * (xy + zw), ww - xx + yy - zz, 2 * (yz - xw)],
+        [2 * (xz - yw), 2 * (yz + xw), ww - xx - yy + zz],
+    ])
+
+
 def grasp_geometry(recording: Recording) -> GraspGeometry:
     """Measure the relative poses of all sensors from the logged poses.
 
     The relative pose of a rigid grasp is constant; it is estimated as the mean over the log
     (chordal mean of the rotations), and the largest departure from it is kept for the slip
     check. The reference sensor's own relative pose is the identity, exactly.
+
+    Notes
+    -----
+    The relative rotations are quaternion products ``q₁ᵢ = q̄₁ ⊗ qᵢ`` (``R₁ᵢ = R₁ᵀ Rᵢ``), on
+    whole columns: composing scipy Rotations, or multiplying a 3 × 3 matrix per sample, is
+    several times slower on long logs. The chordal mean is the rotation nearest (Frobenius) to
+    the mean matrix, which is linear in the mean of ``q qᵀ``; the angle ``θ`` of a sample from
+    the mean rotation ``p`` follows from ``tr(R(p)ᵀ R(q)) = 4 (p·q)² − 1 = 1 + 2 cos θ``.
     """
     sensors = recording.ordered_sensors()
     ref = sensors[0]
-    ref_m = ref.rotation.as_matrix()
+    q_ref = np.ascontiguousarray(ref.rotation.as_quat().reshape(-1, 4).T)
     rots, poss = [np.eye(3)], [np.zeros(3)]
     dps, das = [0.0], [0.0]
     for s in sensors[1:]:
-        # R₁ᵢ = R₁ᵀ Rᵢ and r₁ᵢ = R₁ᵀ (pᵢ − p₁) with matrices: composing scipy Rotations
-        # element by element is far slower on long logs
-        rel_rot = np.matmul(ref_m.transpose(0, 2, 1), s.rotation.as_matrix())
-        rel_pos = np.einsum("tji,tj->ti", ref_m, s.position - ref.position)
-        # chordal mean: the rotation nearest (Frobenius) to the mean matrix
-        u, _, vt = np.linalg.svd(rel_rot.mean(axis=0))
+        q = _conj_mul(q_ref, np.ascontiguousarray(s.rotation.as_quat().reshape(-1, 4).T))
+        rel_pos = _rotate_back(q_ref, np.ascontiguousarray((s.position - ref.position).T))
+        u, _, vt = np.linalg.svd(_mean_matrix(q @ q.T / q.shape[1]))
         mean_rot = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
-        mean_pos = rel_pos.mean(axis=0)
+        mean_pos = rel_pos.mean(axis=1)
         rots.append(mean_rot)
         poss.append(mean_pos)
-        dev = rel_pos - mean_pos
-        dps.append(float(np.sqrt(np.max(np.einsum("ti,ti->t", dev, dev)))))
-        # angle of mean_rotᵀ R₁ᵢ from its trace: cos θ = (tr − 1)/2
-        tr = np.einsum("ij,tij->t", mean_rot, rel_rot)
-        das.append(float(np.arccos(np.clip(0.5 * (np.min(tr) - 1.0), -1.0, 1.0))))
+        dev = rel_pos - mean_pos[:, None]
+        dps.append(float(np.sqrt(np.max(np.einsum("it,it->t", dev, dev)))))
+        dot = Rotation.from_matrix(mean_rot).as_quat() @ q
+        cos = 2.0 * float(np.min(dot * dot)) - 1.0
+        das.append(float(np.arccos(np.clip(cos, -1.0, 1.0))))
     return GraspGeometry(
         names=tuple(s.name for s in sensors),
         rotations=np.array(rots),

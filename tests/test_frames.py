@@ -201,3 +201,31 @@ def test_derivative_noise_falls_with_window(rng):
     long = derivative(t, x, DerivativeSettings(window=0.08)).std()
     # noise of an SG derivative falls as window^(-3/2): a 4x window gives 8x less noise
     assert 5 < short / long < 11
+
+
+def test_grasp_deviations_are_the_angles_and_distances_from_the_mean(rng):
+    """A sensor that turns and slides in its grasp: the largest angle and distance from the
+    mean relative pose, against scipy's composition of the rotations sample by sample."""
+    load = random_load(rng, 2)
+    t = np.arange(80) * 0.01
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc)
+    s1, s2 = rec.sensors
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    turn = Rotation.from_rotvec(np.linspace(-0.01, 0.03, t.size)[:, None] * axis)
+    from dataclasses import replace
+
+    s2 = replace(s2, rotation=s2.rotation * turn,
+                 position=s2.position + np.linspace(0, 0.004, t.size)[:, None] * axis)
+    rec = replace(rec, sensors=(s1, s2))
+    g = grasp_geometry(rec)
+    rel = s1.rotation.inv() * s2.rotation
+    pos = s1.rotation.apply(s2.position - s1.position, inverse=True)
+    np.testing.assert_allclose(g.positions[1], pos.mean(axis=0), atol=1e-12)
+    angles = (Rotation.from_matrix(g.rotations[1]).inv() * rel).magnitude()
+    assert g.max_angle_deviation[1] == pytest.approx(angles.max(), rel=1e-6)
+    assert g.max_position_deviation[1] == pytest.approx(
+        np.linalg.norm(pos - pos.mean(axis=0), axis=1).max(), rel=1e-9)
+    # the chordal mean: the rotation nearest the mean matrix, by scipy's own mean
+    np.testing.assert_allclose(g.rotations[1], rel.mean().as_matrix(), atol=1e-9)
