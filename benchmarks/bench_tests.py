@@ -11,10 +11,11 @@ The target of issue 13: ``pytest`` (the default set: every test not marked
 from the repository's root, as a developer runs it; the numba kernels are those cached on disk
 by earlier runs (``--cold`` adds a run with an empty ``NUMBA_CACHE_DIR``, what the very first
 run on a machine costs). Printed beside the wall time: the CPU time of the run (user + system,
-of pytest and its children), which is about the wall time of this single-process run on an idle
-machine (a second TARGET line holds it to the same limit, for a machine that others load), the
-load average, and the number of tests in the default and the slow set (the slow
-set is what the default run deselects; CI runs it with ``pytest -m slow``).
+of pytest and its pytest-xdist workers, one per core: ``-n auto`` in pyproject.toml), and that
+time divided by the number of workers, the least wall time the run could take on an idle
+machine (a second TARGET line holds it to the same limit, for a machine that others load); the
+load average, and the number of tests in the default and the slow set (the slow set is what the
+default run deselects; CI runs it with ``pytest -m slow``).
 """
 
 from __future__ import annotations
@@ -54,6 +55,14 @@ def _run(env: dict | None = None) -> tuple[float, float, dict[str, int], int]:
     return wall, cpu, counts, proc.returncode
 
 
+def _collected(marker: str) -> int:
+    """Number of tests that ``pytest -m marker`` selects (collected in one process)."""
+    proc = subprocess.run([*COMMAND, "--collect-only", "-n", "0", "-m", marker], cwd=ROOT,
+                          capture_output=True, text=True)
+    found = re.findall(r"(\d+)(?:/\d+)? tests? collected", proc.stdout)
+    return int(found[-1]) if found else -1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one run instead of the best of two")
@@ -73,19 +82,21 @@ def main() -> int:
     wall, _, counts = min(runs, key=lambda r: r[0])
     cpu = min(r[1] for r in runs)
     ran = sum(v for k, v in counts.items() if k != "deselected")
-    slow = counts.get("deselected", 0)
+    slow = _collected("slow")
+    workers = os.cpu_count() or 1
     print(f"default set: {ran} tests; slow set (deselected, `pytest -m slow`): {slow} tests; "
           f"load average now {os.getloadavg()[0]:.2f}")
-    print(f"best: {wall:.1f} s wall; least CPU: {cpu:.1f} s (about the wall time on an idle "
-          "machine: the run is one process)")
+    print(f"best: {wall:.1f} s wall; least CPU: {cpu:.1f} s over {workers} workers, "
+          f"{cpu / workers:.1f} s each (the least wall time on an idle machine)")
     if args.cold:
         with tempfile.TemporaryDirectory(prefix="loadid-numba-") as cache:
             cold_wall, cold_cpu, _, _ = _run(dict(os.environ, NUMBA_CACHE_DIR=cache))
         print(f"cold numba cache: {cold_wall:.1f} s wall, {cold_cpu:.1f} s CPU")
     _common.target("pytest default set wall", wall, "<=", 60, "s")
-    # the same limit on the CPU time of that run: the wall time it would take on an idle
-    # two-core machine, which this figure does not depend on (the others' load does not count)
-    _common.target("pytest default set CPU (idle wall estimate)", cpu, "<=", 60, "s")
+    # the same limit on the CPU time of that run per worker: the least wall time it could take
+    # on an idle machine, which the others' load does not change
+    _common.target("pytest default set CPU per worker (idle wall, lower bound)", cpu / workers,
+                   "<=", 60, "s")
     return 0
 
 
