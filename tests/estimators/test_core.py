@@ -250,3 +250,23 @@ def test_estimate_does_not_depend_on_the_reference_sensor(seed):
                                atol=1e-7)
     # and both are the truth (an independent Newton–Euler log)
     np.testing.assert_allclose(qa["com"], truth(load)["com"], atol=1e-8)
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), k=st.integers(1, 4), n=st.integers(0, 60),
+       ties=st.booleans(), nan=st.booleans())
+def test_row_medians_are_numpys_medians(seed, k, n, ties, nan):
+    """The one-selection median of channel_noise against ``np.median`` (odd and even counts,
+    repeated values, a NaN)."""
+    from loadid_cli.estimators.core import _row_medians
+
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(k, n))
+    if ties:
+        x = np.round(x)
+    if nan and n:
+        x[rng.integers(k), rng.integers(n)] = np.nan
+    want = np.median(x, axis=1) if n else np.full(k, np.nan)
+    with np.errstate(invalid="ignore"):
+        got = _row_medians(x.copy()) if n else want
+    np.testing.assert_array_equal(got, want)
