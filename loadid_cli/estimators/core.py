@@ -113,8 +113,14 @@ def channel_noise(y: np.ndarray, order: int = 3) -> np.ndarray:
     if y.shape[0] - order < 3:
         return np.std(y, axis=0)
     # channels as contiguous rows: the medians (selections) then run on contiguous memory
-    # (the order of d's elements does not matter to either median: selected in place)
-    d = np.diff(np.ascontiguousarray(np.asarray(y, dtype=float).T), n=order, axis=1)
+    # (the order of d's elements does not matter to either median: selected in place). One
+    # channel at a time: the differences' temporaries stay a channel long and are reused,
+    # where those of the whole log (and a transposed copy of it) cost twice the time in page
+    # faults on a long log.
+    y = np.asarray(y, dtype=float)
+    d = np.empty((y.shape[1], y.shape[0] - order))
+    for j in range(y.shape[1]):
+        d[j] = np.diff(y[:, j], n=order)
     d -= _row_medians(d)[:, None]
     np.abs(d, out=d)
     mad = _row_medians(d)
