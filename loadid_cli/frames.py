@@ -147,8 +147,15 @@ def _rotate_back(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     With ``u`` the vector part of ``q`` and ``t = 2 u × v``: ``R(q)ᵀ v = v − w t + u × t``.
     """
     u, w = q[:3], q[3]
-    t = 2.0 * np.cross(u, v, axis=0)
-    return v - w * t + np.cross(u, t, axis=0)
+    t = 2.0 * _cross_rows(u, v)
+    return v - w * t + _cross_rows(u, t)
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` of vectors stored as rows (3, T) (``np.cross(..., axis=0)`` copies both
+    inputs into (T, 3) first)."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
 
 
 def _mean_matrix(gram: np.ndarray) -> np.ndarray:
