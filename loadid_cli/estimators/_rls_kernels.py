@@ -94,15 +94,17 @@ def _reflect(j, rz, prior, n_prior, rows, s):
 
 
 @_jit
-def sri_update(rz, rz0, phi, y, perm, lam, theta, work):  # noqa: PLR0913 - compiled kernel
+def sri_update(state, phi, y, perm, lam, theta):
     """One square-root information update of ``OnlineRLS``, in place; θ into ``theta``.
 
     Parameters
     ----------
-    rz : (p, p + 1)
-        ``[R z]`` in the column order ``perm``, overwritten with ``[R⁺ z⁺]``.
-    rz0 : (p, p + 1)
-        The prior's ``[R₀ R₀θ₀]`` in the same order.
+    state : (3p + 1 + k', p + 1), k' ≥ k
+        Three blocks of rows, one array so that a call passes few arguments (numba's
+        dispatch costs about 0.15 µs per array): ``rz = state[:p]``, ``[R z]`` in the column
+        order ``perm``, overwritten with ``[R⁺ z⁺]``; ``rz0 = state[p:2p]``, the prior's
+        ``[R₀ R₀θ₀]`` in the same order; ``work = state[2p:]``, the work rows (the prior
+        block, the vector of the reflection, the data rows).
     phi, y : (k, p), (k,)
         The sample's rows in the user's column order (not modified).
     perm : (p,) int
@@ -111,15 +113,16 @@ def sri_update(rz, rz0, phi, y, perm, lam, theta, work):  # noqa: PLR0913 - comp
         Forgetting factor of the step.
     theta : (p,)
         Output θ = R⁺⁻¹ z⁺, in the user's order.
-    work : (p + 1 + k', p + 1), k' ≥ k
-        Work rows: the prior block, the vector of the reflection, the data rows.
 
     Returns
     -------
     int
         0, or 1 when a diagonal entry of ``R⁺`` is zero (θ not computed).
     """
-    n = rz.shape[0]
+    n = state.shape[1] - 1
+    rz = state[:n]
+    rz0 = state[n : 2 * n]
+    work = state[2 * n :]
     k = phi.shape[0]
     prior = work[:n]
     s = work[n]

@@ -326,7 +326,11 @@ class OnlineRLS:
             raise OptionError(
                 f"phi must be (r, {self._n}) and y (r,), got {phi.shape} and {y.shape}"
             )
-        return self._update_rows(phi, y, self._lambda if forgetting is None else forgetting)
+        if forgetting is not None:
+            return self._update_rows(phi, y, forgetting)  # checks the λ of this step
+        if self._fast:  # λ was checked at construction: straight to the kernel
+            return self._update_rows_fast(phi, y, self._lambda)
+        return self._update_rows(phi, y, self._lambda)
 
     def update_many(
         self, phi: np.ndarray, y: np.ndarray, forgetting: float | None = None
@@ -409,7 +413,7 @@ class OnlineRLS:
             phi = np.ascontiguousarray(phi)
         if not y.flags.c_contiguous:
             y = np.ascontiguousarray(y)
-        if self._kernel(fs.rz, fs.rz0, phi, y, fs.perm, lam, self._theta, fs.work):
+        if self._kernel(fs.state, phi, y, fs.perm, lam, self._theta):
             raise RuntimeError("singular square-root information factor")  # pragma: no cover
         fs.stale = True
         self._cov = None
@@ -434,10 +438,16 @@ class _FastState:
     pattern; it changes the rounding, not the result.
     """
 
-    __slots__ = ("perm", "rz", "rz0", "work", "stale")
+    __slots__ = ("perm", "state", "rz", "rz0", "work", "stale")
 
     def __init__(self, perm, rz, rz0, work):
-        self.perm, self.rz, self.rz0, self.work = perm, rz, rz0, work
+        # one array for the kernel (see _rls_kernels.sri_update); rz, rz0, work are its views
+        n = rz.shape[0]
+        self.state = np.empty((2 * n + work.shape[0], n + 1))
+        self.rz, self.rz0, self.work = (self.state[:n], self.state[n : 2 * n],
+                                        self.state[2 * n :])
+        self.rz[:], self.rz0[:], self.work[:] = rz, rz0, work
+        self.perm = perm
         self.stale = False
 
     @classmethod
