@@ -27,7 +27,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["sri_update", "replay_blocks"]
+from .._numtext import fallbacks, put_f6, put_g10, put_int
+
+__all__ = ["sri_update", "replay_blocks", "write_rows", "fallbacks"]
 
 
 def _jit(func):
@@ -423,178 +425,7 @@ def replay_blocks(phi, y, ell, n, first_block, every, perm, cols, counts,  # noq
     return row
 
 
-# -- the trajectory's CSV text: printf's %.6f and %.10g, compiled -----------------------------
-#
-# Python formats about 4·10⁶ numbers a second; a 10-minute log with rows every 10 ms has
-# 2.8·10⁶ of them. The kernels below write the same text as ``"%.6f" % t`` and ``"%.10g" % v``:
-# the decimal mantissa is ``rint(|v| · 10^k)`` with an exact power of ten, whose one rounding
-# error (below 1.2e-6 of a unit in the last digit) can decide the last digit only when the
-# scaled value lies within 1e-5 of a half-integer; those values (a few in 10⁴), and what lies
-# beyond the exact powers of ten, are formatted by Python (:func:`fallbacks`).
-
-_POW10 = np.array([10.0**k for k in range(23)])
-_AMBIGUOUS = 1e-5
-
-
-@_jit
-def _scaled(ax, k):
-    """``ax · 10^k`` rounded once, or −1 when ``10^|k|`` is not exact in double."""
-    if 0 <= k <= 22:
-        return ax * _POW10[k]
-    if -22 <= k < 0:
-        return ax / _POW10[-k]
-    return -1.0
-
-
-@_jit
-def _g10_parts(v):
-    """``(mantissa, exponent, ok)``: ``|v| ≈ m · 10^(e−9)`` with ``10⁹ ≤ m < 10¹⁰``."""
-    ax = abs(v)
-    if not (ax > 0.0 and ax < np.inf):
-        return 0, 0, ax == 0.0
-    e = int(np.floor(np.log10(ax)))
-    for _ in range(3):  # log10 can be off by one next to a power of ten
-        mf = _scaled(ax, 9 - e)
-        if mf < 0.0:
-            return 0, 0, False
-        if mf < 999999999.5:
-            e -= 1
-        elif mf >= 9999999999.5:
-            e += 1
-        else:
-            frac = mf - np.floor(mf)
-            if abs(frac - 0.5) < _AMBIGUOUS:
-                return 0, 0, False
-            m = int(np.rint(mf))
-            if m >= 10000000000:  # pragma: no cover - excluded by the range test above
-                m //= 10
-                e += 1
-            return m, e, True
-    return 0, 0, False  # pragma: no cover
-
-
-@_jit
-def _f6_parts(v):
-    """``(units, ok)`` with ``|v| ≈ units · 10⁻⁶``."""
-    ax = abs(v)
-    if not ax < 1e8:  # NaN, inf, or where the product's rounding reaches the digits
-        return 0, False
-    mf = ax * 1e6
-    frac = mf - np.floor(mf)
-    if abs(frac - 0.5) < _AMBIGUOUS:
-        return 0, False
-    return int(np.rint(mf)), True
-
-
-@_jit
-def fallbacks(values):
-    """Which entries of ``values`` (column 0: ``%.6f``, others: ``%.10g``) Python must format."""
-    rows, cols = values.shape
-    out = np.zeros((rows, cols), dtype=np.bool_)
-    for i in range(rows):
-        out[i, 0] = not _f6_parts(values[i, 0])[1]
-        for j in range(1, cols):
-            v = values[i, j]
-            out[i, j] = np.isfinite(v) and not _g10_parts(v)[2]
-    return out
-
-
-@_jit
-def _put_int(buf, at, m, width):
-    """Write the non-negative ``m`` with at least ``width`` digits; return the new end."""
-    n = 1
-    top = 10
-    while m >= top and n < 19:
-        n += 1
-        top *= 10
-    if n < width:
-        n = width
-    for q in range(n - 1, -1, -1):
-        buf[at + q] = 48 + m % 10
-        m //= 10
-    return at + n
-
-
-@_jit
-def _put_special(buf, at, v):
-    """``nan``, ``inf`` or ``-inf``, as Python writes them (``nan`` for a negative NaN too)."""
-    if v < 0.0:
-        buf[at] = 45
-        at += 1
-    if np.isnan(v):
-        buf[at], buf[at + 1], buf[at + 2] = 110, 97, 110
-    else:
-        buf[at], buf[at + 1], buf[at + 2] = 105, 110, 102
-    return at + 3
-
-
-@_jit
-def _put_fixed(buf, at, digits, nd, e):
-    """The digits of ``%g``'s fixed notation, ``-4 ≤ e < 10`` (trailing zeros stripped)."""
-    if e >= 0:
-        for q in range(e + 1):
-            buf[at] = digits[q]
-            at += 1
-        if nd > e + 1:
-            buf[at] = 46  # '.'
-            at += 1
-            for q in range(e + 1, nd):
-                buf[at] = digits[q]
-                at += 1
-        return at
-    buf[at] = 48
-    buf[at + 1] = 46
-    at += 2
-    for _ in range(-e - 1):
-        buf[at] = 48
-        at += 1
-    for q in range(nd):
-        buf[at] = digits[q]
-        at += 1
-    return at
-
-
-@_jit
-def _put_g10(buf, at, v, digits):
-    if not np.isfinite(v):
-        return _put_special(buf, at, v)
-    m, e, _ = _g10_parts(v)
-    if v < 0.0 or (v == 0.0 and np.signbit(v)):
-        buf[at] = 45  # '-'
-        at += 1
-    if m == 0:
-        buf[at] = 48
-        return at + 1
-    for q in range(9, -1, -1):
-        digits[q] = 48 + m % 10
-        m //= 10
-    nd = 10
-    while nd > 1 and digits[nd - 1] == 48:
-        nd -= 1
-    if -4 <= e < 10:
-        return _put_fixed(buf, at, digits, nd, e)
-    buf[at] = digits[0]
-    at += 1
-    if nd > 1:
-        buf[at] = 46
-        at += 1
-        for q in range(1, nd):
-            buf[at] = digits[q]
-            at += 1
-    buf[at] = 101  # 'e'
-    buf[at + 1] = 45 if e < 0 else 43
-    return _put_int(buf, at + 2, abs(e), 2)
-
-
-@_jit
-def _put_f6(buf, at, v):
-    units, _ = _f6_parts(v)
-    if v < 0.0 or (v == 0.0 and np.signbit(v)):
-        buf[at] = 45
-        at += 1
-    at = _put_int(buf, at, units // 1000000, 1)
-    buf[at] = 46
-    return _put_int(buf, at + 1, units % 1000000, 6)
+# -- the trajectory's CSV text: printf's %.6f and %.10g, compiled (see loadid_cli._numtext) --
 
 
 @_jit
@@ -619,9 +450,9 @@ def write_rows(values, counts, mask, fb_bytes, fb_offsets, buf):  # noqa: PLR091
                     at += 1
                 k += 1
             elif j == 0:
-                at = _put_f6(buf, at, values[i, j])
+                at = put_f6(buf, at, values[i, j])
             else:
-                at = _put_g10(buf, at, values[i, j], digits)
+                at = put_g10(buf, at, values[i, j], digits)
         buf[at] = 44
         at += 1
         c = counts[i]
@@ -629,7 +460,7 @@ def write_rows(values, counts, mask, fb_bytes, fb_offsets, buf):  # noqa: PLR091
             buf[at] = 45
             at += 1
             c = -c
-        at = _put_int(buf, at, c, 1)
+        at = put_int(buf, at, c, 1)
         buf[at] = 10  # '\n'
         at += 1
     return at

@@ -5,17 +5,25 @@ Kept apart from the reader so that writing a log (``loadid simulate``) does not 
 the rows are formatted by one ``%``-format per row over a float table, which gives the same bytes
 as ``pandas.DataFrame.to_csv(float_format="%.10g")`` (NaN as an empty field) about eight times
 faster. Columns that are not floating point (integers, booleans, text) are written by pandas.
+When numba is loaded already (``loadid simulate`` runs compiled), or the table is long enough
+to pay for loading it, the rows are written by the compiled formatter of
+:mod:`loadid_cli._numtext`, the same bytes (``tests/io/test_csv_write_fast.py``) without a
+Python string per row; Python's ``%`` formatting stays the reference.
 """
 
 from __future__ import annotations
 
 import csv as _csv
+import importlib.util
+import io as _io
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from .._atomic import atomic_path
+from ..errors import OptionError
 from ..types import Recording
 
 __all__ = ["write_csv", "recording_columns", "write_table", "FLOAT_FORMAT"]
@@ -23,6 +31,10 @@ __all__ = ["write_csv", "recording_columns", "write_table", "FLOAT_FORMAT"]
 #: Format of every floating-point value: ten significant digits, as pandas' ``float_format``.
 FLOAT_FORMAT = "%.10g"
 _BLOCK = 20_000  # rows formatted per write: bounds the memory of the text of a long log
+#: Below this many numbers a table is formatted by Python unless numba is loaded already:
+#: importing numba and loading its cached kernels (``benchmarks/bench_rls.py`` prints that
+#: time) would cost more than it saves.
+_COMPILED_MIN_VALUES = 5_000_000
 
 
 def recording_columns(recording: Recording, extras: bool = True) -> dict[str, np.ndarray]:
@@ -61,8 +73,18 @@ def _row(values: list[float]) -> str:
     return ",".join("" if v != v else FLOAT_FORMAT % v for v in values)
 
 
-def write_table(path: str | Path, columns: dict[str, np.ndarray]) -> None:
+def write_table(path: str | Path, columns: dict[str, np.ndarray],
+                fast: bool | None = None) -> None:
     """Write ``columns`` (name → 1-D array, all of one length) as CSV to ``path`` (not atomic).
+
+    Parameters
+    ----------
+    path : str or Path
+    columns : dict of str to ndarray
+    fast : bool, optional
+        Format the numbers by the compiled kernel (numba) or by Python; the same bytes.
+        Default: compiled when numba is loaded already, or installed and the table holds at
+        least :data:`_COMPILED_MIN_VALUES` numbers.
 
     Notes
     -----
@@ -84,6 +106,9 @@ def write_table(path: str | Path, columns: dict[str, np.ndarray]) -> None:
     table = np.empty((rows, len(arrays)))
     for j, a in enumerate(arrays):
         table[:, j] = a
+    if _compiled(fast, table.size):
+        _write_compiled(path, names, table)
+        return
     line = ",".join([FLOAT_FORMAT] * len(names)) + os.linesep
     with open(path, "w", encoding="utf-8", newline="") as fh:
         _csv.writer(fh, lineterminator=os.linesep).writerow(names)
@@ -96,6 +121,40 @@ def write_table(path: str | Path, columns: dict[str, np.ndarray]) -> None:
                 continue
             fh.write("".join([_row(r) + os.linesep if gap else line % tuple(r)
                               for r, gap in zip(values, gaps.tolist(), strict=True)]))
+
+
+def _compiled(fast: bool | None, size: int) -> bool:
+    installed = "numba" in sys.modules or importlib.util.find_spec("numba") is not None
+    if fast:
+        if not installed:
+            raise OptionError("fast=True needs numba (pip install 'loadid[fast]')")
+        return True
+    if fast is not None:
+        return False
+    return "numba" in sys.modules or (size >= _COMPILED_MIN_VALUES and installed)
+
+
+def _write_compiled(path: str | Path, names: list[str], table: np.ndarray) -> None:
+    """:func:`write_table`'s rows by :func:`loadid_cli._numtext.write_table_rows`."""
+    from .. import _numtext
+
+    head = _io.StringIO()
+    _csv.writer(head, lineterminator=os.linesep).writerow(names)
+    newline = np.frombuffer(os.linesep.encode("ascii"), dtype=np.uint8)
+    with open(path, "wb") as fh:
+        fh.write(head.getvalue().encode("utf-8"))
+        for start in range(0, table.shape[0], _BLOCK):
+            block = np.ascontiguousarray(table[start:start + _BLOCK])
+            mask = _numtext.fallbacks(block, False)
+            rows, cols = np.nonzero(mask)
+            fb = [FLOAT_FORMAT % block[r, c] for r, c in zip(rows, cols, strict=True)]
+            fb_bytes = np.frombuffer("".join(fb).encode("ascii"), dtype=np.uint8)
+            fb_offsets = np.zeros(len(fb) + 1, dtype=np.int64)
+            np.cumsum([len(x) for x in fb], out=fb_offsets[1:])
+            # at most 17 bytes a number (a sign, 10 digits, a point, e±NNN) and its comma
+            buf = np.empty(block.size * 18 + block.shape[0] * newline.size + 16, np.uint8)
+            n = _numtext.write_table_rows(block, mask, fb_bytes, fb_offsets, newline, buf)
+            fh.write(buf[:n].tobytes())
 
 
 def write_csv(recording: Recording, path: str | Path, extras: bool = True) -> None:
