@@ -34,6 +34,8 @@ th, td { border-bottom: 1px solid var(--line); padding: .22rem .6rem; text-align
          vertical-align: top; }
 th { background: var(--bg-alt); font-weight: 600; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
+td.num.pm { white-space: normal; }
+td.num.pm span { white-space: nowrap; }
 tr.bad td { color: #a40000; }
 figure { margin: 1.2rem 0; break-inside: avoid; page-break-inside: avoid; }
 figure img { width: 100%; max-width: 780px; height: auto; display: block; }
@@ -78,6 +80,16 @@ def _scaled(x: Any, factor: float, unit: str) -> str:
     return f"{x * factor:.3g}{unit}"
 
 
+def _cell(c: Any) -> str:
+    """A numeric cell; a ``value ± std`` may break before its ``±`` on a narrow page (each
+    half stays whole), so that a table of several estimates fits an 800 px window."""
+    text = str(c)
+    if " ± " in text:
+        value, std = text.split(" ± ", 1)
+        return f'<td class="num pm"><span>{value}</span> <span>± {std}</span></td>'
+    return f'<td class="num">{text}</td>'
+
+
 def _table(caption: str, head: Sequence[str] | None, rows: Sequence[Sequence[Any]],
            num_from: int = 1, classes: Sequence[str] | None = None) -> str:
     """A table with its caption (HTML already escaped in ``rows``)."""
@@ -86,9 +98,8 @@ def _table(caption: str, head: Sequence[str] | None, rows: Sequence[Sequence[Any
     out = [f'<div class="table-wrap"><table><caption>{_e(caption)}</caption>{thead}<tbody>']
     for k, row in enumerate(rows):
         cls = f' class="{classes[k]}"' if classes and classes[k] else ""
-        cells = "".join(
-            f'<td class="num">{c}</td>' if j >= num_from else f"<td>{c}</td>"
-            for j, c in enumerate(row))
+        cells = "".join(_cell(c) if j >= num_from else f"<td>{c}</td>"
+                        for j, c in enumerate(row))
         out.append(f"<tr{cls}>{cells}</tr>")
     out.append("</tbody></table></div>")
     return "".join(out)

@@ -100,7 +100,9 @@ def test_table_rows_are_the_fit_by_a_second_formulation(logs):
     assert rows["lumped/t_z"]["std"] == pytest.approx(np.sqrt(est.covariance[k, k]), rel=1e-10)
     # and the page prints what the rows hold
     for key in ("mass", "com_x", "lumped/t_z"):
-        assert format_value(rows[key]["value"], rows[key]["std"]) in rep.html
+        value, std = format_value(rows[key]["value"], rows[key]["std"]).split(" ± ")
+        # the cell breaks before its ± on a narrow page (html._cell)
+        assert f"<span>{value}</span> <span>± {std}</span>" in rep.html
     # the typed rows and the JSON rows are one conversion
     assert [r.key for r in estimate_rows(rep.content.estimate.estimate)] == list(rows)
 
