@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .types import Recording
 
@@ -169,6 +168,18 @@ def _mean_matrix(gram: np.ndarray) -> np.ndarray:
     ])
 
 
+def _trace_form(m: np.ndarray) -> np.ndarray:
+    """The symmetric ``K`` (4 × 4, x y z w) with ``tr(mᵀ R(q)) = qᵀ K q`` for unit ``q``
+    (every entry of ``R(q)`` is a quadratic form of ``q``, see :func:`_mean_matrix`)."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
+    return np.array([
+        [m00 - m11 - m22, m01 + m10, m02 + m20, m21 - m12],
+        [m01 + m10, m11 - m00 - m22, m12 + m21, m02 - m20],
+        [m02 + m20, m12 + m21, m22 - m00 - m11, m10 - m01],
+        [m21 - m12, m02 - m20, m10 - m01, m00 + m11 + m22],
+    ])
+
+
 def grasp_geometry(recording: Recording) -> GraspGeometry:
     """Measure the relative poses of all sensors from the logged poses.
 
@@ -182,7 +193,8 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
     whole columns: composing scipy Rotations, or multiplying a 3 × 3 matrix per sample, is
     several times slower on long logs. The chordal mean is the rotation nearest (Frobenius) to
     the mean matrix, which is linear in the mean of ``q qᵀ``; the angle ``θ`` of a sample from
-    the mean rotation ``p`` follows from ``tr(R(p)ᵀ R(q)) = 4 (p·q)² − 1 = 1 + 2 cos θ``.
+    the mean rotation ``M`` follows from ``tr(Mᵀ R(q)) = qᵀ K q = 1 + 2 cos θ``, a quadratic
+    form of ``q`` too.
     """
     sensors = recording.ordered_sensors()
     ref = sensors[0]
@@ -199,8 +211,8 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
         poss.append(mean_pos)
         dev = rel_pos - mean_pos[:, None]
         dps.append(float(np.sqrt(np.max(np.einsum("it,it->t", dev, dev)))))
-        dot = Rotation.from_matrix(mean_rot).as_quat() @ q
-        cos = 2.0 * float(np.min(dot * dot)) - 1.0
+        tr = np.einsum("it,ij,jt->t", q, _trace_form(mean_rot), q, optimize=True)
+        cos = 0.5 * (float(np.min(tr)) - 1.0)
         das.append(float(np.arccos(np.clip(cos, -1.0, 1.0))))
     return GraspGeometry(
         names=tuple(s.name for s in sensors),
