@@ -192,9 +192,11 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
     The relative rotations are quaternion products ``q₁ᵢ = q̄₁ ⊗ qᵢ`` (``R₁ᵢ = R₁ᵀ Rᵢ``), on
     whole columns: composing scipy Rotations, or multiplying a 3 × 3 matrix per sample, is
     several times slower on long logs. The chordal mean is the rotation nearest (Frobenius) to
-    the mean matrix, which is linear in the mean of ``q qᵀ``; the angle ``θ`` of a sample from
-    the mean rotation ``M`` follows from ``tr(Mᵀ R(q)) = qᵀ K q = 1 + 2 cos θ``, a quadratic
-    form of ``q`` too.
+    the mean matrix, which is linear in the mean of ``q qᵀ``. Its quaternion ``p`` is the top
+    eigenvector of the 4 × 4 ``K`` with ``tr(Mᵀ R(q)) = qᵀ K q`` (3 at ``q = p``), and the
+    angle of a sample from it is ``θ = 2 atan2(|v|, |w|)`` of ``p̄ ⊗ q = (v, w)``: accurate
+    for the small angles of a rigid grasp, where ``arccos`` of the trace only resolves about
+    1e-8 rad.
     """
     sensors = recording.ordered_sensors()
     ref = sensors[0]
@@ -211,9 +213,12 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
         poss.append(mean_pos)
         dev = rel_pos - mean_pos[:, None]
         dps.append(float(np.sqrt(np.max(np.einsum("it,it->t", dev, dev)))))
-        tr = np.einsum("it,ij,jt->t", q, _trace_form(mean_rot), q, optimize=True)
-        cos = 0.5 * (float(np.min(tr)) - 1.0)
-        das.append(float(np.arccos(np.clip(cos, -1.0, 1.0))))
+        # the mean's quaternion: the top eigenvector of K (qᵀKq = tr(Mᵀ R(q)) is 3 at q = p);
+        # the angles by atan2 of p̄ ⊗ q, accurate also for the small angles of a rigid grasp
+        p = np.linalg.eigh(_trace_form(mean_rot))[1][:, -1]
+        e = _conj_mul(p[:, None], q)
+        half = np.arctan2(np.sqrt(np.einsum("it,it->t", e[:3], e[:3])), np.abs(e[3]))
+        das.append(2.0 * float(np.max(half)))
     return GraspGeometry(
         names=tuple(s.name for s in sensors),
         rotations=np.array(rots),
