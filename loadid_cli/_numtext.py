@@ -14,7 +14,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["fallbacks", "put_int", "put_g10", "put_f6", "write_table_rows"]
+__all__ = ["fallbacks", "fallback_bytes", "put_int", "put_g10", "put_f6", "write_table_rows"]
 
 
 def _jit(func):
@@ -226,3 +226,20 @@ def write_table_rows(values, mask, fb_bytes, fb_offsets, newline, buf):  # noqa:
             buf[at] = newline[q]
             at += 1
     return at
+
+
+def fallback_bytes(values: np.ndarray, first_f6: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The entries that Python formats (:func:`fallbacks`), as the kernels take them.
+
+    Returns ``mask``, the bytes of those entries' text in row-major order (``%.6f`` in column
+    0 when ``first_f6``, else ``%.10g``) and their offsets (one more than the entries).
+    """
+    mask = fallbacks(values, first_f6)
+    rows, cols = np.nonzero(mask)
+    text = [("%.6f" if first_f6 and c == 0 else "%.10g") % values[r, c]
+            for r, c in zip(rows, cols, strict=True)]
+    data = np.frombuffer("".join(text).encode("ascii"), dtype=np.uint8)
+    offsets = np.zeros(len(text) + 1, dtype=np.int64)
+    np.cumsum([len(x) for x in text], out=offsets[1:])
+    return mask, data, offsets
+

@@ -27,9 +27,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .._numtext import fallbacks, put_f6, put_g10, put_int
+from .._numtext import fallback_bytes, fallbacks, put_f6, put_g10, put_int
 
-__all__ = ["sri_update", "replay_blocks", "write_rows", "fallbacks"]
+__all__ = ["sri_update", "replay_blocks", "write_rows", "fallbacks", "fallback_bytes"]
 
 
 def _jit(func):

@@ -631,13 +631,7 @@ class Trajectory:
             return "\n".join(lines) + "\n"
         kern = _kernels()
         values = np.ascontiguousarray(values)
-        mask = kern.fallbacks(values)
-        rows, cols = np.nonzero(mask)
-        fb = [("%.6f" if c == 0 else "%.10g") % values[r, c]
-              for r, c in zip(rows, cols, strict=True)]
-        fb_bytes = np.frombuffer("".join(fb).encode("ascii"), dtype=np.uint8)
-        fb_offsets = np.zeros(len(fb) + 1, dtype=np.int64)
-        np.cumsum([len(x) for x in fb], out=fb_offsets[1:])
+        mask, fb_bytes, fb_offsets = kern.fallback_bytes(values, True)
         # at most 24 bytes a number (a sign, 10 digits, a point, e±NNN, a comma)
         buf = np.empty(values.size * 24 + counts.size * 24 + 16, dtype=np.uint8)
         n = kern.write_rows(values, counts, mask, fb_bytes, fb_offsets, buf)

@@ -145,12 +145,7 @@ def _write_compiled(path: str | Path, names: list[str], table: np.ndarray) -> No
         fh.write(head.getvalue().encode("utf-8"))
         for start in range(0, table.shape[0], _BLOCK):
             block = np.ascontiguousarray(table[start:start + _BLOCK])
-            mask = _numtext.fallbacks(block, False)
-            rows, cols = np.nonzero(mask)
-            fb = [FLOAT_FORMAT % block[r, c] for r, c in zip(rows, cols, strict=True)]
-            fb_bytes = np.frombuffer("".join(fb).encode("ascii"), dtype=np.uint8)
-            fb_offsets = np.zeros(len(fb) + 1, dtype=np.int64)
-            np.cumsum([len(x) for x in fb], out=fb_offsets[1:])
+            mask, fb_bytes, fb_offsets = _numtext.fallback_bytes(block, False)
             # at most 17 bytes a number (a sign, 10 digits, a point, e±NNN) and its comma
             buf = np.empty(block.size * 18 + block.shape[0] * newline.size + 16, np.uint8)
             n = _numtext.write_table_rows(block, mask, fb_bytes, fb_offsets, newline, buf)
