@@ -14,7 +14,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["fallbacks", "fallback_bytes", "put_int", "put_g10", "put_f6", "write_table_rows"]
+__all__ = ["fallbacks", "fallback_bytes", "put_int", "put_g10", "put_f6", "write_rows"]
 
 
 def _jit(func):
@@ -198,12 +198,15 @@ def put_f6(buf, at, v):
 
 
 @_jit
-def write_table_rows(values, mask, fb_bytes, fb_offsets, newline, buf):  # noqa: PLR0913
-    """The CSV rows ``%.10g,…,%.10g`` of ``values`` into ``buf``; returns the bytes written.
+def write_rows(values, mask, fb_bytes, fb_offsets, first_f6, nan_empty, counts,  # noqa: PLR0913
+               newline, buf):
+    """CSV rows of ``values`` into ``buf``; returns the number of bytes written.
 
-    NaN is an empty field (pandas' ``na_rep``), ±inf ``inf``/``-inf``; entries flagged in
-    ``mask`` (``fallbacks(values, False)``) are copied, in row-major order, from
-    ``fb_bytes[fb_offsets[k]:fb_offsets[k+1]]``; every row ends with the bytes ``newline``.
+    Column 0 as ``%.6f`` when ``first_f6``, the others as ``%.10g``; NaN as an empty field when
+    ``nan_empty`` (pandas' ``na_rep``), else ``nan``; ±inf as ``inf``/``-inf``. Entries flagged
+    in ``mask`` (:func:`fallbacks`) are copied, in row-major order, from
+    ``fb_bytes[fb_offsets[k]:fb_offsets[k+1]]``. When ``counts`` is not empty, each row ends
+    with ``,%d`` of its count; every row then ends with the bytes ``newline``.
     """
     rows, cols = values.shape
     digits = np.empty(10, dtype=np.uint8)
@@ -220,8 +223,19 @@ def write_table_rows(values, mask, fb_bytes, fb_offsets, newline, buf):  # noqa:
                     buf[at] = fb_bytes[q]
                     at += 1
                 k += 1
-            elif not np.isnan(v):
+            elif first_f6 and j == 0:
+                at = put_f6(buf, at, v)
+            elif not (nan_empty and np.isnan(v)):
                 at = put_g10(buf, at, v, digits)
+        if counts.size:
+            buf[at] = 44
+            at += 1
+            c = counts[i]
+            if c < 0:
+                buf[at] = 45
+                at += 1
+                c = -c
+            at = put_int(buf, at, c, 1)
         for q in range(newline.size):
             buf[at] = newline[q]
             at += 1

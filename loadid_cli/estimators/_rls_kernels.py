@@ -27,7 +27,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .._numtext import fallback_bytes, fallbacks, put_f6, put_g10, put_int
+# the trajectory's CSV text (Trajectory.to_csv) is written by these, re-exported here
+from .._numtext import fallback_bytes, fallbacks, write_rows
 
 __all__ = ["sri_update", "replay_blocks", "write_rows", "fallbacks", "fallback_bytes"]
 
@@ -424,43 +425,3 @@ def replay_blocks(phi, y, ell, n, first_block, every, perm, cols, counts,  # noq
             a[q, i] = a[i, q]
     return row
 
-
-# -- the trajectory's CSV text: printf's %.6f and %.10g, compiled (see loadid_cli._numtext) --
-
-
-@_jit
-def write_rows(values, counts, mask, fb_bytes, fb_offsets, buf):  # noqa: PLR0913
-    """The CSV rows ``%.6f,%.10g,…,%.10g,%d`` of ``values`` and ``counts`` into ``buf``.
-
-    Entries flagged in ``mask`` (:func:`fallbacks`) are copied, in row-major order, from
-    ``fb_bytes[fb_offsets[k]:fb_offsets[k+1]]``. Returns the number of bytes written.
-    """
-    rows, cols = values.shape
-    digits = np.empty(10, dtype=np.uint8)
-    at = 0
-    k = 0
-    for i in range(rows):
-        for j in range(cols):
-            if j:
-                buf[at] = 44  # ','
-                at += 1
-            if mask[i, j]:
-                for q in range(fb_offsets[k], fb_offsets[k + 1]):
-                    buf[at] = fb_bytes[q]
-                    at += 1
-                k += 1
-            elif j == 0:
-                at = put_f6(buf, at, values[i, j])
-            else:
-                at = put_g10(buf, at, values[i, j], digits)
-        buf[at] = 44
-        at += 1
-        c = counts[i]
-        if c < 0:
-            buf[at] = 45
-            at += 1
-            c = -c
-        at = put_int(buf, at, c, 1)
-        buf[at] = 10  # '\n'
-        at += 1
-    return at

@@ -616,7 +616,8 @@ class Trajectory:
         """CSV text: ``t``, every parameter, ``<name>_std`` for each, ``resets``.
 
         ``t`` as ``%.6f``, the estimates and deviations as ``%.10g``, ``resets`` as ``%d``.
-        ``fast`` writes the same text by a compiled kernel (:func:`._rls_kernels.write_rows`);
+        ``fast`` writes the same text by a compiled kernel
+        (:func:`loadid_cli._numtext.write_rows`);
         Python's formatting is the reference. Default: when numba is installed, for 500 000
         numbers or more (or when the kernels are loaded already).
         """
@@ -634,7 +635,8 @@ class Trajectory:
         mask, fb_bytes, fb_offsets = kern.fallback_bytes(values, True)
         # at most 24 bytes a number (a sign, 10 digits, a point, e±NNN, a comma)
         buf = np.empty(values.size * 24 + counts.size * 24 + 16, dtype=np.uint8)
-        n = kern.write_rows(values, counts, mask, fb_bytes, fb_offsets, buf)
+        n = kern.write_rows(values, mask, fb_bytes, fb_offsets, True, False, counts,
+                            np.frombuffer(b"\n", dtype=np.uint8), buf)
         return header + "\n" + buf[:n].tobytes().decode("ascii")
 
 

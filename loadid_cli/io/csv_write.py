@@ -135,12 +135,13 @@ def _compiled(fast: bool | None, size: int) -> bool:
 
 
 def _write_compiled(path: str | Path, names: list[str], table: np.ndarray) -> None:
-    """:func:`write_table`'s rows by :func:`loadid_cli._numtext.write_table_rows`."""
+    """:func:`write_table`'s rows by :func:`loadid_cli._numtext.write_rows`."""
     from .. import _numtext
 
     head = _io.StringIO()
     _csv.writer(head, lineterminator=os.linesep).writerow(names)
     newline = np.frombuffer(os.linesep.encode("ascii"), dtype=np.uint8)
+    no_counts = np.zeros(0, dtype=np.int64)
     with open(path, "wb") as fh:
         fh.write(head.getvalue().encode("utf-8"))
         for start in range(0, table.shape[0], _BLOCK):
@@ -148,7 +149,8 @@ def _write_compiled(path: str | Path, names: list[str], table: np.ndarray) -> No
             mask, fb_bytes, fb_offsets = _numtext.fallback_bytes(block, False)
             # at most 17 bytes a number (a sign, 10 digits, a point, e±NNN) and its comma
             buf = np.empty(block.size * 18 + block.shape[0] * newline.size + 16, np.uint8)
-            n = _numtext.write_table_rows(block, mask, fb_bytes, fb_offsets, newline, buf)
+            n = _numtext.write_rows(block, mask, fb_bytes, fb_offsets, False, True, no_counts,
+                                    newline, buf)
             fh.write(buf[:n].tobytes())
 
 
