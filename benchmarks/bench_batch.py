@@ -27,7 +27,7 @@ LIMIT = 1.5
 
 def _loadid() -> list[str]:
     exe = Path(sys.executable).with_name("loadid")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "loadid_cli.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "loadid_cli"]
 
 
 def main() -> None:

@@ -193,7 +193,7 @@ def end_to_end(repeats: int) -> tuple[float, float, float, float]:
     csv = str(long_csv())
     with tempfile.TemporaryDirectory() as tmp:
         traj = str(Path(tmp) / "t.csv")
-        rls = [sys.executable, "-c", "from loadid_cli.cli import main; main()", "estimate", csv,
+        rls = [sys.executable, "-m", "loadid_cli", "estimate", csv,
                "--model", "stacked", "--method", "rls", "--trajectory", traj, "--every", "0.01"]
         base = [sys.executable, "-c", "import sys, pandas; pandas.read_csv(sys.argv[1])", csv]
         runs_rls = [fresh_process(rls) for _ in range(repeats)]

@@ -10,7 +10,9 @@ than real time, so that thesis-sim's 30 s take at most 1.5 s, judged on the firs
 fresh process as a user runs it (the numba kernels cached on disk by an earlier run).
 
 1. **Floor:** a fresh Python that only imports numpy, click and scipy.spatial (which every run
-   needs for its rotations), then also numba: what no change to loadid can remove.
+   needs for its rotations), with BLAS's default threads and with one BLAS thread (as the
+   ``loadid`` program runs, ``loadid_cli.cli.run``), then also numba: what no change to loadid
+   can remove.
 2. **First call, fresh process** (the target): ``loadid simulate --preset thesis-sim -o
    OUT.csv`` in a new process, best of ``--repeat`` runs: interpreter start, imports, loading
    the cached kernels, the 30 000 control steps and writing the 6001-row CSV. Beside it the
@@ -61,12 +63,14 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def _fresh(argv: list[str], cache: str | None = None) -> tuple[float, float]:
+def _fresh(argv: list[str], cache: str | None = None,
+           extra: dict[str, str] | None = None) -> tuple[float, float]:
     """Wall and CPU seconds of ``python argv`` in a new process (``{tmp}``: a fresh folder).
 
-    ``cache`` sets ``NUMBA_CACHE_DIR`` (an empty folder: the kernels are compiled).
+    ``cache`` sets ``NUMBA_CACHE_DIR`` (an empty folder: the kernels are compiled); ``extra``
+    adds variables to the environment.
     """
-    env = dict(os.environ)
+    env = dict(os.environ, **(extra or {}))
     with tempfile.TemporaryDirectory() as tmp:
         if cache is not None:
             env["NUMBA_CACHE_DIR"] = cache.replace("{tmp}", tmp)
@@ -77,9 +81,10 @@ def _fresh(argv: list[str], cache: str | None = None) -> tuple[float, float]:
         return time.perf_counter() - t0, _children_cpu() - c0
 
 
-def _best(argv: list[str], repeat: int) -> tuple[float, float]:
+def _best(argv: list[str], repeat: int,
+          extra: dict[str, str] | None = None) -> tuple[float, float]:
     """The best wall time of ``repeat`` fresh runs and the best CPU time."""
-    runs = [_fresh(argv) for _ in range(repeat)]
+    runs = [_fresh(argv, extra=extra) for _ in range(repeat)]
     return min(w for w, _ in runs), min(c for _, c in runs)
 
 
@@ -95,6 +100,12 @@ def _max_difference(a, b) -> float:
         scale = max(1.0, np.abs(sb.wrench).max())
         worst = max(worst, np.abs(sa.wrench - sb.wrench).max() / scale)
     return worst
+
+
+def _blas_threads() -> str:
+    names = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    chosen = [f"{v}={os.environ[v]}" for v in names if v in os.environ]
+    return ", ".join(chosen) if chosen else "BLAS threads: the library's default"
 
 
 def _load() -> str:
@@ -125,11 +136,14 @@ def main() -> None:
           f"{'on' if full.control.estimator else 'off'}; {_load()}; best of {repeat}")
     simulate(load_scenario(PRESET, duration=0.01))  # make sure the kernels are cached
 
+    one = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # as the loadid program runs
     floor_w, floor_c = _best(["-c", _FLOOR], repeat)
-    floor_nw, floor_nc = _best(["-c", _FLOOR_NUMBA], repeat)
+    floor_1w, floor_1c = _best(["-c", _FLOOR], repeat, extra=one)
+    floor_nw, floor_nc = _best(["-c", _FLOOR_NUMBA], repeat, extra=one)
     print(f"1. floor, a fresh python importing numpy, click, scipy.spatial: {floor_w:.2f} s "
-          f"wall, {floor_c:.2f} s CPU; with numba too: {floor_nw:.2f} s wall, "
-          f"{floor_nc:.2f} s CPU")
+          f"wall, {floor_c:.2f} s CPU ({_blas_threads()}); with one BLAS thread, as loadid "
+          f"runs: {floor_1w:.2f} s wall, {floor_1c:.2f} s CPU; with numba too: "
+          f"{floor_nw:.2f} s wall, {floor_nc:.2f} s CPU")
 
     cli = ["-m", "loadid_cli", "simulate", "--preset", PRESET, "-q", "-o", "{tmp}/sim.csv"]
     cli_w, cli_c = _best(cli, repeat)

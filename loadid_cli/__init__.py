@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from ._version import __version__
 from .errors import (
     DataFormatError,
@@ -11,7 +13,9 @@ from .errors import (
     NotExcitingError,
     SyncError,
 )
-from .types import PARAMETER_NAMES, Recording, SensorStream
+
+if TYPE_CHECKING:
+    from .types import PARAMETER_NAMES, Recording, SensorStream
 
 __all__ = [
     "__version__",
@@ -25,3 +29,15 @@ __all__ = [
     "Recording",
     "SensorStream",
 ]
+
+_TYPES = frozenset({"PARAMETER_NAMES", "Recording", "SensorStream"})
+
+
+def __getattr__(name: str) -> Any:
+    # the data types import numpy; importing them on first use lets the ``loadid`` program
+    # choose its BLAS threads before numpy loads (loadid_cli.cli.run)
+    if name in _TYPES:
+        from . import types
+
+        return getattr(types, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,5 +1,5 @@
 """``python -m loadid_cli``."""
 
-from loadid_cli.cli import main
+from loadid_cli.cli import run
 
-main()
+run()

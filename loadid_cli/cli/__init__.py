@@ -12,13 +12,15 @@ for matplotlib and the simulator.
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from typing import Any
 
 import click
 
 from .._version import __version__
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "run", "COMMANDS"]
 
 #: command name → (module, attribute, one-line summary)
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -68,3 +70,28 @@ def main() -> None:
       loadid report run.csv -o reports/run1
       loadid simulate --preset thesis-sim -o sim.csv --truth sim.truth.json
     """
+
+
+#: variables through which a user chooses the BLAS threads (OpenBLAS reads the first three in
+#: this order, MKL the last two)
+_BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS",
+                          "MKL_NUM_THREADS")
+
+
+def run() -> None:
+    """The ``loadid`` program: :func:`main` with one BLAS thread unless the user chose.
+
+    Notes
+    -----
+    loadid's matrix products have a few dozen columns, where a second BLAS thread brings no
+    speed, and OpenBLAS starts a thread pool when numpy loads and another when scipy does:
+    their threads cost CPU time during the imports, and on a busy machine their
+    spin-waiting slows the main thread (docs/method.md, Accelerations). So, before numpy is
+    imported, the variables ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` are set to 1,
+    unless one of :data:`_BLAS_THREAD_VARIABLES` is set already. Child processes (``loadid
+    batch``) inherit the setting. The library itself (``import loadid_cli``) changes nothing.
+    """
+    if "numpy" not in sys.modules and not any(v in os.environ for v in _BLAS_THREAD_VARIABLES):
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+        os.environ["MKL_NUM_THREADS"] = "1"
+    main()

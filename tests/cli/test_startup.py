@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+from loadid_cli.cli import _BLAS_THREAD_VARIABLES
 
 _PROBE = """
 import json, sys
@@ -27,3 +31,46 @@ def test_help_imports_no_heavy_library(argv):
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got["exit"] == 0
     assert got["loaded"] == [], f"loadid {' '.join(argv)} imports {got['loaded']}"
+
+
+_RUN_PROBE = """
+import json, os, sys
+from loadid_cli.cli import run
+sys.argv = ["loadid", *sys.argv[1:]]
+try:
+    run()
+except SystemExit as stop:
+    code = stop.code
+from threadpoolctl import threadpool_info
+blas = [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+print(json.dumps({"exit": code, "env": os.environ.get("OPENBLAS_NUM_THREADS"), "blas": blas}))
+"""
+
+_DATA = str(Path(__file__).resolve().parents[2] / "data" / "thesis-sim.csv")
+
+
+def _probe(script: str, argv: list[str], **env: str) -> dict:
+    clean = {k: v for k, v in os.environ.items() if k not in _BLAS_THREAD_VARIABLES}
+    out = subprocess.run([sys.executable, "-c", script, *argv], capture_output=True,
+                         text=True, check=True, env={**clean, **env})
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_program_runs_one_blas_thread_unless_the_user_chose():
+    """loadid_cli.cli.run: the ``loadid`` program sets one BLAS thread before numpy loads (the
+    libraries numpy and scipy loaded report one thread), and leaves a user's choice alone."""
+    got = _probe(_RUN_PROBE, ["inspect", _DATA])
+    assert got["exit"] == 0
+    assert got["env"] == "1"
+    assert got["blas"] and set(got["blas"]) == {1}
+    chosen = _probe(_RUN_PROBE, ["inspect", _DATA], OMP_NUM_THREADS="2")
+    assert chosen["exit"] == 0 and chosen["env"] is None
+    chosen = _probe(_RUN_PROBE, ["inspect", _DATA], OPENBLAS_NUM_THREADS="2")
+    assert chosen["env"] == "2"
+
+
+def test_library_import_leaves_the_blas_threads_alone():
+    """Importing the library (and its lazily loaded data types) sets no variable."""
+    got = _probe("import json, os, loadid_cli\nloadid_cli.Recording\n"
+                 "print(json.dumps({'env': os.environ.get('OPENBLAS_NUM_THREADS')}))", [])
+    assert got["env"] is None
