@@ -15,7 +15,8 @@ compare it with (``tests/estimators/test_recursive_fast.py``, to 1e-10 relative)
 
 The order of the floating-point operations differs from the references, so the results agree
 to rounding, not bit for bit. Loops are written so that the innermost one runs over contiguous
-memory (numba vectorises them; ``fastmath`` stays off, so no reduction is reordered).
+memory (numba vectorises them). Of ``fastmath`` only ``contract`` is on: a multiply and an add
+may fuse into one FMA (one rounding instead of two), but no sum is reordered.
 
 This module imports numba; :mod:`.recursive` imports it only when a kernel is first needed,
 and runs the numpy reference when numba is not installed. Compiled kernels are cached on disk
@@ -34,7 +35,7 @@ __all__ = ["sri_update", "replay_blocks", "write_rows", "fallbacks", "fallback_b
 
 
 def _jit(func):
-    return numba.njit(cache=True, fastmath=False)(func)
+    return numba.njit(cache=True, fastmath={"contract"})(func)
 
 
 @_jit
