@@ -182,24 +182,32 @@ def slerp(t_src: np.ndarray, rotation: Rotation, t_query: np.ndarray) -> Rotatio
         q = q[None, :]
     if t_src.size == 1:
         return Rotation.from_quat(np.repeat(q, t_query.size, axis=0))
-    k = np.clip(np.searchsorted(t_src, t_query, side="right") - 1, 0, t_src.size - 2)
-    s = (t_query - t_src[k]) / (t_src[k + 1] - t_src[k])
-    out = q[k]  # a query at a sample takes it: s = 0, or s = 1 at the end of the span
-    at_end = s == 1.0
-    out[at_end] = q[k[at_end] + 1]
-    mid = np.flatnonzero((s > 0.0) & (s < 1.0))  # only these are blended
-    k, s = k[mid], s[mid]
-    q0, q1 = q[k], q[k + 1]
+    k = np.searchsorted(t_src, t_query, side="right") - 1
+    np.clip(k, 0, t_src.size - 2, out=k)
+    t0 = np.take(t_src, k)
+    s = (t_query - t0) / (np.take(t_src, k + 1) - t0)
+    # np.take, not q[k]: several times faster for the rows of a long log
+    q0, q1 = np.take(q, k, axis=0), np.take(q, k + 1, axis=0)
     dot = np.einsum("ij,ij->i", q0, q1)
-    q1 = np.where(dot[:, None] < 0, -q1, q1)
-    dot = np.abs(dot)
-    omega = np.arccos(np.clip(dot, -1.0, 1.0))
+    neg = dot < 0.0
+    if neg.any():
+        q1[neg] *= -1.0
+        np.abs(dot, out=dot)
+    omega = np.arccos(np.minimum(dot, 1.0))
     sin = np.sin(omega)
     small = sin < 1e-9  # (nearly) equal samples: the linear blend is exact to rounding
-    safe = np.where(small, 1.0, sin)
-    w0 = np.where(small, 1.0 - s, np.sin((1.0 - s) * omega) / safe)
-    w1 = np.where(small, s, np.sin(s * omega) / safe)
-    out[mid] = w0[:, None] * q0 + w1[:, None] * q1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w0 = np.sin((1.0 - s) * omega) / sin
+        w1 = np.sin(s * omega) / sin
+    if small.any():
+        w0[small] = 1.0 - s[small]
+        w1[small] = s[small]
+    out = q0 * w0[:, None]
+    out += q1 * w1[:, None]
+    at = s == 0.0  # a query at a sample takes it: s = 0, or s = 1 at the end of the span
+    out[at] = q0[at]
+    at = s == 1.0
+    out[at] = np.take(q, k[at] + 1, axis=0)
     return Rotation.from_quat(out)
 
 
