@@ -24,6 +24,25 @@ __all__ = ["CACHE", "target", "long_csv", "fresh_process", "tiled_recording"]
 CACHE = Path(os.environ.get("LOADID_BENCH_CACHE", "/tmp/loadid-bench"))
 
 
+def _write_bytecode() -> None:
+    """Write loadid's bytecode (``__pycache__``), as its first import or ``pip install`` does.
+
+    Python writes it at the first import unless ``PYTHONDONTWRITEBYTECODE`` is set, as it is
+    on the development machines; there every fresh process of a benchmark would compile
+    loadid's modules from source, a cost that a user's runs pay only once. The libraries
+    (numpy, pandas, ...) have theirs from ``pip install``, so both sides of a ratio load
+    bytecode.
+    """
+    import compileall
+
+    import loadid_cli
+
+    compileall.compile_dir(Path(loadid_cli.__file__).parent, quiet=1)
+
+
+_write_bytecode()
+
+
 def target(name: str, measured: float, op: str, limit: float, unit: str = "x") -> bool:
     """Print one ``TARGET`` line and return whether it passes (``op`` is ``<=`` or ``>=``)."""
     ok = measured <= limit if op == "<=" else measured >= limit
