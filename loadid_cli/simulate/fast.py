@@ -6,8 +6,9 @@ The same equations as the numpy reference (``engine._run`` with
 :class:`~loadid_cli.estimators.recursive.OnlineRLS`), written as loops over 3-vectors so that
 one control step is one compiled call instead of about 660 numpy calls. Two steps use other,
 equivalent algorithms: the RLS update rotates the new rows into the square-root information
-factor with Givens rotations (the reference factors the stacked array by LAPACK's QR; both
-give the same ``RᵀR`` and θ, up to the signs of the rows of ``R``), and the projection onto
+factor with Givens rotations, the offsets' columns first (the reference factors the stacked
+array by LAPACK's QR in the parameters' order; both give the same ``RᵀR`` and θ, up to the
+signs of the rows of ``R`` and the order of the columns), and the projection onto
 SO(3) takes Newton–Schulz steps (the reference's SVD; both give the polar factor). The order
 of the floating-point operations differs from the reference, so a run agrees with it to
 rounding (``tests/simulate/test_fast.py`` checks the whole log to 1e-9; the difference is
@@ -370,6 +371,7 @@ def _observe(j0, j1, log, est, rls, theta_ctl, ws):  # noqa: PLR0913 - compiled 
     rls_r, rls_z, r0, z0, rls_theta = rls
     n = measured.shape[1]
     n_rows = 6 if net else 6 * n
+    m0 = n_rows  # the columns are in the order of run_loop: the offsets, then the 10 inertial
     t = j1 - j0
     rows = ws[0][:t * n_rows]
     rhs = ws[1][:t * n_rows]
@@ -392,7 +394,7 @@ def _observe(j0, j1, log, est, rls, theta_ctl, ws):  # noqa: PLR0913 - compiled 
                     for q in range(6):
                         acc_a += ti[a, q] * mi[q]
                     y[a] += acc_a
-            rows[base:base + 6, :10] = phi0
+            rows[base:base + 6, m0:m0 + 10] = phi0
         else:
             for i in range(n):
                 for a in range(6):
@@ -402,19 +404,19 @@ def _observe(j0, j1, log, est, rls, theta_ctl, ws):  # noqa: PLR0913 - compiled 
                     acc_ab = 0.0
                     for q in range(6):
                         acc_ab += pinv[a, q] * phi0[q, b]
-                    rows[base + a, b] = acc_ab
+                    rows[base + a, m0 + b] = acc_ab
         for q in range(n_rows):
-            rows[base + q, 10 + q] = 1.0
+            rows[base + q, q] = 1.0
         rows[base:base + n_rows] *= weight
         for q in range(n_rows):
             rhs[base + q] = y[q] * weight
     _rls_update(rls_r, rls_z, r0, z0, rows, rhs, lam ** t if t > 1 else lam, scratch,
                 rls_theta)
-    ok = rls_theta[0] > 0
-    for q in range(10):
+    ok = rls_theta[m0] > 0
+    for q in range(m0, m0 + 10):
         ok = ok and np.isfinite(rls_theta[q])
     if ok:
-        theta_ctl[:] = rls_theta[:10]
+        theta_ctl[:] = rls_theta[m0:m0 + 10]
 
 
 #: Newton–Schulz steps X ← X (3I − XᵀX)/2 converge quadratically to the polar factor (the
@@ -681,8 +683,12 @@ def run_loop(scenario: Any, dyn: Any, controller: Any, dmot: Any, log: Any,
            arr(np.stack([g.inertia, g.damping, g.stiffness])), arr(controller.gravity))
     rls = controller.rls
     if rls is not None:
-        state_rls = (arr(rls._r).copy(), arr(rls._z).copy(), arr(rls._r0), arr(rls._z0),
-                     arr(rls._theta).copy())
+        # the offsets' columns first: each sample's rows then reach the inertial columns
+        # without filling the offsets' rows of R, which halves the rotations of an update
+        perm = np.r_[10:rls.n_parameters, 0:10]
+        r, z = _reordered(rls._r, rls._z, perm)
+        r0, z0 = _reordered(rls._r0, rls._z0, perm)
+        state_rls = (r, z, r0, z0, arr(rls._theta)[perm])
         lam = float(rls.forgetting)
     else:
         p0 = np.zeros((0, 0))
@@ -699,4 +705,20 @@ def run_loop(scenario: Any, dyn: Any, controller: Any, dmot: Any, log: Any,
           theta_ctl, (arr(offsets), arr(noise)), contact, bool(scenario.contacts),
           int(scenario.control.estimator_every), 1.0 / scenario.control.rate, out)
     controller.theta = theta_ctl
-    return state_rls[4].copy() if rls is not None else None
+    if rls is None:
+        return None
+    theta = np.empty(rls.n_parameters)
+    theta[perm] = state_rls[4]
+    return theta
+
+
+def _reordered(r: np.ndarray, z: np.ndarray, perm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``[R' z']``, upper triangular, with ``R'ᵀR' = Pᵀ RᵀR P`` and ``R'ᵀz' = Pᵀ Rᵀz``.
+
+    The square-root information ``[R z]`` with its columns in the order ``perm``: the R
+    factor of the QR of ``[R P  z]`` (an orthogonal transformation of the rows leaves the
+    information and the information vector unchanged).
+    """
+    n = r.shape[0]
+    rz = np.linalg.qr(np.column_stack([np.asarray(r, dtype=float)[:, perm], z]), mode="r")
+    return np.ascontiguousarray(np.triu(rz[:, :n])), np.ascontiguousarray(rz[:, n])
