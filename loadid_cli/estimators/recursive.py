@@ -88,6 +88,7 @@ def _use_fast(fast: bool | None, size: int | None = None, minimum: int = 0) -> b
 
 __all__ = [
     "OnlineRLS",
+    "reordered_sqrt_information",
     "textbook_rls",
     "RESET_KINDS",
     "ResetPolicy",
@@ -118,6 +119,9 @@ def _prior_information(n: int, p0) -> np.ndarray:
         raise OptionError("p0 must be symmetric positive definite") from err
     # R upper with RᵀR = P0⁻¹: the R factor of L⁻¹ (L⁻¹ = Q R, so L⁻ᵀL⁻¹ = RᵀR)
     return np.triu(np.linalg.qr(solve_triangular(low, np.eye(n), lower=True), mode="r"))
+
+
+_F64 = np.dtype(np.float64)
 
 
 class OnlineRLS:
@@ -316,6 +320,19 @@ class OnlineRLS:
         ndarray, shape (p,)
             θ_k.
         """
+        fs = self._fs
+        if (fs is not None and forgetting is None and type(phi) is np.ndarray
+                and type(y) is np.ndarray and phi.dtype == _F64 and y.dtype == _F64
+                and y.ndim == 1 and phi.shape == (y.shape[0], self._n)
+                and y.shape[0] <= fs.rows and phi.flags.c_contiguous and y.flags.c_contiguous):
+            # the compiled path with arrays as a controller passes them: as few checks as
+            # keep the call safe, since at 1 kHz they are a fifth of its cost
+            if self._kernel(fs.state, phi, y, fs.perm, self._lambda, self._theta):
+                raise RuntimeError("singular square-root information factor")  # pragma: no cover
+            fs.stale = True
+            self._cov = None
+            self.n_updates += 1
+            return self._theta.copy()
         phi = np.asarray(phi, dtype=float)
         if phi.ndim == 1:
             phi = phi[None]
@@ -438,11 +455,12 @@ class _FastState:
     pattern; it changes the rounding, not the result.
     """
 
-    __slots__ = ("perm", "state", "rz", "rz0", "work", "stale")
+    __slots__ = ("perm", "state", "rz", "rz0", "work", "stale", "rows")
 
     def __init__(self, perm, rz, rz0, work):
         # one array for the kernel (see _rls_kernels.sri_update); rz, rz0, work are its views
         n = rz.shape[0]
+        self.rows = work.shape[0] - n - 1  # the most rows an update may have
         self.state = np.empty((2 * n + work.shape[0], n + 1))
         self.rz, self.rz0, self.work = (self.state[:n], self.state[n : 2 * n],
                                         self.state[2 * n :])
@@ -467,14 +485,41 @@ class _FastState:
 
     @staticmethod
     def _permuted(r: np.ndarray, z: np.ndarray, perm: np.ndarray) -> np.ndarray:
-        """``[R' z']`` upper triangular with ``R'ᵀR' = Pᵀ RᵀR P`` (columns in ``perm``)."""
-        n = r.shape[0]
-        m = np.empty((n, n + 1))
-        m[:, :n] = r[:, perm]
-        m[:, n] = z
-        if np.array_equal(perm, np.arange(n)):
-            return m
-        return np.ascontiguousarray(np.triu(np.linalg.qr(m, mode="r")))
+        return reordered_sqrt_information(r, z, perm)
+
+
+def reordered_sqrt_information(r: np.ndarray, z: np.ndarray, perm: np.ndarray) -> np.ndarray:
+    """A square-root information ``[R z]`` with its columns in the order ``perm``.
+
+    Parameters
+    ----------
+    r : ndarray, shape (p, p)
+        Upper-triangular ``R`` (``RᵀR = A``, the information).
+    z : ndarray, shape (p,)
+        ``R θ``.
+    perm : ndarray of int, shape (p,)
+        Column ``q`` of the result is parameter ``perm[q]``.
+
+    Returns
+    -------
+    ndarray, shape (p, p + 1)
+        ``[R' z']``, upper triangular in its first ``p`` columns, C-contiguous.
+
+    Notes
+    -----
+    ``[R' z']`` is the R factor of the QR factorisation of ``[R P  z]`` (``P`` the permutation
+    matrix), so ``R'ᵀR' = Pᵀ A P`` and ``R'ᵀz' = Pᵀ Rᵀz``: an orthogonal transformation of the
+    rows changes neither the information nor the information vector, and ``R'⁻¹z'`` is θ in
+    the order ``perm``. The compiled updates keep their factor in an order that saves work
+    (the offsets' columns first).
+    """
+    n = r.shape[0]
+    m = np.empty((n, n + 1))
+    m[:, :n] = np.asarray(r, dtype=float)[:, perm]
+    m[:, n] = z
+    if np.array_equal(perm, np.arange(n)):
+        return m
+    return np.ascontiguousarray(np.triu(np.linalg.qr(m, mode="r")))
 
 
 def textbook_rls(

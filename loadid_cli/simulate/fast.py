@@ -685,10 +685,13 @@ def run_loop(scenario: Any, dyn: Any, controller: Any, dmot: Any, log: Any,
     if rls is not None:
         # the offsets' columns first: each sample's rows then reach the inertial columns
         # without filling the offsets' rows of R, which halves the rotations of an update
+        from ..estimators.recursive import reordered_sqrt_information as reordered
+
         perm = np.r_[10:rls.n_parameters, 0:10]
-        r, z = _reordered(rls._r, rls._z, perm)
-        r0, z0 = _reordered(rls._r0, rls._z0, perm)
-        state_rls = (r, z, r0, z0, arr(rls._theta)[perm])
+        n = rls.n_parameters
+        rz, rz0 = reordered(rls._r, rls._z, perm), reordered(rls._r0, rls._z0, perm)
+        state_rls = (f64(rz[:, :n]), f64(rz[:, n]), f64(rz0[:, :n]), f64(rz0[:, n]),
+                     arr(rls._theta)[perm])
         lam = float(rls.forgetting)
     else:
         p0 = np.zeros((0, 0))
@@ -711,14 +714,3 @@ def run_loop(scenario: Any, dyn: Any, controller: Any, dmot: Any, log: Any,
     theta[perm] = state_rls[4]
     return theta
 
-
-def _reordered(r: np.ndarray, z: np.ndarray, perm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``[R' z']``, upper triangular, with ``R'ᵀR' = Pᵀ RᵀR P`` and ``R'ᵀz' = Pᵀ Rᵀz``.
-
-    The square-root information ``[R z]`` with its columns in the order ``perm``: the R
-    factor of the QR of ``[R P  z]`` (an orthogonal transformation of the rows leaves the
-    information and the information vector unchanged).
-    """
-    n = r.shape[0]
-    rz = np.linalg.qr(np.column_stack([np.asarray(r, dtype=float)[:, perm], z]), mode="r")
-    return np.ascontiguousarray(np.triu(rz[:, :n])), np.ascontiguousarray(rz[:, n])

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from loadid_cli.errors import OptionError
 from loadid_cli.estimators.base import make_problem
 from loadid_cli.estimators.recursive import (
     OnlineRLS,
@@ -73,6 +74,39 @@ def test_online_fast_path_permutes_internally_but_reads_in_parameter_order(rng):
                                atol=1e-12 * np.max(np.abs(ref.information)))
     # θ = R⁻¹ z in the parameters' order
     np.testing.assert_allclose(np.linalg.solve(fast._r, fast._z), ref.theta, rtol=1e-9)
+
+
+def test_online_update_takes_any_array_like_the_checked_path(rng):
+    """``OnlineRLS.update`` goes straight to the kernel only for C-contiguous float64 arrays
+    of the right shapes; other inputs (Fortran order, strided views, float32, lists, one row
+    as (p,), more rows than before, a λ of the step) go through the checks and the same
+    update, and bad shapes are still refused."""
+    phi, y = _stacked_like(rng, 60)
+    p = phi.shape[2]
+    fast = OnlineRLS(p, forgetting=0.98, p0=10.0, fast=True)
+    ref = OnlineRLS(p, forgetting=0.98, p0=10.0, fast=False)
+    variants = (
+        lambda a, b: (a, b),
+        lambda a, b: (np.asfortranarray(a), b),
+        lambda a, b: (np.repeat(a, 2, axis=1)[:, ::2], b),
+        lambda a, b: (a.astype(np.float32), b.astype(np.float32)),
+        lambda a, b: (a.tolist(), b.tolist()),
+        lambda a, b: (a[0], b[:1]),
+    )
+    for k in range(phi.shape[0]):
+        a, b = variants[k % len(variants)](phi[k], y[k])
+        out_f = fast.update(a, b)
+        out_r = ref.update(a, b)
+        assert _rel(out_f, out_r, 1e-6) < 1e-10
+    two = np.concatenate([phi[0], phi[1]]), np.concatenate([y[0], y[1]])  # 24 rows: new room
+    assert _rel(fast.update(*two), ref.update(*two), 1e-6) < 1e-10
+    assert _rel(fast.update(phi[2], y[2], forgetting=0.9),
+                ref.update(phi[2], y[2], forgetting=0.9), 1e-6) < 1e-10
+    assert fast.n_updates == ref.n_updates == phi.shape[0] + 2
+    with pytest.raises(OptionError, match="phi must be"):
+        fast.update(phi[0][:, :-1], y[0])
+    with pytest.raises(OptionError, match="phi must be"):
+        fast.update(phi[0], y[0][:-1])
 
 
 def test_online_update_many_reset_and_single_rows(rng):
