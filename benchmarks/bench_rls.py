@@ -18,7 +18,7 @@ out of the rates.
   Gram matrix per block on the rows' nonzero columns, θ and ``diag P`` by a Cholesky
   factorisation at every row), and its numpy reference path (``fast=False``).
 - **OnlineRLS.update** (22 parameters, 12 rows of the same log), compiled and numpy, λ = 1 and
-  λ = 0.99: the best time per call over repeated runs.
+  λ = 0.99: the best time per call over repeated runs, the four cases taking turns.
 - **First call:** the compilation of the kernels in a fresh process with an empty numba cache,
   and their loading from the cache (what every later run pays).
 - **End to end:** ``loadid estimate`` of the 10-minute two-arm CSV
@@ -162,23 +162,27 @@ def first_call_times() -> tuple[float, float]:
     return out[0], out[1]
 
 
-def online_update_times(log: _Log, repeats: int = 30, calls: int = 500):
-    """Best µs per ``OnlineRLS.update`` call, {(λ, fast): µs}, on rows of the benchmark log."""
+def online_update_times(log: _Log, repeats: int = 60, calls: int = 500):
+    """Best µs per ``OnlineRLS.update`` call, {(λ, fast): µs}, on rows of the benchmark log.
+
+    The four cases take turns, one run of ``calls`` updates each, so that a slow spell of
+    the machine falls on all of them alike; the best run of each is kept.
+    """
     from loadid_cli.estimators.recursive import OnlineRLS
 
     _, phi, y = next(iter(_Log(calls, calls)))
-    out = {}
-    for lam in (1.0, 0.99):
-        for fast in (True, False):
-            est = OnlineRLS(phi.shape[2], forgetting=lam, p0=log.scales**2, fast=fast)
-            best = np.inf
-            for _ in range(repeats):
-                t0 = time.perf_counter()
-                for k in range(calls):
-                    est.update(phi[k], y[k])
-                best = min(best, (time.perf_counter() - t0) / calls)
-            out[lam, fast] = best * 1e6
-    return out
+    cases = [(lam, fast) for lam in (1.0, 0.99) for fast in (True, False)]
+    ests = {c: OnlineRLS(phi.shape[2], forgetting=c[0], p0=log.scales**2, fast=c[1])
+            for c in cases}
+    best = dict.fromkeys(cases, np.inf)
+    for _ in range(repeats):
+        for c in cases:
+            est = ests[c]
+            t0 = time.perf_counter()
+            for k in range(calls):
+                est.update(phi[k], y[k])
+            best[c] = min(best[c], (time.perf_counter() - t0) / calls)
+    return {c: b * 1e6 for c, b in best.items()}
 
 
 def end_to_end(repeats: int) -> tuple[float, float, float, float]:
