@@ -868,15 +868,18 @@ class RecursionState:
 
 
 def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
-                      chunk_size: int) -> tuple[np.ndarray, np.ndarray]:
+                      chunk_size: int, measurements: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Per-channel sum of squared residuals, and the last whitened residuals (bounded)."""
     model = problem.model
     ss = np.zeros(model.n_outputs)
     tail: list[np.ndarray] = []
     kept = 0
-    for chunk in problem.chunks(chunk_size):
-        e = model.measurements(problem.recording, chunk) - model.predict(
-            problem.kinematics, theta, chunk)
+    for at in range(0, problem.index.size, chunk_size):
+        chunk = problem.index[at : at + chunk_size]
+        y = (model.measurements(problem.recording, chunk) if measurements is None
+             else measurements[at : at + chunk_size])
+        e = y - model.predict(problem.kinematics, theta, chunk)
         ss += np.sum(e**2, axis=0)
         tail.append(e / sigma[None, :])
         kept += e.shape[0]
@@ -887,8 +890,12 @@ def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
 
 def estimate_from_recursion(method: str, problem: Problem, state: RecursionState,
                             sigma: np.ndarray, details: FitDetails, *, threshold: float,
-                            chunk_size: int) -> Estimate:
+                            chunk_size: int, measurements: np.ndarray | None = None
+                            ) -> Estimate:
     """An :class:`Estimate` from the final θ and information of a recursive estimator.
+
+    ``measurements`` (T, n_outputs), when given, are ``model.measurements`` of the problem's
+    samples, computed once by the caller; else they are read chunk by chunk.
 
     Notes
     -----
@@ -905,7 +912,7 @@ def estimate_from_recursion(method: str, problem: Problem, state: RecursionState
     theta, info = state.theta, state.information
     prior_info = np.zeros((p, p)) if state.prior_information is None \
         else state.prior_information
-    ss, tail = _replay_residuals(problem, theta, sigma, chunk_size)
+    ss, tail = _replay_residuals(problem, theta, sigma, chunk_size, measurements)
     residual_rms = np.sqrt(ss / n)
     s2 = float(np.sum(ss / sigma**2)) / max(n * nout - p, 1)
     inflation, lag = 1.0, None

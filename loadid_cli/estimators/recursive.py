@@ -1255,8 +1255,9 @@ class RecursiveLeastSquares:
         dt = sample_period(problem)
         n_block = max(1, int(round(self.block / dt)))
         every_blocks = max(1, int(round(self.every / (n_block * dt))))
-        sigma = noise_weights(model.measurements(problem.recording, problem.index),
-                              self.weighting)
+        # the measurements once: the noise weights, the replay and the residual pass read them
+        y_all = model.measurements(problem.recording, problem.index)
+        sigma = noise_weights(y_all, self.weighting)
         scales = load_scales(problem)
         p0 = self.p0 * scales**2
         theta0 = theta0_vector(self.theta0, names)
@@ -1270,10 +1271,12 @@ class RecursiveLeastSquares:
                 )
 
         def chunks():
-            for chunk in problem.chunks(self.chunk_size):
+            size = self.chunk_size
+            for at in range(0, problem.index.size, size):
+                chunk = problem.index[at : at + size]  # Problem.chunks, with its offset
                 phi = model.regressor_rows(problem.kinematics, chunk, sigma=sigma)
-                y = model.measurements(problem.recording, chunk)
-                yield problem.recording.t[chunk], phi, _whiten(y, sigma[None, :])
+                yield (problem.recording.t[chunk], phi,
+                       _whiten(y_all[at : at + size], sigma[None, :]))
 
         state = replay_arrays(
             chunks(), n_parameters=p, forgetting=self.forgetting, memory=self.memory,
@@ -1299,5 +1302,5 @@ class RecursiveLeastSquares:
         )
         est = estimate_from_recursion(
             "rls", problem, RecursionState(state.theta, state.a, state.cov, state.a0), sigma,
-            details, threshold=self.threshold, chunk_size=self.chunk_size)
+            details, threshold=self.threshold, chunk_size=self.chunk_size, measurements=y_all)
         return Replay(est, state.trajectory(names), resets)
