@@ -187,7 +187,7 @@ def quaternion_rotation(
             f"{source}: {what} is not a unit quaternion at {describe_rows(bad + row_offset)} "
             f"(norm {norm[bad[0]]:.4g}; expected 1 ± {QUATERNION_NORM_TOLERANCE:g})"
         )
-    return Rotation.from_quat(xyzw / norm[:, None])
+    return Rotation.from_quat(xyzw)  # which normalises them
 
 
 def sensor_stream(raw: SensorStream, conventions: SensorConventions) -> SensorStream:
