@@ -30,7 +30,7 @@ ALLOWED: dict[str, str] = {
     "estimators/recursive.py::OnlineRLS._update_rows":
         "LAPACK argument error or a singular factor that the prior rules out (pragma: no "
         "cover): a bug, and exit 1 is the right answer",
-    "estimators/recursive.py::OnlineRLS._update_rows_fast":
+    "estimators/recursive.py::OnlineRLS._step":
         "the compiled twin of _update_rows: a singular factor that the prior rules out (pragma: "
         "no cover) is a bug, exit 1",
     "io/csv_write.py::write_table":

@@ -327,12 +327,7 @@ class OnlineRLS:
                 and y.shape[0] <= fs.rows and phi.flags.c_contiguous and y.flags.c_contiguous):
             # the compiled path with arrays as a controller passes them: as few checks as
             # keep the call safe, since at 1 kHz they are a fifth of its cost
-            if self._kernel(fs.state, phi, y, fs.perm, self._lambda, self._theta):
-                raise RuntimeError("singular square-root information factor")  # pragma: no cover
-            fs.stale = True
-            self._cov = None
-            self.n_updates += 1
-            return self._theta.copy()
+            return self._step(fs, phi, y, self._lambda)
         phi = np.asarray(phi, dtype=float)
         if phi.ndim == 1:
             phi = phi[None]
@@ -424,12 +419,12 @@ class OnlineRLS:
     def _update_rows_fast(self, phi: np.ndarray, y: np.ndarray, lam: float) -> np.ndarray:
         """:meth:`_update_rows` by the compiled kernel, on preallocated arrays."""
         fs = self._fs
-        if fs is None or fs.work.shape[0] < self._n + 1 + phi.shape[0]:
+        if fs is None or fs.rows < phi.shape[0]:
             fs = self._fs = _FastState.start(self, phi)
-        if not phi.flags.c_contiguous:
-            phi = np.ascontiguousarray(phi)
-        if not y.flags.c_contiguous:
-            y = np.ascontiguousarray(y)
+        return self._step(fs, np.ascontiguousarray(phi), np.ascontiguousarray(y), lam)
+
+    def _step(self, fs: _FastState, phi: np.ndarray, y: np.ndarray, lam: float) -> np.ndarray:
+        """The kernel on C-contiguous float64 rows that fit ``fs``; the new θ (a copy)."""
         if self._kernel(fs.state, phi, y, fs.perm, lam, self._theta):
             raise RuntimeError("singular square-root information factor")  # pragma: no cover
         fs.stale = True
