@@ -86,10 +86,11 @@ def run() -> None:
     loadid's matrix products have a few dozen columns, where a second BLAS thread brings no
     speed, and OpenBLAS starts a thread pool when numpy loads and another when scipy does:
     their threads cost CPU time during the imports, and on a busy machine their
-    spin-waiting slows the main thread (docs/method.md, Accelerations). So, before numpy is
-    imported, the variables ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` are set to 1,
-    unless one of :data:`_BLAS_THREAD_VARIABLES` is set already. Child processes (``loadid
-    batch``) inherit the setting. The library itself (``import loadid_cli``) changes nothing.
+    spin-waiting slows the main thread (docs/method.md, Performance of the batch fit). So,
+    before numpy is imported, the variables ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS``
+    are set to 1, unless one of :data:`_BLAS_THREAD_VARIABLES` is set already. Child
+    processes (``loadid batch``) inherit the setting. The library itself (``import
+    loadid_cli``) changes nothing.
     """
     if "numpy" not in sys.modules and not any(v in os.environ for v in _BLAS_THREAD_VARIABLES):
         os.environ["OPENBLAS_NUM_THREADS"] = "1"

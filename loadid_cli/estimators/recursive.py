@@ -471,16 +471,12 @@ class _FastState:
             perm, rz, rz0 = old.perm, old.rz, old.rz0
         else:
             perm = np.argsort(np.count_nonzero(phi, axis=0), kind="stable").astype(np.int64)
-            rz = cls._permuted(est._r, est._z, perm)
-            rz0 = cls._permuted(est._r0, est._z0, perm)
+            rz = reordered_sqrt_information(est._r, est._z, perm)
+            rz0 = reordered_sqrt_information(est._r0, est._z0, perm)
             # θ is written in place by the kernel from now on: an own, contiguous array
             est._theta = np.array(est._theta, dtype=float)
         work = np.zeros((n + 1 + max(phi.shape[0], 1), n + 1))
         return cls(perm, rz, rz0, work)
-
-    @staticmethod
-    def _permuted(r: np.ndarray, z: np.ndarray, perm: np.ndarray) -> np.ndarray:
-        return reordered_sqrt_information(r, z, perm)
 
 
 def reordered_sqrt_information(r: np.ndarray, z: np.ndarray, perm: np.ndarray) -> np.ndarray:
