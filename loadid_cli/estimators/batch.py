@@ -102,7 +102,7 @@ class _Solution:
 class _Residuals:
     """The residual pass: whitened residuals, block scores, and ``Aᵀe`` for the refinement."""
 
-    whitened: np.ndarray  # (n, r), float64
+    whitened: np.ndarray  # (r, n), float64: one row per channel
     scores: np.ndarray  # (n / _MICRO, k) score sums in observable scaled coordinates
     atr: np.ndarray  # (p,)
     sigma: np.ndarray | None = None  # (r,) the weights of the pass (for the micro Grams)
@@ -779,14 +779,14 @@ class BatchLeastSquares:
         # (d·r, k): block sums of z ẽᵀ to scores in observable scaled coordinates
         to_scores = np.einsum("jpd,p,pk->djk", bs, ident.scales,
                               ident.right_vectors[:, :k]).reshape(d * nout, k)
-        resid = np.empty((n, nout), dtype=np.float32)
+        resid = np.empty((nout, n))  # a row per channel, as the correlation sums read it
         micro = []
         zte = np.zeros((d, nout))
         pos = 0
         for z in data.chunks():
             ew = z @ c
             rows = z.shape[0]
-            resid[pos : pos + rows] = ew
+            resid[:, pos : pos + rows] = ew.T
             zte += z.T @ ew
             nb = -(-rows // _MICRO)
             pad = nb * _MICRO - rows
@@ -799,7 +799,7 @@ class BatchLeastSquares:
             pos += rows
         scores = np.vstack(micro) if micro else np.zeros((0, k))
         atr = np.einsum("jpd,dj->p", bs, zte)
-        return _Residuals(resid.astype(float), scores, atr, sigma)
+        return _Residuals(resid, scores, atr, sigma)
 
     def _covariance(self, data: _Data, ident: Identifiability, res: _Residuals,
                     lag: int, rho: np.ndarray) -> _Covariance:
@@ -1009,7 +1009,7 @@ class BatchLeastSquares:
             delta = observable_pinv_apply(sol.ident, res.atr)
             sol = replace(sol, theta=sol.theta + delta)
             refinement = float(np.max(np.abs(delta / scales)))
-        lag, rho = residual_correlation_length(res.whitened)
+        lag, rho = residual_correlation_length(res.whitened, channels_first=True)
         cov = self._covariance(data, sol.ident, res, lag, rho)
         sol, cov, eff_noise = self._rejudge(data, sol, cov, res.atr, both)
         # the parameters and combinations are judged on the covariance actually reported
@@ -1029,7 +1029,7 @@ class BatchLeastSquares:
                            else None),
         )
         est = _masked_estimate(data, sol.theta, full_cov, ident, details,
-                               residual_rms=np.sqrt(np.mean(res.whitened**2, axis=0)) * sigma,
+                               residual_rms=np.sqrt(np.mean(res.whitened**2, axis=1)) * sigma,
                                noise_std=(sigma if self.weighting == "noise"
                                           else channel_noise(y_all)))
         return replace(est, information=observable_information(scales, vk, cov.cov_z))

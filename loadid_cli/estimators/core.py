@@ -259,20 +259,37 @@ def misfit_warning(residual_rms: np.ndarray, noise: np.ndarray,
             "the residuals' level and correlation")
 
 
-def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
-                                ) -> tuple[int, np.ndarray]:
+def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL, *,
+                                channels_first: bool = False) -> tuple[int, np.ndarray]:
     """First lag at which the mean autocorrelation of the residual columns falls below ``level``.
 
-    Returns the lag and the mean autocorrelation function up to it. The first
-    :data:`_DIRECT_LAGS` lags are summed directly and the search stops at the first one below
-    ``level`` (residuals are rarely correlated over more than a few samples); beyond them every
-    lag is taken at once from the mean power spectrum of the columns (two FFTs of the log
-    instead of one pass per lag).
+    Parameters
+    ----------
+    e : ndarray, shape (n, r), or (r, n) with ``channels_first``
+        Residuals of ``r`` channels at ``n`` samples (not modified).
+    level : float
+    channels_first : bool
+        ``e`` holds one channel per row (the layout the sums run on; no transposed copy).
+
+    Returns
+    -------
+    lag : int
+    rho : ndarray
+        The mean autocorrelation function up to ``lag``.
+
+    Notes
+    -----
+    The first :data:`_DIRECT_LAGS` lags are summed directly and the search stops at the first
+    one below ``level`` (residuals are rarely correlated over more than a few samples); beyond
+    them every lag is taken at once from the mean power spectrum of the columns (two FFTs of
+    the log instead of one pass per lag, by ``numpy.fft``: importing ``scipy.fft`` would cost
+    more than the transforms).
     """
-    n = e.shape[0]
+    e = np.asarray(e, dtype=float)
+    n = e.shape[1] if channels_first else e.shape[0]
     max_lag = max(1, min(_MAX_CORRELATION_LAG, n // _CORRELATION_FRACTION))
     # one contiguous row per channel: every sum below runs over contiguous memory
-    x = np.array(np.asarray(e, dtype=float).T, order="C")
+    x = np.array(e, order="C") if channels_first else np.array(e.T, order="C")
     x -= x.mean(axis=1)[:, None]
     denom = np.einsum("ij,ij->i", x, x)
     good = denom > 0
@@ -290,18 +307,37 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
         return max_lag, np.array(rho)
     # longer correlation: every lag at once from the mean power spectrum (Wiener–Khinchin;
     # zero padding to n + max_lag leaves no circular wrap-around at the lags used)
-    from scipy.fft import irfft, next_fast_len, rfft
-
-    nfft = next_fast_len(n + max_lag, real=True)
-    spec = rfft(x, nfft, axis=1)
+    nfft = _fft_length(n + max_lag)
+    spec = np.fft.rfft(x, nfft, axis=1)
     power = np.mean(spec.real**2 + spec.imag**2, axis=0)
-    acf = irfft(power, nfft)[: max_lag + 1]
+    acf = np.fft.irfft(power, nfft)[: max_lag + 1]
     for lag in range(_DIRECT_LAGS + 1, max_lag + 1):
         r = float(acf[lag])
         rho.append(r)
         if r < level:
             return lag, np.array(rho)
     return max_lag, np.array(rho)
+
+
+def _fft_length(n: int) -> int:
+    """The smallest ``2^a 3^b 5^c ≥ n``: a length that the FFT transforms fast.
+
+    As ``scipy.fft.next_fast_len(n, real=True)``, without importing ``scipy.fft``.
+    """
+    best = 1
+    while best < n:
+        best *= 2
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            m = p35
+            while m < n:
+                m *= 2
+            best = min(best, m)
+            p35 *= 3
+        p5 *= 5
+    return best
 
 
 def long_run_variance_factor(rho: np.ndarray) -> float:

@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from loadid_cli import identifiability as ident_mod
 from loadid_cli.estimators import batch as batch_mod
+from loadid_cli.estimators import core
 from loadid_cli.estimators.base import make_problem
 from loadid_cli.estimators.batch import BatchLeastSquares
 from loadid_cli.estimators.core import (
@@ -270,3 +271,23 @@ def test_row_medians_are_numpys_medians(seed, k, n, ties, nan):
     with np.errstate(invalid="ignore"):
         got = _row_medians(x.copy()) if n else want
     np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 600_000, 602_000, 1_000_001])
+def test_fft_length_is_the_smallest_5_smooth_length(n):
+    """core._fft_length equals scipy's next_fast_len for real transforms."""
+    from scipy.fft import next_fast_len
+
+    assert core._fft_length(n) == next_fast_len(n, real=True)
+
+
+def test_correlation_length_takes_either_layout(rng):
+    """Channels first or samples first: the same lag and autocorrelation, input untouched."""
+    e = np.cumsum(rng.normal(size=(5000, 3)), axis=0) * 0.01 + rng.normal(size=(5000, 3))
+    keep = e.copy()
+    lag, rho = core.residual_correlation_length(e)
+    lag_t, rho_t = core.residual_correlation_length(np.ascontiguousarray(e.T),
+                                                    channels_first=True)
+    assert lag == lag_t > core._DIRECT_LAGS  # the spectrum path is taken
+    np.testing.assert_allclose(rho_t, rho, rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(e, keep)
