@@ -403,14 +403,17 @@ def reference_kinematics(
         acc = derivative(recording.t, ref.linear_velocity, settings)
     if dw is None:
         dw = derivative(recording.t, ref.angular_velocity, settings)
-    # v in sensor axes is Rᵀ v: one batched product for the three vectors (Rotation.apply
-    # would rebuild the matrices for every vector)
-    r = ref.rotation.as_matrix()
-    body = np.matmul(np.stack([acc, ref.angular_velocity, dw], axis=2).transpose(0, 2, 1), r)
+    # v in sensor axes is Rᵀ v, rotated on the quaternions (faster than a batched 3 × 3
+    # product with the matrices)
+    rot = ref.rotation
+
+    def local(v: np.ndarray) -> np.ndarray:
+        return rot.apply(np.asarray(v, dtype=float), inverse=True)
+
     return ReferenceKinematics(
-        acceleration=body[:, 0],
-        angular_velocity=body[:, 1],
-        angular_acceleration=body[:, 2],
-        gravity=np.einsum("tji,j->ti", r, np.asarray(recording.gravity, dtype=float)),
+        acceleration=local(acc),
+        angular_velocity=local(ref.angular_velocity),
+        angular_acceleration=local(dw),
+        gravity=local(recording.gravity),
         derived=derived,
     )
