@@ -8,10 +8,14 @@ to the world.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .types import Recording
+
+if TYPE_CHECKING:  # an annotation only: frames imports no scipy (start-up time)
+    from scipy.spatial.transform import Rotation
 
 __all__ = [
     "skew",
@@ -24,6 +28,7 @@ __all__ = [
     "savgol_derivative",
     "ReferenceKinematics",
     "reference_kinematics",
+    "rotate",
     "SLIP_TOLERANCE_M",
     "SLIP_TOLERANCE_RAD",
 ]
@@ -40,6 +45,34 @@ _SO3_GENERATORS[0, 1, 2], _SO3_GENERATORS[0, 2, 1] = -1.0, 1.0
 _SO3_GENERATORS[1, 0, 2], _SO3_GENERATORS[1, 2, 0] = 1.0, -1.0
 _SO3_GENERATORS[2, 0, 1], _SO3_GENERATORS[2, 1, 0] = -1.0, 1.0
 _SO3_GENERATORS = _SO3_GENERATORS.reshape(3, 9)
+
+
+def rotate(rotation: Rotation, v: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """``rotation.apply(v, inverse=inverse)`` for any float array ``v``, also a read-only one.
+
+    Parameters
+    ----------
+    rotation : scipy.spatial.transform.Rotation
+    v : array_like, shape (3,) or (N, 3)
+    inverse : bool
+        Apply ``Rᵀ`` instead of ``R``.
+
+    Returns
+    -------
+    ndarray
+        The rotated vectors (a new array).
+
+    Notes
+    -----
+    scipy's compiled ``Rotation.apply`` takes only writable buffers (``ValueError: buffer
+    source array is read-only``), and a log's columns often are read-only views: pandas'
+    copy-on-write blocks of a large CSV, ``numpy.frombuffer`` of a decoded message. The
+    vectors are copied only then.
+    """
+    v = np.asarray(v, dtype=float)
+    if not v.flags.writeable:
+        v = v.copy()
+    return rotation.apply(v, inverse=inverse)
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -408,7 +441,7 @@ def reference_kinematics(
     rot = ref.rotation
 
     def local(v: np.ndarray) -> np.ndarray:
-        return rot.apply(np.asarray(v, dtype=float), inverse=True)
+        return rotate(rot, v, inverse=True)
 
     return ReferenceKinematics(
         acceleration=local(acc),

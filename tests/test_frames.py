@@ -14,6 +14,7 @@ from loadid_cli.frames import (
     derivative,
     grasp_geometry,
     reference_kinematics,
+    rotate,
     savgol_derivative,
     savgol_derivative_matrix,
     skew,
@@ -229,3 +230,46 @@ def test_grasp_deviations_are_the_angles_and_distances_from_the_mean(rng):
         np.linalg.norm(pos - pos.mean(axis=0), axis=1).max(), rel=1e-9)
     # the chordal mean: the rotation nearest the mean matrix, by scipy's own mean
     np.testing.assert_allclose(g.rotations[1], rel.mean().as_matrix(), atol=1e-9)
+
+
+def _read_only(rec):
+    """``rec`` with every array of its streams read-only, as pandas' blocks of a large CSV
+    and ``numpy.frombuffer`` of decoded messages are."""
+    from dataclasses import fields, replace
+
+    sensors = []
+    for s in rec.sensors:
+        kw = {}
+        for f in fields(s):
+            v = getattr(s, f.name)
+            if isinstance(v, np.ndarray):
+                v = v.copy()
+                v.flags.writeable = False
+                kw[f.name] = v
+        sensors.append(replace(s, **kw))
+    return replace(rec, sensors=tuple(sensors))
+
+
+def test_rotate_takes_read_only_vectors(rng):
+    """frames.rotate is Rotation.apply, also for the read-only arrays that scipy refuses."""
+    rot = Rotation.from_rotvec(rng.normal(size=(50, 3)))
+    v = rng.normal(size=(50, 3))
+    frozen = v.copy()
+    frozen.flags.writeable = False
+    with pytest.raises(ValueError, match="read-only"):
+        rot.apply(frozen)  # what the helper is for; if scipy lifts this, the helper may go
+    for inverse in (False, True):
+        np.testing.assert_array_equal(rotate(rot, frozen, inverse=inverse),
+                                      rot.apply(v, inverse=inverse))
+    np.testing.assert_array_equal(rotate(rot, [0.0, 0.0, -9.81]), rot.apply([0.0, 0.0, -9.81]))
+
+
+def test_reference_kinematics_of_read_only_columns(rng):
+    """A recording whose columns are read-only views gives the same kinematics."""
+    load = random_load(rng, 2)
+    t = np.arange(200) * 0.01
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc)
+    kin, frozen = reference_kinematics(rec), reference_kinematics(_read_only(rec))
+    for name in ("acceleration", "angular_velocity", "angular_acceleration", "gravity"):
+        np.testing.assert_array_equal(getattr(frozen, name), getattr(kin, name))

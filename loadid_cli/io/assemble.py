@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import DataFormatError, MappingError, SyncError
-from ..frames import DerivativeSettings, derivative
+from ..frames import DerivativeSettings, derivative, rotate
 from ..types import STANDARD_GRAVITY, Recording, SensorStream
 from .align import (
     Aligned,
@@ -426,14 +426,14 @@ def _twist(src: str, arm: str, t: np.ndarray, get: dict, rot: Rotation, mapping:
     else:
         ang_v = pose_angular_velocity(t, rot, mapping.derivative)
         if conv.twist_frame == "sensor":
-            ang_v = rot.inv().apply(ang_v)
+            ang_v = rotate(rot, ang_v, inverse=True)
         warnings.append(
             f"{src}: {arm} has no twist topic; its twist was differentiated from the "
             f"pose (Savitzky–Golay, window {mapping.derivative.window:g} s, order "
             f"{mapping.derivative.order}), and its accelerations will be too"
         )
     if conv.twist_frame == "sensor":
-        lin_v = rot.inv().apply(lin_v)
+        lin_v = rotate(rot, lin_v, inverse=True)
     return lin_v, ang_v
 
 
@@ -447,12 +447,12 @@ def _accelerations(arm: str, get: dict, rot: Rotation, g: np.ndarray, mapping: M
         return None, None
     # an accelerometer reads the specific force f = Rᵀ(a − g) (REP 145), so a = R f + g;
     # with imu_gravity = false it already reads Rᵀ a
-    a_world = rot.apply(imu["linear_acceleration"])
+    a_world = rotate(rot, imu["linear_acceleration"])
     if frames.get(arm, {}).get("imu_gravity", True):
         a_world = a_world + g
     if mapping.conventions(arm).twist_frame == "world":
         return a_world, None
-    return rot.inv().apply(a_world), None
+    return rotate(rot, a_world, inverse=True), None
 
 
 def _sensor(src: str, arm: str, aligned: Aligned, g: np.ndarray, mapping: Mapping,
@@ -701,4 +701,4 @@ def pose_angular_velocity(t: np.ndarray, rotation: Rotation,
 
 def _imu_axes(v: np.ndarray, rot: Rotation, twist_frame: str) -> np.ndarray:
     """An IMU vector (sensor axes) in the axes that the twist convention expects."""
-    return v if twist_frame == "sensor" else rot.apply(v)
+    return v if twist_frame == "sensor" else rotate(rot, v)

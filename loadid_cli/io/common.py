@@ -12,6 +12,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import DataFormatError
+from ..frames import rotate
 from ..types import SensorStream
 from .mapping import SensorConventions
 
@@ -214,7 +215,7 @@ def sensor_stream(raw: SensorStream, conventions: SensorConventions) -> SensorSt
                "linear_acceleration": raw.linear_acceleration,
                "angular_acceleration": raw.angular_acceleration}
     if conventions.twist_frame == "sensor":
-        vectors = {k: None if v is None else raw.rotation.apply(v) for k, v in vectors.items()}
+        vectors = {k: None if v is None else rotate(raw.rotation, v) for k, v in vectors.items()}
     # float64 arrays as they come (views of a reader's table stay views: no copy of the log)
     return SensorStream(
         name=raw.name,

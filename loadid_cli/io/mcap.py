@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFormatError
+from ..frames import rotate
 from ..types import Recording
 from .assemble import (
     TimedRole,
@@ -315,8 +316,8 @@ def _wrench_in_sensor_frame(rd: _Read, links: dict, arm: str, wrench: TimedRole
         raise DataFormatError(f"{rd.src}: topic {topic} changes header.frame_id "
                               f"({', '.join(ids[:5])}); expected one sensor frame")
     p, r = static_wrench_transform(rd.src, links, ids[0], sensor, topic)
-    force = r.apply(wrench.values["force"])
-    torque = r.apply(wrench.values["torque"]) + np.cross(p, force)
+    force = rotate(r, wrench.values["force"])
+    torque = rotate(r, wrench.values["torque"]) + np.cross(p, force)
     rd.warnings.append(f"{rd.src}: the wrench of {topic} is in frame {ids[0]!r}; moved to the "
                        f"sensor frame {sensor!r} by the static tf links between them")
     return TimedRole(stamp=wrench.stamp, values={**wrench.values, "force": force,

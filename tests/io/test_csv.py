@@ -192,3 +192,25 @@ def test_reader_round_trips_arbitrary_rates(tmp_path, rate, n):
     np.testing.assert_allclose(back.t, t, rtol=1e-9)
     np.testing.assert_allclose(back.sensors[0].torque, rec.sensors[0].torque, rtol=1e-8,
                                atol=1e-8)
+
+
+def test_sensor_conventions_on_read_only_columns(two_arm):
+    """sensor_stream rotates a sensor-axes twist also when the columns are read-only views (a
+    large CSV's pandas blocks are)."""
+    from dataclasses import replace
+
+    from loadid_cli.io.common import sensor_stream
+    from loadid_cli.io.mapping import SensorConventions
+
+    raw = two_arm.sensors[0]
+    frozen = {}
+    for name in ("force", "torque", "position", "linear_velocity", "angular_velocity"):
+        v = getattr(raw, name).copy()
+        v.flags.writeable = False
+        frozen[name] = v
+    conv = SensorConventions(twist_frame="sensor", wrench="on-sensor")
+    got = sensor_stream(replace(raw, **frozen), conv)
+    want = sensor_stream(raw, conv)
+    np.testing.assert_array_equal(got.linear_velocity, want.linear_velocity)
+    np.testing.assert_array_equal(got.angular_velocity, want.angular_velocity)
+    np.testing.assert_array_equal(got.force, -raw.force)
