@@ -25,6 +25,15 @@ from tests.helpers.newton_euler import make_recording, random_load, random_state
 vec3 = arrays(np.float64, 3, elements=st.floats(-1e3, 1e3))
 
 
+def _swung(rng, n_sensors: int, samples: int):
+    """A random load held by ``n_sensors`` sensors and swung by ``random_states`` at 100 Hz:
+    ``(load, t, recording)``."""
+    load = random_load(rng, n_sensors)
+    t = np.arange(samples) * 0.01
+    rot0, w, dw, acc = random_states(rng, t)
+    return load, t, make_recording(load, t, rot0, w, dw, acc)
+
+
 @given(vec3, vec3)
 def test_skew_is_cross_product(a, b):
     np.testing.assert_allclose(skew(a) @ b, np.cross(a, b), atol=1e-9 * (1 + abs(a).max()
@@ -60,10 +69,7 @@ def test_wrench_transform_composes(seed):
 
 
 def test_grasp_geometry_measures_relative_pose(rng):
-    load = random_load(rng, 3)
-    t = np.arange(50) * 0.01
-    rot0, w, dw, acc = random_states(rng, t)
-    rec = make_recording(load, t, rot0, w, dw, acc)
+    load, t, rec = _swung(rng, 3, 50)
     g = grasp_geometry(rec)
     r1 = load.sensor_rotations[0].as_matrix()
     for i in range(3):
@@ -76,10 +82,7 @@ def test_grasp_geometry_measures_relative_pose(rng):
 
 
 def test_grasp_slip_is_reported(rng):
-    load = random_load(rng, 2)
-    t = np.arange(100) * 0.01
-    rot0, w, dw, acc = random_states(rng, t)
-    rec = make_recording(load, t, rot0, w, dw, acc)
+    load, t, rec = _swung(rng, 2, 100)
     s2 = rec.sensors[1]
     moved = s2.position + np.linspace(0, 0.05, t.size)[:, None] * np.array([1.0, 0, 0])
     from dataclasses import replace
@@ -160,11 +163,8 @@ def test_savgol_derivative_matrix_is_exact_on_polynomials():
 
 
 def test_reference_kinematics_rotates_into_sensor_axes(rng):
-    # the batched product against scipy's Rotation.apply of the inverse rotations
-    load = random_load(rng, 2)
-    t = np.arange(200) * 0.01
-    rot0, w, dw, acc = random_states(rng, t)
-    rec = make_recording(load, t, rot0, w, dw, acc)
+    # against the composition the other way round: Rotation.apply of the inverse rotations
+    load, t, rec = _swung(rng, 2, 200)
     kin = reference_kinematics(rec)
     ref = rec.reference_stream
     inv = ref.rotation.inv()
@@ -207,10 +207,7 @@ def test_derivative_noise_falls_with_window(rng):
 def test_grasp_deviations_are_the_angles_and_distances_from_the_mean(rng):
     """A sensor that turns and slides in its grasp: the largest angle and distance from the
     mean relative pose, against scipy's composition of the rotations sample by sample."""
-    load = random_load(rng, 2)
-    t = np.arange(80) * 0.01
-    rot0, w, dw, acc = random_states(rng, t)
-    rec = make_recording(load, t, rot0, w, dw, acc)
+    load, t, rec = _swung(rng, 2, 80)
     s1, s2 = rec.sensors
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
@@ -266,10 +263,7 @@ def test_rotate_takes_read_only_vectors(rng):
 
 def test_reference_kinematics_of_read_only_columns(rng):
     """A recording whose columns are read-only views gives the same kinematics."""
-    load = random_load(rng, 2)
-    t = np.arange(200) * 0.01
-    rot0, w, dw, acc = random_states(rng, t)
-    rec = make_recording(load, t, rot0, w, dw, acc)
+    load, t, rec = _swung(rng, 2, 200)
     kin, frozen = reference_kinematics(rec), reference_kinematics(_read_only(rec))
     for name in ("acceleration", "angular_velocity", "angular_acceleration", "gravity"):
         np.testing.assert_array_equal(getattr(frozen, name), getattr(kin, name))
