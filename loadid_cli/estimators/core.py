@@ -911,10 +911,11 @@ def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
     ss = np.zeros(model.n_outputs)
     tail: list[np.ndarray] = []
     kept = 0
-    for at in range(0, problem.index.size, chunk_size):
-        chunk = problem.index[at : at + chunk_size]
+    at = 0  # where the chunk starts in ``measurements``
+    for chunk in problem.chunks(chunk_size):
         y = (model.measurements(problem.recording, chunk) if measurements is None
-             else measurements[at : at + chunk_size])
+             else measurements[at : at + chunk.size])
+        at += chunk.size
         e = y - model.predict(problem.kinematics, theta, chunk)
         ss += np.sum(e**2, axis=0)
         tail.append(e / sigma[None, :])

@@ -1262,12 +1262,12 @@ class RecursiveLeastSquares:
                 )
 
         def chunks():
-            size = self.chunk_size
-            for at in range(0, problem.index.size, size):
-                chunk = problem.index[at : at + size]  # Problem.chunks, with its offset
+            at = 0  # where the chunk starts in y_all
+            for chunk in problem.chunks(self.chunk_size):
                 phi = model.regressor_rows(problem.kinematics, chunk, sigma=sigma)
-                yield (problem.recording.t[chunk], phi,
-                       _whiten(y_all[at : at + size], sigma[None, :]))
+                y = y_all[at : at + chunk.size]
+                at += chunk.size
+                yield problem.recording.t[chunk], phi, _whiten(y, sigma[None, :])
 
         state = replay_arrays(
             chunks(), n_parameters=p, forgetting=self.forgetting, memory=self.memory,
