@@ -56,6 +56,14 @@ Sink = Callable[["ChannelData", np.ndarray, "dict[str, np.ndarray] | None"],
                 "tuple[np.ndarray, dict[str, np.ndarray] | None] | None"]
 
 
+def _file_order(parts: list[np.ndarray]) -> np.ndarray:
+    """One channel's message offsets (from its index records), ascending, as int64."""
+    off = (np.concatenate(parts) if len(parts) > 1 else parts[0]).astype(np.int64)
+    if off.size > 1 and np.any(off[1:] < off[:-1]):
+        off = np.sort(off, kind="stable")
+    return off
+
+
 class _Damaged(Exception):
     """A length field inside a record runs past the record's end."""
 
@@ -292,9 +300,15 @@ class _Scanner:
         )
 
     @staticmethod
-    def _index_offsets(index: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
-        """Message offsets and their channel ids from the Message Index records of a chunk."""
+    def _index_offsets(index: list[bytes]
+                       ) -> tuple[np.ndarray, np.ndarray, dict[int, list[np.ndarray]]]:
+        """Message offsets and their channel ids from the Message Index records of a chunk.
+
+        Returns the offsets in file order with their channels, and the offsets of each
+        channel as its records list them (a record holds one channel's messages).
+        """
         offs, chans = [], []
+        by_channel: dict[int, list[np.ndarray]] = {}
         for rec in index:
             if len(rec) < 6:
                 continue
@@ -303,12 +317,13 @@ class _Scanner:
             pairs = np.frombuffer(rec, dtype="<u8", count=min(n, len(rec) - 6) // 8, offset=6)
             offs.append(pairs[1::2])
             chans.append(np.full(pairs[1::2].size, ch, dtype=np.int64))
+            by_channel.setdefault(ch, []).append(pairs[1::2])
         if not offs:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), {}
         off = np.concatenate(offs)
         chan = np.concatenate(chans)
         order = np.argsort(off, kind="stable")
-        return off[order], chan[order]
+        return off[order], chan[order], by_channel
 
     @staticmethod
     def _index_agrees(u8: np.ndarray, off: np.ndarray, chan: np.ndarray) -> np.ndarray | None:
@@ -348,7 +363,7 @@ class _Scanner:
 
     def _scan_indexed(self, raw: bytes, where: int, index: list[bytes]) -> None:
         size = len(raw)
-        off, chan = self._index_offsets(index)
+        off, chan, by_channel = self._index_offsets(index)
         u8 = np.frombuffer(raw, dtype=np.uint8)
         ends = self._index_agrees(u8, off, chan) if off.size else None
         if ends is None:
@@ -365,7 +380,10 @@ class _Scanner:
             if self._scan(raw, a, b, in_chunk=True) != b:
                 self._damaged_chunk(where, a)
                 return
-        self._batch.append((raw, {ch: off[chan == ch] for ch in np.unique(chan).tolist()}))
+        # each channel's offsets in file order: from its own records (one selection per
+        # channel of the whole chunk's offsets costs more than the rest of the indexing)
+        self._batch.append((raw, {ch: _file_order(parts)
+                                  for ch, parts in sorted(by_channel.items())}))
         self._batch_bytes += size
         if self._batch_bytes >= _BATCH:
             self._flush_batch()
