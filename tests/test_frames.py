@@ -261,6 +261,23 @@ def test_rotate_takes_read_only_vectors(rng):
     np.testing.assert_array_equal(rotate(rot, [0.0, 0.0, -9.81]), rot.apply([0.0, 0.0, -9.81]))
 
 
+@pytest.mark.parametrize("rotations", [None, 1, 40])
+@pytest.mark.parametrize("vectors", [None, 1, 40])
+def test_rotate_agrees_with_scipy_apply(rng, rotations, vectors):
+    """One or N rotations (or their matrices) on one or N vectors, as Rotation.apply."""
+    rot = Rotation.from_rotvec(rng.normal(size=3 if rotations is None else (rotations, 3)))
+    v = rng.normal(size=3 if vectors is None else (vectors, 3))
+    for inverse in (False, True):
+        want = rot.apply(v, inverse=inverse)
+        for rotation in (rot, rot.as_matrix()):
+            got = rotate(rotation, v, inverse=inverse)
+            assert got.shape == want.shape
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+    if rotations == vectors == 40:
+        with pytest.raises(ValueError):
+            rotate(rot, v[:-1])
+
+
 def test_reference_kinematics_of_read_only_columns(rng):
     """A recording whose columns are read-only views gives the same kinematics."""
     load, t, rec = _swung(rng, 2, 200)

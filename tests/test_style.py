@@ -60,11 +60,11 @@ def test_library_never_prints_or_exits():
 #: layer of every top-level part of the package: a module may import its own part, or a part
 #: of a strictly lower layer. cli → report → study/excite/batch → simulate/validate →
 #: observability/compensate → estimators → models/io/identifiability/priors → frames →
-#: types/_json/_fmt/_atomic/_numtext → errors. io and models share a layer, so neither imports
-#: the other.
+#: types/_json/_fmt/_atomic/_numtext/_parallel → errors. io and models share a layer, so neither
+#: imports the other.
 LAYERS: dict[str, int] = {
     "errors": 0, "_version": 0,
-    "types": 1, "_json": 1, "_fmt": 1, "_atomic": 1, "_numtext": 1,
+    "types": 1, "_json": 1, "_fmt": 1, "_atomic": 1, "_numtext": 1, "_parallel": 1,
     "<root>": 2, "frames": 2,
     "models": 3, "io": 3, "identifiability": 3,
     "priors": 4,  # payload priors, built with the models' rigid-body identities

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .._parallel import ordered_map
 from ..errors import EstimationError, OptionError
 from ..frames import DerivativeSettings, GraspGeometry, reference_kinematics, savgol_derivative
 from ..identifiability import (
@@ -193,9 +194,13 @@ def _z_block(acc, w, dw, g, wrenches: list[np.ndarray]) -> np.ndarray:
 
 def _moments(chunks: Iterable[np.ndarray], d: int) -> np.ndarray:
     zz = np.zeros((d, d))
-    for z in chunks:
-        zz += z.T @ z
+    for g in ordered_map(_gram, chunks):  # summed in the chunks' order
+        zz += g
     return 0.5 * (zz + zz.T)
+
+
+def _gram(z: np.ndarray) -> np.ndarray:
+    return z.T @ z
 
 
 #: The reweighting passes of logs of at least this many samples take their decisions from the
@@ -221,16 +226,18 @@ def _problem_data(problem: Problem, chunk_size: int) -> _Data:
     keep = problem.n_samples * d * 8 <= _MAX_KEPT_BYTES
     complete = [False]
 
+    def block(idx: np.ndarray) -> np.ndarray:
+        sl = _as_slice(idx)
+        return _z_block(kin.acceleration[sl], kin.angular_velocity[sl],
+                        kin.angular_acceleration[sl], kin.gravity[sl],
+                        [x for s in sensors for x in (s.force[sl], s.torque[sl])])
+
     def chunks() -> Iterator[np.ndarray]:
         if complete[0]:
             yield from kept
             return
         kept.clear()
-        for idx in problem.chunks(chunk_size):
-            sl = _as_slice(idx)
-            z = _z_block(kin.acceleration[sl], kin.angular_velocity[sl],
-                         kin.angular_acceleration[sl], kin.gravity[sl],
-                         [x for s in sensors for x in (s.force[sl], s.torque[sl])])
+        for z in ordered_map(block, problem.chunks(chunk_size)):  # built by the workers
             if keep:
                 kept.append(z)
             yield z
@@ -266,7 +273,7 @@ def _z_map(chunks: Iterable[np.ndarray], m: np.ndarray) -> np.ndarray:
 
     Returned in Fortran order: each channel is contiguous, as the noise estimate wants it.
     """
-    return np.concatenate([m.T @ z.T for z in chunks], axis=1).T
+    return np.concatenate(list(ordered_map(lambda z: m.T @ z.T, chunks)), axis=1).T
 
 
 def _internal_map(model: LinearModel, n_sensors: int) -> np.ndarray:
@@ -275,6 +282,14 @@ def _internal_map(model: LinearModel, n_sensors: int) -> np.ndarray:
     m = np.zeros((BASIS_SIZE + 6 * n_sensors + 1, g.shape[1]))
     m[BASIS_SIZE : BASIS_SIZE + g.shape[1]] = (np.eye(g.shape[1]) - np.linalg.pinv(g) @ g).T
     return m
+
+
+def _with_positions(chunks: Iterable[np.ndarray]) -> Iterator[tuple[np.ndarray, int]]:
+    """Each chunk with the index of its first sample."""
+    pos = 0
+    for z in chunks:
+        yield z, pos
+        pos += len(z)
 
 
 class _Regroup:
@@ -780,14 +795,13 @@ class BatchLeastSquares:
         to_scores = np.einsum("jpd,p,pk->djk", bs, ident.scales,
                               ident.right_vectors[:, :k]).reshape(d * nout, k)
         resid = np.empty((nout, n))  # a row per channel, as the correlation sums read it
-        micro = []
-        zte = np.zeros((d, nout))
-        pos = 0
-        for z in data.chunks():
+
+        def chunk(item: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray]:
+            z, pos = item
             ew = z @ c
             rows = z.shape[0]
-            resid[:, pos : pos + rows] = ew.T
-            zte += z.T @ ew
+            resid[:, pos : pos + rows] = ew.T  # each chunk its own columns
+            zte = z.T @ ew
             nb = -(-rows // _MICRO)
             pad = nb * _MICRO - rows
             if pad:
@@ -795,8 +809,13 @@ class BatchLeastSquares:
                 ew = np.vstack([ew, np.zeros((pad, nout))])
             blocks = np.matmul(z.reshape(nb, _MICRO, d).transpose(0, 2, 1),
                                ew.reshape(nb, _MICRO, nout))
-            micro.append(blocks.reshape(nb, d * nout) @ to_scores)
-            pos += rows
+            return zte, blocks.reshape(nb, d * nout) @ to_scores
+
+        micro = []
+        zte = np.zeros((d, nout))
+        for zte_chunk, scores_chunk in ordered_map(chunk, _with_positions(data.chunks())):
+            zte += zte_chunk  # in the chunks' order
+            micro.append(scores_chunk)
         scores = np.vstack(micro) if micro else np.zeros((0, k))
         atr = np.einsum("jpd,dj->p", bs, zte)
         return _Residuals(resid, scores, atr, sigma)
@@ -1120,14 +1139,18 @@ def _micro_grams(data: _Data, sigma: np.ndarray, ident: Identifiability) -> np.n
     k, nout = ident.rank, b.shape[0]
     t = np.einsum("jpd,p,pk->djk", b / sigma[:, None, None], ident.scales,
                   ident.right_vectors[:, :k]).reshape(b.shape[2], nout * k)
-    out = []
-    for z in data.chunks():
+
+    def chunk(z: np.ndarray) -> list[np.ndarray]:
         rows, d = z.shape
         nb = -(-rows // _MICRO)
         if nb * _MICRO > rows:
             z = np.vstack([z, np.zeros((nb * _MICRO - rows, d))])
+        out = []
         for lo in range(0, nb, _GRAM_SUB_BLOCKS):  # bounded memory: sub × 8 × r × k floats
             hi = min(lo + _GRAM_SUB_BLOCKS, nb)
             u = (z[lo * _MICRO : hi * _MICRO] @ t).reshape(hi - lo, _MICRO * nout, k)
             out.append(np.matmul(u.transpose(0, 2, 1), u))
+        return out
+
+    out = [g for grams in ordered_map(chunk, data.chunks()) for g in grams]
     return np.concatenate(out) if out else np.zeros((0, k, k))

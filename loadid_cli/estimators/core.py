@@ -25,6 +25,7 @@ from math import comb
 
 import numpy as np
 
+from .._parallel import ordered_map
 from ..errors import EstimationError
 from ..identifiability import (
     GRAVITY_NORM,
@@ -112,19 +113,20 @@ def channel_noise(y: np.ndarray, order: int = 3) -> np.ndarray:
     """
     if y.shape[0] - order < 3:
         return np.std(y, axis=0)
-    # channels as contiguous rows: the medians (selections) then run on contiguous memory
-    # (the order of d's elements does not matter to either median: selected in place). One
-    # channel at a time: the differences' temporaries stay a channel long and are reused,
-    # where those of the whole log (and a transposed copy of it) cost twice the time in page
-    # faults on a long log.
+    # one channel at a time, on the worker threads: the differences' temporaries stay a
+    # channel long, where those of the whole log (and a transposed copy of it) cost twice the
+    # time in page faults on a long log; the medians (selections) run on contiguous memory,
+    # and the order of d's elements does not matter to either of them (selected in place)
     y = np.asarray(y, dtype=float)
-    d = np.empty((y.shape[1], y.shape[0] - order))
-    for j in range(y.shape[1]):
-        d[j] = np.diff(y[:, j], n=order)
-    d -= _row_medians(d)[:, None]
-    np.abs(d, out=d)
-    mad = _row_medians(d)
-    return _MAD_TO_STD * mad / np.sqrt(comb(2 * order, order))
+
+    def mad(j: int) -> float:
+        d = np.diff(y[:, j], n=order)[None, :]
+        d -= _row_medians(d)[:, None]
+        np.abs(d, out=d)
+        return float(_row_medians(d)[0])
+
+    mads = np.array(list(ordered_map(mad, range(y.shape[1]))))
+    return _MAD_TO_STD * mads / np.sqrt(comb(2 * order, order))
 
 
 def _row_medians(x: np.ndarray) -> np.ndarray:
@@ -308,9 +310,15 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
     # longer correlation: every lag at once from the mean power spectrum (Wiener–Khinchin;
     # zero padding to n + max_lag leaves no circular wrap-around at the lags used)
     nfft = _fft_length(n + max_lag)
-    spec = np.fft.rfft(x, nfft, axis=1)
-    power = np.mean(spec.real**2 + spec.imag**2, axis=0)
-    acf = np.fft.irfft(power, nfft)[: max_lag + 1]
+
+    def power_of(row: np.ndarray) -> np.ndarray:
+        spec = np.fft.rfft(row, nfft)
+        return spec.real**2 + spec.imag**2
+
+    power = None
+    for pj in ordered_map(power_of, x):  # one channel per worker, summed in order
+        power = pj if power is None else power + pj
+    acf = np.fft.irfft(power / x.shape[0], nfft)[: max_lag + 1]
     for lag in range(_DIRECT_LAGS + 1, max_lag + 1):
         r = float(acf[lag])
         rho.append(r)
@@ -857,9 +865,13 @@ def internal_wrench_check(problem: Problem) -> InternalWrench:
 
 def internal_wrench_summary(hint: np.ndarray) -> InternalWrench:
     """:func:`internal_wrench_check` of the internal wrench series ``hint`` (T, 6N)."""
-    varying = hint - hint.mean(axis=0)
     noise = channel_noise(hint)
-    rms = np.sqrt(np.mean(varying**2, axis=0))
+
+    def rms_of(j: int) -> float:  # one channel per worker thread
+        varying = hint[:, j] - hint[:, j].mean()
+        return float(np.sqrt(np.mean(varying**2)))
+
+    rms = np.array(list(ordered_map(rms_of, range(hint.shape[1]))))
     excess = np.sqrt(np.maximum(rms**2 - noise**2, 0.0))
     out_rms = float(np.sqrt(np.mean(excess**2)))
     out_noise = float(np.sqrt(np.mean(noise**2)))

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .._parallel import ordered_map
 from ..errors import DataFormatError, MappingError, SyncError
 from ..frames import DerivativeSettings, derivative, rotate
 from ..types import STANDARD_GRAVITY, Recording, SensorStream
@@ -651,8 +652,9 @@ def plan_sensors(plan: RecordingPlan, series: tuple[Series, ...] | list[Series],
     """
     values: dict[str, dict[str, np.ndarray]] = {}
     rotations: dict[str, dict[str, Rotation]] = {}
-    for s in series:
-        values[s.name], rotations[s.name] = resample(s, t)
+    # a series per worker thread (interpolation and slerp release the GIL)
+    for s, (v, r) in zip(series, ordered_map(lambda s: resample(s, t), series), strict=True):
+        values[s.name], rotations[s.name] = v, r
     aligned = Aligned(t=t, keep=np.ones(t.size, dtype=bool), values=values,
                       rotations=rotations, gaps=(), warnings=())
     return tuple(_sensor(plan.src, arm, aligned, plan.gravity, plan.mapping, plan.frames,

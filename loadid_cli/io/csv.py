@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .._parallel import ordered_map
 from ..errors import DataFormatError, MappingError
 from ..types import STANDARD_GRAVITY, Recording, SensorStream
 from .assemble import check_mapping_names
@@ -325,7 +326,9 @@ def read_csv(
     if span:
         warnings.append(span)
     table = _table(df) if keep is None else None
-    streams = tuple(_sensor_stream(s, data, mapping, src, table) for s in sensors)
+    # a sensor per worker thread (the quaternions' checks and rotations release the GIL)
+    streams = tuple(ordered_map(lambda s: _sensor_stream(s, data, mapping, src, table),
+                                sensors))
     g = gravity if gravity is not None else mapping.gravity
     return Recording(
         t=t,

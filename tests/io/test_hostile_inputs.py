@@ -171,6 +171,40 @@ def test_message_index_offsets_past_the_chunk_are_not_trusted(tmp_path, messages
     assert scan.warnings == []
 
 
+def test_message_index_entries_out_of_file_order_still_locate_the_messages(tmp_path,
+                                                                            messages):
+    """A Message Index may list a channel's messages in any order (it is sorted by log time):
+    reversed entries give the same messages, in file order, with no warning."""
+    full = _chunked(tmp_path, messages)
+    good = scan_mcap(tmp_path / "c.mcap")
+    data = bytearray(full)
+    reversed_any = False
+    for op, start, _ in mcap_records(full):
+        if op != 7:
+            continue
+        n = struct.unpack_from("<I", full, start + 9 + 2)[0] // 16
+        if n < 2:
+            continue
+        body = start + 9 + 2 + 4
+        pairs = [full[body + 16 * i : body + 16 * (i + 1)] for i in range(n)]
+        data[body : body + 16 * n] = b"".join(reversed(pairs))
+        reversed_any = True
+    assert reversed_any
+    (_, end, _), = [r for r in mcap_records(full) if r[0] == 15]
+    struct.pack_into("<I", data, end + 9, 0)  # no data-section CRC: only the index changed
+    p = tmp_path / "reversed.mcap"
+    p.write_bytes(bytes(data))
+    scan = scan_mcap(p)
+    assert scan.warnings == []
+    assert scan.messages == good.messages
+    assert any(ch.fields for ch in good.channels.values())
+    for topic, ch in good.channels.items():
+        np.testing.assert_array_equal(scan.channels[topic].log_time, ch.log_time)
+        assert scan.channels[topic].fields.keys() == ch.fields.keys()
+        for name, values in ch.fields.items():
+            np.testing.assert_array_equal(scan.channels[topic].fields[name], values)
+
+
 def test_tf_sequence_count_larger_than_the_payload(tmp_path):
     import numpy as np
 

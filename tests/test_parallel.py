@@ -1,0 +1,133 @@
+"""The worker threads of the chunk passes: order, errors, the thread setting, same numbers."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from loadid_cli._parallel import MAX_THREADS, THREADS_VARIABLE, ordered_map, thread_count
+from loadid_cli.errors import OptionError
+from loadid_cli.estimators.base import make_problem
+from loadid_cli.estimators.batch import BatchLeastSquares
+from loadid_cli.io import load
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+@pytest.fixture
+def threads(monkeypatch):
+    def set_threads(n: int | str | None) -> None:
+        if n is None:
+            monkeypatch.delenv(THREADS_VARIABLE, raising=False)
+        else:
+            monkeypatch.setenv(THREADS_VARIABLE, str(n))
+    return set_threads
+
+
+def test_results_come_in_the_order_of_the_items(threads, rng):
+    threads(3)
+    delays = rng.uniform(0, 2e-3, size=40)  # later items often finish first
+
+    def slow_square(i: int) -> int:
+        time.sleep(delays[i])
+        return i * i
+
+    assert list(ordered_map(slow_square, range(40))) == [i * i for i in range(40)]
+
+
+def test_work_runs_on_several_threads_and_reads_the_items_lazily(threads):
+    threads(2)
+    names, pulled = set(), []
+
+    def items():
+        for i in range(20):
+            pulled.append(i)
+            yield i
+
+    def work(i: int) -> int:
+        names.add(threading.current_thread().name)
+        time.sleep(1e-3)
+        return i
+
+    results = ordered_map(work, items())
+    assert next(results) == 0
+    assert len(pulled) <= 2 * 2 + 1  # at most two items per thread in flight
+    assert list(results) == list(range(1, 20))
+    assert len(names) == 2 and all(n.startswith("loadid") for n in names)
+
+
+def test_a_map_inside_the_work_runs_in_its_worker(threads):
+    """Nested maps finish: with every worker waiting on queued work they would not."""
+    threads(2)
+
+    def inner(i: int) -> list[int]:
+        return list(ordered_map(lambda j: i * 100 + j, range(5)))
+
+    assert list(ordered_map(inner, range(8))) == [[i * 100 + j for j in range(5)]
+                                                  for i in range(8)]
+
+
+def test_one_thread_runs_in_the_caller(threads):
+    threads(1)
+    names = {n for n in ordered_map(lambda _: threading.current_thread().name, range(5))}
+    assert names == {threading.current_thread().name}
+
+
+def test_an_error_of_the_work_reaches_the_caller(threads):
+    threads(2)
+
+    def work(i: int) -> int:
+        if i == 7:
+            raise ValueError("item 7")
+        return i
+
+    got = []
+    with pytest.raises(ValueError, match="item 7"):
+        for r in ordered_map(work, range(30)):
+            got.append(r)
+    assert got == list(range(7))
+
+
+@pytest.mark.parametrize("text", ["0", "-2", "two", "1.5"])
+def test_a_bad_thread_setting_is_an_option_error(threads, text):
+    threads(text)
+    with pytest.raises(OptionError, match=f"{THREADS_VARIABLE}='{text}'.*positive integer"):
+        thread_count()
+
+
+def test_the_default_is_the_usable_cpus_capped(threads):
+    threads(None)
+    assert 1 <= thread_count() <= MAX_THREADS
+    threads(" 6 ")
+    assert thread_count() == 6
+
+
+@pytest.mark.parametrize("model", ["net", "stacked"])
+def test_a_batch_fit_gives_the_same_numbers_with_any_number_of_threads(threads, model):
+    """Every sum over the chunks is taken in their order: bit-identical estimates."""
+    rec = load(DATA / "thesis-sim.csv")
+    fits = []
+    for n in (1, 2, 3):
+        threads(n)
+        problem = make_problem(rec, model=model)
+        fits.append(BatchLeastSquares(chunk_size=1700).fit(problem))
+    for est in fits[1:]:
+        np.testing.assert_array_equal(est.theta, fits[0].theta)
+        np.testing.assert_array_equal(est.covariance, fits[0].covariance)
+        assert est.details == fits[0].details
+
+
+def test_the_cli_names_a_bad_thread_setting(threads):
+    from click.testing import CliRunner
+
+    from loadid_cli.cli import main
+
+    threads("many")
+    res = CliRunner().invoke(main, ["estimate", str(DATA / "thesis-sim.csv")])
+    assert res.exit_code == 2, res.output
+    assert f"{THREADS_VARIABLE}='many'" in res.output
+    assert "Traceback" not in res.output
