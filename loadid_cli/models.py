@@ -245,9 +245,16 @@ def basis_coefficients() -> np.ndarray:
     return _BASIS.copy()
 
 
-def _wrench(recording: Recording, name: str, index: slice | np.ndarray) -> np.ndarray:
-    s = recording.sensor(name)
-    return np.hstack([s.force[index], s.torque[index]])
+def _wrenches(recording: Recording, names: tuple[str, ...], index: slice | np.ndarray
+              ) -> np.ndarray:
+    """``[f₁ τ₁ f₂ τ₂ …]`` of the sensors ``names`` at ``index``, (T, 6N), written once."""
+    sensors = [recording.sensor(n) for n in names]
+    rows = sensors[0].force[index].shape[0]
+    h = np.empty((rows, 6 * len(sensors)))
+    for i, s in enumerate(sensors):
+        h[:, 6 * i : 6 * i + 3] = s.force[index]
+        h[:, 6 * i + 3 : 6 * i + 6] = s.torque[index]
+    return h
 
 
 def default_model_kind(n_sensors: int) -> str:
@@ -303,13 +310,12 @@ class LinearModel:
 
     def measurements(self, recording: Recording, index: slice | np.ndarray = slice(None)):
         """The measurement vectors ``y``, shape (T, n_outputs)."""
-        wrenches = [_wrench(recording, n, index) for n in self.sensors]
-        if self.kind == "single":
-            return wrenches[0]
-        if self.kind == "stacked":
-            return np.hstack(wrenches)
+        h = _wrenches(recording, self.sensors, index)
+        if self.kind != "net":  # single: the reference's wrench; stacked: all of them
+            return h
         xs = self.grasp.transforms
-        return sum(w @ x.T for w, x in zip(wrenches, xs, strict=True))
+        return sum(h[:, 6 * i : 6 * i + 6] @ x.T
+                   for i, x in zip(range(len(self.sensors)), xs, strict=True))
 
     def regressor_rows(
         self,
@@ -454,7 +460,7 @@ class LinearModel:
         stacked model (2.11) is unbiased only if it is constant (then the offsets absorb it).
         """
         g = self.grasp.grasp_matrix
-        h = np.hstack([_wrench(recording, n, index) for n in self.sensors])
+        h = _wrenches(recording, self.sensors, index)
         proj = np.eye(g.shape[1]) - np.linalg.pinv(g) @ g
         return h @ proj.T
 
