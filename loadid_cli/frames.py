@@ -217,6 +217,10 @@ def _trace_form(m: np.ndarray) -> np.ndarray:
     ])
 
 
+#: Samples per block of :func:`grasp_geometry` (its dozens of temporaries then fit in cache).
+_GRASP_BLOCK = 1 << 15
+
+
 def grasp_geometry(recording: Recording) -> GraspGeometry:
     """Measure the relative poses of all sensors from the logged poses.
 
@@ -226,10 +230,12 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
 
     Notes
     -----
-    The relative rotations are quaternion products ``q₁ᵢ = q̄₁ ⊗ qᵢ`` (``R₁ᵢ = R₁ᵀ Rᵢ``), on
-    whole columns: composing scipy Rotations, or multiplying a 3 × 3 matrix per sample, is
-    several times slower on long logs. The chordal mean is the rotation nearest (Frobenius) to
-    the mean matrix, which is linear in the mean of ``q qᵀ``. Its quaternion ``p`` is the top
+    The relative rotations are quaternion products ``q₁ᵢ = q̄₁ ⊗ qᵢ`` (``R₁ᵢ = R₁ᵀ Rᵢ``) on
+    columns, in blocks of samples on the worker threads (``loadid_cli._parallel``), their
+    sums taken in the blocks' order: composing scipy Rotations, or multiplying a 3 × 3 matrix
+    per sample, is several times slower on long logs. The chordal mean is the rotation
+    nearest (Frobenius) to the mean matrix, which is linear in the mean of ``q qᵀ``. Its
+    quaternion ``p`` is the top
     eigenvector of the 4 × 4 ``K`` with ``tr(Mᵀ R(q)) = qᵀ K q`` (3 at ``q = p``), and the
     angle of a sample from it is ``θ = 2 atan2(|v|, |w|)`` of ``p̄ ⊗ q = (v, w)``: accurate
     for the small angles of a rigid grasp, where ``arccos`` of the trace only resolves about
@@ -237,25 +243,44 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
     """
     sensors = recording.ordered_sensors()
     ref = sensors[0]
-    q_ref = np.ascontiguousarray(ref.rotation.as_quat().reshape(-1, 4).T)
+    q_ref = ref.rotation.as_quat().reshape(-1, 4)
+    n = q_ref.shape[0]
+    # blocks of samples on the worker threads: their temporaries stay in cache
+    blocks = [slice(a, min(a + _GRASP_BLOCK, n)) for a in range(0, n, _GRASP_BLOCK)]
     rots, poss = [np.eye(3)], [np.zeros(3)]
     dps, das = [0.0], [0.0]
     for s in sensors[1:]:
-        q = _conj_mul(q_ref, np.ascontiguousarray(s.rotation.as_quat().reshape(-1, 4).T))
-        rel_pos = _rotate_back(q_ref, np.ascontiguousarray((s.position - ref.position).T))
-        u, _, vt = np.linalg.svd(_mean_matrix(q @ q.T / q.shape[1]))
+        q_s = s.rotation.as_quat().reshape(-1, 4)
+
+        def relative(sl: slice, q_s: np.ndarray = q_s, s=s) -> tuple[np.ndarray, np.ndarray]:
+            qr = np.ascontiguousarray(q_ref[sl].T)
+            q = _conj_mul(qr, np.ascontiguousarray(q_s[sl].T))
+            rel_pos = _rotate_back(qr, np.ascontiguousarray((s.position[sl]
+                                                             - ref.position[sl]).T))
+            return q, rel_pos
+
+        parts = list(ordered_map(relative, blocks))
+        gram = sum(q @ q.T for q, _ in parts) / n  # summed in the blocks' order
+        mean_pos = sum(p.sum(axis=1) for _, p in parts) / n
+        u, _, vt = np.linalg.svd(_mean_matrix(gram))
         mean_rot = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
-        mean_pos = rel_pos.mean(axis=1)
-        rots.append(mean_rot)
-        poss.append(mean_pos)
-        dev = rel_pos - mean_pos[:, None]
-        dps.append(float(np.sqrt(np.max(np.einsum("it,it->t", dev, dev)))))
         # the mean's quaternion: the top eigenvector of K (qᵀKq = tr(Mᵀ R(q)) is 3 at q = p);
         # the angles by atan2 of p̄ ⊗ q, accurate also for the small angles of a rigid grasp
-        p = np.linalg.eigh(_trace_form(mean_rot))[1][:, -1]
-        e = _conj_mul(p[:, None], q)
-        half = np.arctan2(np.sqrt(np.einsum("it,it->t", e[:3], e[:3])), np.abs(e[3]))
-        das.append(2.0 * float(np.max(half)))
+        p_mean = np.linalg.eigh(_trace_form(mean_rot))[1][:, -1][:, None]
+
+        def departures(part: tuple[np.ndarray, np.ndarray], mean_pos: np.ndarray = mean_pos,
+                       p_mean: np.ndarray = p_mean) -> tuple[float, float]:
+            q, rel_pos = part
+            dev = rel_pos - mean_pos[:, None]
+            e = _conj_mul(p_mean, q)
+            half = np.arctan2(np.sqrt(np.einsum("it,it->t", e[:3], e[:3])), np.abs(e[3]))
+            return float(np.max(np.einsum("it,it->t", dev, dev))), float(np.max(half))
+
+        worst = list(ordered_map(departures, parts))
+        rots.append(mean_rot)
+        poss.append(mean_pos)
+        dps.append(float(np.sqrt(max(d for d, _ in worst))))
+        das.append(2.0 * max(a for _, a in worst))
     return GraspGeometry(
         names=tuple(s.name for s in sensors),
         rotations=np.array(rots),
