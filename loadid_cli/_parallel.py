@@ -7,7 +7,8 @@ the chunks and every sum over them is taken in that order, so a fit gives the sa
 bit for bit, with any number of threads.
 
 ``LOADID_NUM_THREADS`` sets the number of threads (1: everything in the calling thread);
-by default it is the number of CPUs the process may use, at most :data:`MAX_THREADS`.
+by default it is the number of CPUs the process may use, at most :data:`MAX_THREADS`. The
+``loadid`` program also keeps all threads on one malloc arena (:func:`share_malloc_arena`).
 """
 
 from __future__ import annotations
@@ -16,12 +17,15 @@ import os
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from .errors import OptionError
 
-__all__ = ["MAX_THREADS", "THREADS_VARIABLE", "ordered_map", "thread_count"]
+if TYPE_CHECKING:  # concurrent.futures is imported with the first pool (start-up time)
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+__all__ = ["MAX_THREADS", "THREADS_VARIABLE", "ordered_map", "share_malloc_arena",
+           "thread_count"]
 
 #: Default ceiling of the worker threads: the passes are memory-bound beyond a few cores.
 MAX_THREADS = 4
@@ -61,7 +65,45 @@ def thread_count() -> int:
     return max(1, min(MAX_THREADS, usable))
 
 
+#: glibc's ``mallopt`` parameter for the largest number of malloc arenas
+_M_ARENA_MAX = -8
+
+
+def share_malloc_arena() -> bool:
+    """Make glibc's malloc serve every thread from one arena, unless ``MALLOC_ARENA_MAX`` is set.
+
+    Returns
+    -------
+    bool
+        Whether the setting was made (False off glibc, or when the user chose).
+
+    Notes
+    -----
+    glibc gives threads that allocate their own arenas, and a block freed into one arena is
+    reused only from it: the worker threads' arenas keep the blocks of one pass (numpy's
+    mid-sized arrays come from the arenas once glibc's dynamic mmap threshold has risen)
+    while the next pass allocates afresh. On a long log the peak memory then grows with the
+    number of threads (``python benchmarks/bench_mcap.py`` measures the one-hour log). loadid
+    allocates few, large arrays, so one arena costs no measurable lock contention. This is a
+    setting of the whole process (``mallopt(M_ARENA_MAX, 1)``): the ``loadid`` program makes
+    it (:func:`loadid_cli.cli.run`), the library does not.
+    """
+    if "MALLOC_ARENA_MAX" in os.environ:
+        return False
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc (musl, macOS, Windows)
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    return bool(mallopt(_M_ARENA_MAX, 1))
+
+
 def _pool(workers: int) -> ThreadPoolExecutor:
+    from concurrent.futures import ThreadPoolExecutor
+
     with _lock:
         if workers not in _pools:
             _pools[workers] = ThreadPoolExecutor(max_workers=workers,

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -131,3 +134,46 @@ def test_the_cli_names_a_bad_thread_setting(threads):
     assert res.exit_code == 2, res.output
     assert f"{THREADS_VARIABLE}='many'" in res.output
     assert "Traceback" not in res.output
+
+
+_ARENAS = """
+import ctypes, os, sys, tempfile, threading
+from loadid_cli._parallel import share_malloc_arena
+shared = share_malloc_arena() if sys.argv[1] == "share" else False
+
+def work():  # allocate and free in every thread, as the passes do
+    for _ in range(50):
+        bytearray(1 << 16)
+
+threads = [threading.Thread(target=work) for _ in range(4)]
+for t in threads: t.start()
+for t in threads: t.join()
+libc = ctypes.CDLL(None)
+libc.fopen.restype = ctypes.c_void_p
+path = tempfile.mktemp()
+fp = ctypes.c_void_p(libc.fopen(path.encode(), b"w"))
+libc.malloc_info(0, fp)
+libc.fclose(fp)
+print(shared, open(path).read().count("<heap nr="))
+os.remove(path)
+"""
+
+
+def _arenas(mode: str, **env: str) -> tuple[str, int]:
+    clean = {k: v for k, v in os.environ.items() if k != "MALLOC_ARENA_MAX"}
+    out = subprocess.run([sys.executable, "-c", _ARENAS, mode], capture_output=True,
+                         text=True, check=True, env={**clean, **env})
+    shared, heaps = out.stdout.split()
+    return shared, int(heaps)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc arenas")
+def test_the_program_keeps_the_threads_on_one_malloc_arena():
+    """share_malloc_arena (called by loadid_cli.cli.run): threads that allocate use one arena
+    (glibc's malloc_info lists one heap), where they would get their own; a user's
+    MALLOC_ARENA_MAX is left alone."""
+    shared, own = _arenas("own")
+    if own < 2:
+        pytest.skip("this malloc gives threads no arenas of their own")
+    assert _arenas("share") == ("True", 1)
+    assert _arenas("share", MALLOC_ARENA_MAX="4")[0] == "False"

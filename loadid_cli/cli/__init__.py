@@ -89,10 +89,15 @@ def run() -> None:
     spin-waiting slows the main thread (docs/method.md, Performance of the batch fit). So,
     before numpy is imported, the variables ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS``
     are set to 1, unless one of :data:`_BLAS_THREAD_VARIABLES` is set already. Child
-    processes (``loadid batch``) inherit the setting. The library itself (``import
-    loadid_cli``) changes nothing.
+    processes (``loadid batch``) inherit the setting. The worker threads of the passes over a
+    log share one malloc arena (:func:`loadid_cli._parallel.share_malloc_arena`), so that
+    their freed memory is reused across threads. The library itself (``import loadid_cli``)
+    changes nothing.
     """
     if "numpy" not in sys.modules and not any(v in os.environ for v in _BLAS_THREAD_VARIABLES):
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
         os.environ["MKL_NUM_THREADS"] = "1"
+    from .._parallel import share_malloc_arena
+
+    share_malloc_arena()
     main()

@@ -35,7 +35,10 @@ def test_help_imports_no_heavy_library(argv):
 
 _RUN_PROBE = """
 import json, os, sys
+import loadid_cli._parallel as par
 from loadid_cli.cli import run
+arena = []
+par.share_malloc_arena = lambda: arena.append(True)
 sys.argv = ["loadid", *sys.argv[1:]]
 try:
     run()
@@ -43,7 +46,8 @@ except SystemExit as stop:
     code = stop.code
 from threadpoolctl import threadpool_info
 blas = [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
-print(json.dumps({"exit": code, "env": os.environ.get("OPENBLAS_NUM_THREADS"), "blas": blas}))
+print(json.dumps({"exit": code, "env": os.environ.get("OPENBLAS_NUM_THREADS"), "blas": blas,
+                  "arena": len(arena)}))
 """
 
 _DATA = str(Path(__file__).resolve().parents[2] / "data" / "thesis-sim.csv")
@@ -63,6 +67,7 @@ def test_program_runs_one_blas_thread_unless_the_user_chose():
     assert got["exit"] == 0
     assert got["env"] == "1"
     assert got["blas"] and set(got["blas"]) == {1}
+    assert got["arena"] == 1  # and one malloc arena for the worker threads
     chosen = _probe(_RUN_PROBE, ["inspect", _DATA], OMP_NUM_THREADS="2")
     assert chosen["exit"] == 0 and chosen["env"] is None
     chosen = _probe(_RUN_PROBE, ["inspect", _DATA], OPENBLAS_NUM_THREADS="2")
