@@ -382,8 +382,12 @@ def savgol_derivative(x: np.ndarray, window: int, order: int, dt: float) -> np.n
     n, h = x.shape[0], window // 2
     m = savgol_derivative_matrix(window, order) / dt
     out = np.empty(x.shape)
-    for j in range(x.shape[1]):
+
+    def inside(j: int) -> None:  # a column per worker thread, into its own column of out
         out[h : n - h, j] = np.correlate(x[:, j], m[h], mode="valid")
+
+    for _ in ordered_map(inside, range(x.shape[1])):
+        pass
     out[:h] = m[:h] @ x[:window]
     out[n - h :] = m[h + 1 :] @ x[n - window :]
     return out
