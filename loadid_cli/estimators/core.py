@@ -290,18 +290,28 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
     e = np.asarray(e, dtype=float)
     n = e.shape[1] if channels_first else e.shape[0]
     max_lag = max(1, min(_MAX_CORRELATION_LAG, n // _CORRELATION_FRACTION))
-    # one contiguous row per channel: every sum below runs over contiguous memory
-    x = np.array(e, order="C") if channels_first else np.array(e.T, order="C")
-    x -= x.mean(axis=1)[:, None]
-    denom = np.einsum("ij,ij->i", x, x)
-    good = denom > 0
-    if not np.any(good):
+    rows = e if channels_first else e.T
+    direct = min(max_lag, _DIRECT_LAGS)
+
+    def normalised(j: int) -> tuple[np.ndarray | None, list[float]]:
+        # a channel per worker thread: centred and scaled to unit norm in a contiguous copy
+        # (the (1, n) views keep every sum that of the whole (r, n) array, row by row)
+        x = np.array(rows[j], dtype=float)[None, :]
+        x -= x.mean(axis=1)[:, None]
+        denom = np.einsum("ij,ij->i", x, x)
+        if not denom[0] > 0:
+            return None, []
+        x /= np.sqrt(denom)[:, None]
+        return x, [float(np.einsum("ij,ij->i", x[:, :-lag], x[:, lag:])[0])
+                   for lag in range(1, direct + 1)]
+
+    kept = [(x, sums) for x, sums in ordered_map(normalised, range(rows.shape[0]))
+            if x is not None]
+    if not kept:
         return 0, np.ones(1)
-    x = x[good] if not np.all(good) else x
-    x /= np.sqrt(denom[good])[:, None]
     rho = [1.0]
-    for lag in range(1, min(max_lag, _DIRECT_LAGS) + 1):
-        r = float(np.mean(np.einsum("ij,ij->i", x[:, :-lag], x[:, lag:])))
+    for lag in range(1, direct + 1):
+        r = float(np.mean(np.array([sums[lag - 1] for _, sums in kept])))
         rho.append(r)
         if r < level:
             return lag, np.array(rho)
@@ -311,14 +321,14 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
     # zero padding to n + max_lag leaves no circular wrap-around at the lags used)
     nfft = _fft_length(n + max_lag)
 
-    def power_of(row: np.ndarray) -> np.ndarray:
-        spec = np.fft.rfft(row, nfft)
+    def power_of(x: np.ndarray) -> np.ndarray:
+        spec = np.fft.rfft(x[0], nfft)
         return spec.real**2 + spec.imag**2
 
     power = None
-    for pj in ordered_map(power_of, x):  # one channel per worker, summed in order
+    for pj in ordered_map(power_of, [x for x, _ in kept]):  # a channel per worker, in order
         power = pj if power is None else power + pj
-    acf = np.fft.irfft(power / x.shape[0], nfft)[: max_lag + 1]
+    acf = np.fft.irfft(power / len(kept), nfft)[: max_lag + 1]
     for lag in range(_DIRECT_LAGS + 1, max_lag + 1):
         r = float(acf[lag])
         rho.append(r)
