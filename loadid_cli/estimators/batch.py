@@ -260,20 +260,29 @@ def _problem_data(problem: Problem, chunk_size: int) -> _Data:
         t_span=(float(t[0]), float(t[-1])) if t.size else (np.nan, np.nan),
         warnings=tuple(problem.warnings), derived=kin.derived,
         zz=_moments(chunks(), d), chunks=chunks,
-        measurements=lambda model: _z_map(chunks(), model.basis_maps(len(sensors))[1].T),
+        measurements=lambda model: _z_map(chunks(), model.basis_maps(len(sensors))[1].T,
+                                          problem.n_samples),
         scales=scales,
         internal_wrench=lambda model: internal_wrench_summary(
-            _z_map(chunks(), _internal_map(model, len(sensors)))),
+            _z_map(chunks(), _internal_map(model, len(sensors)), problem.n_samples)),
         source=rec.source,
     )
 
 
-def _z_map(chunks: Iterable[np.ndarray], m: np.ndarray) -> np.ndarray:
-    """``z m`` over all the samples, chunk after chunk (measurements, internal wrench).
+def _z_map(chunks: Iterable[np.ndarray], m: np.ndarray, n: int) -> np.ndarray:
+    """``z m`` over all the ``n`` samples, chunk after chunk (measurements, internal wrench).
 
     Returned in Fortran order: each channel is contiguous, as the noise estimate wants it.
     """
-    return np.concatenate(list(ordered_map(lambda z: m.T @ z.T, chunks)), axis=1).T
+    out = np.empty((m.shape[1], n))
+
+    def chunk(item: tuple[np.ndarray, int]) -> None:  # each chunk its own columns
+        z, pos = item
+        out[:, pos : pos + z.shape[0]] = m.T @ z.T
+
+    for _ in ordered_map(chunk, _with_positions(chunks)):
+        pass
+    return out.T
 
 
 def _internal_map(model: LinearModel, n_sensors: int) -> np.ndarray:
@@ -524,10 +533,11 @@ class StreamedLog:
         return _Data(model=model, n_samples=self.n_samples, t_span=self.t_span,
                      warnings=tuple(warns), derived=self.derived, zz=self.zz,
                      chunks=self._blocks,
-                     measurements=lambda m: _z_map(self._blocks(), m.basis_maps(n_s)[1].T),
+                     measurements=lambda m: _z_map(self._blocks(), m.basis_maps(n_s)[1].T,
+                                                   self.n_samples),
                      scales=scales,
                      internal_wrench=lambda m: internal_wrench_summary(
-                         _z_map(self._blocks(), _internal_map(m, n_s))),
+                         _z_map(self._blocks(), _internal_map(m, n_s), self.n_samples)),
                      source=self.source)
 
 
