@@ -40,6 +40,17 @@ _pools: dict[int, ThreadPoolExecutor] = {}
 _WORKER_PREFIX = "loadid-worker"
 
 
+def _forget_pools() -> None:
+    """In a forked child: the parent's pools have no threads there (their work would wait
+    for ever), so the child starts its own."""
+    global _lock, _pools
+    _lock, _pools = threading.Lock(), {}
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pools)
+
+
 def thread_count() -> int:
     """The number of worker threads: ``LOADID_NUM_THREADS``, or the usable CPUs (≤ 4).
 

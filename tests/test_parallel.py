@@ -177,3 +177,24 @@ def test_the_program_keeps_the_threads_on_one_malloc_arena():
         pytest.skip("this malloc gives threads no arenas of their own")
     assert _arenas("share") == ("True", 1)
     assert _arenas("share", MALLOC_ARENA_MAX="4")[0] == "False"
+
+
+_FORK = """
+import os, sys
+os.environ["LOADID_NUM_THREADS"] = "2"
+from loadid_cli._parallel import ordered_map
+assert list(ordered_map(abs, range(-5, 0))) == [5, 4, 3, 2, 1]  # the parent's pool exists
+pid = os.fork()
+if pid == 0:  # the child maps too (a process pool's worker, loadid batch --jobs)
+    ok = list(ordered_map(lambda i: i * i, range(20))) == [i * i for i in range(20)]
+    os._exit(0 if ok else 3)
+_, status = os.waitpid(pid, 0)
+print(os.waitstatus_to_exitcode(status))
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="fork")
+def test_a_forked_child_maps_on_threads_of_its_own():
+    out = subprocess.run([sys.executable, "-c", _FORK], capture_output=True, text=True,
+                         timeout=60, check=True)
+    assert out.stdout.split() == ["0"]

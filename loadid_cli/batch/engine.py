@@ -8,6 +8,7 @@ engine. Dask (``dask.distributed``) is the existing distributed engine; it is an
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -16,6 +17,7 @@ from typing import Any
 
 from threadpoolctl import threadpool_limits
 
+from .._parallel import THREADS_VARIABLE
 from ..errors import LoadidError
 from .jobs import LogJob, LogResult, run_job
 from .store import ResultStore
@@ -60,15 +62,18 @@ def _serial(jobs: list[LogJob], root: str | None) -> Iterator[LogResult]:
 
 
 def _one_blas_thread() -> None:
-    """Worker initializer: one BLAS thread in this process.
+    """Worker initializer: one BLAS thread in this process, and no worker threads of loadid's
+    own (``LOADID_NUM_THREADS=1`` unless the user set it).
 
     N processes that each keep a BLAS pool as wide as the machine oversubscribe it, and
     OpenBLAS threads inherited through ``fork`` spin: on two cores ``--jobs 2`` ran four times
     slower than one process. threadpoolctl sets the limit of the BLAS already loaded, so the
     workers can be forked (no re-import, milliseconds to start) instead of spawned (about a
-    second of imports each, as long as a hundred short logs take).
+    second of imports each, as long as a hundred short logs take). The logs already run in
+    parallel processes, so the passes of each fit stay in its process's one thread.
     """
     threadpool_limits(limits=1)
+    os.environ.setdefault(THREADS_VARIABLE, "1")
 
 
 def _pool(jobs: list[LogJob], n: int, root: str | None,

@@ -189,3 +189,18 @@ def test_cli_batch_failure_warning_names_the_log_once(tmp_path):
     json.loads(result.stdout)  # stdout is only the JSON
     warning = [ln for ln in result.stderr.splitlines() if ln.startswith("warning:")]
     assert len(warning) == 1 and warning[0].count("damaged.csv") == 1, warning
+
+
+def test_pool_workers_run_their_fits_on_one_thread(monkeypatch):
+    """The local pool's initializer: each worker process keeps its fit's passes in its one
+    thread (the logs already run in parallel processes), unless the user chose."""
+    from loadid_cli._parallel import THREADS_VARIABLE, thread_count
+    from loadid_cli.batch.engine import _one_blas_thread
+
+    monkeypatch.setenv(THREADS_VARIABLE, "2")  # so that the test's end restores the original
+    monkeypatch.delenv(THREADS_VARIABLE)
+    _one_blas_thread()
+    assert thread_count() == 1
+    monkeypatch.setenv(THREADS_VARIABLE, "3")
+    _one_blas_thread()
+    assert thread_count() == 3
