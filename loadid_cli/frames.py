@@ -279,8 +279,8 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
         worst = list(ordered_map(departures, parts))
         rots.append(mean_rot)
         poss.append(mean_pos)
-        dps.append(float(np.sqrt(max(d for d, _ in worst))))
-        das.append(2.0 * max(a for _, a in worst))
+        dps.append(float(np.sqrt(np.max([d for d, _ in worst]))))  # np.max: NaN propagates
+        das.append(2.0 * float(np.max([a for _, a in worst])))
     return GraspGeometry(
         names=tuple(s.name for s in sensors),
         rotations=np.array(rots),
