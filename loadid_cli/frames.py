@@ -217,8 +217,14 @@ def _trace_form(m: np.ndarray) -> np.ndarray:
     ])
 
 
-#: Samples per block of :func:`grasp_geometry` (its dozens of temporaries then fit in cache).
-_GRASP_BLOCK = 1 << 15
+#: Samples per block of :func:`grasp_geometry` and :func:`reference_kinematics` (their
+#: temporaries then fit in cache).
+_BLOCK = 1 << 15
+
+
+def _blocks(n: int) -> list[slice]:
+    """The blocks of :data:`_BLOCK` samples of ``n``, for the worker threads."""
+    return [slice(a, min(a + _BLOCK, n)) for a in range(0, n, _BLOCK)]
 
 
 def grasp_geometry(recording: Recording) -> GraspGeometry:
@@ -246,7 +252,7 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
     q_ref = ref.rotation.as_quat().reshape(-1, 4)
     n = q_ref.shape[0]
     # blocks of samples on the worker threads: their temporaries stay in cache
-    blocks = [slice(a, min(a + _GRASP_BLOCK, n)) for a in range(0, n, _GRASP_BLOCK)]
+    blocks = _blocks(n)
     rots, poss = [np.eye(3)], [np.zeros(3)]
     dps, das = [0.0], [0.0]
     for s in sensors[1:]:
@@ -469,12 +475,22 @@ def reference_kinematics(
         acc = derivative(recording.t, ref.linear_velocity, settings)
     if dw is None:
         dw = derivative(recording.t, ref.angular_velocity, settings)
-    # v in sensor axes is Rᵀ v; the matrices once for the four vectors
-    rot = ref.rotation.as_matrix()
+    # v in sensor axes is Rᵀ v: in blocks of samples on the worker threads, the matrices of
+    # a block once for its four vectors (those of the whole log would be 72 bytes a sample)
+    rot = ref.rotation
+    vectors = (acc, ref.angular_velocity, dw, np.asarray(recording.gravity, dtype=float))
+    if rot.single:
+        acc, w, dw, g = (rotate(rot, v, inverse=True) for v in vectors)
+    else:
+        n = len(rot)
+        acc, w, dw, g = (np.empty((n, 3)) for _ in vectors)
 
-    def local(v: np.ndarray) -> np.ndarray:
-        return rotate(rot, v, inverse=True)
+        def local(sl: slice) -> None:
+            m = rot[sl].as_matrix()
+            for v, out in zip(vectors, (acc, w, dw, g), strict=True):
+                out[sl] = rotate(m, v if v.ndim == 1 else v[sl], inverse=True)
 
-    acc, w, dw, g = ordered_map(local, (acc, ref.angular_velocity, dw, recording.gravity))
+        for _ in ordered_map(local, _blocks(n)):
+            pass
     return ReferenceKinematics(acceleration=acc, angular_velocity=w, angular_acceleration=dw,
                                gravity=g, derived=derived)

@@ -858,7 +858,7 @@ class BatchLeastSquares:
             cz_k = (inv_s[:, None] ** 2) * meat * (inv_s[None, :] ** 2)
             return _Covariance(0.5 * (cz_k + cz_k.T), "batch-means sandwich",
                                blocks=int(gb.shape[0]), block_samples=int(block * _MICRO))
-        s2 = float(np.sum(res.whitened**2)) / rank_dof
+        s2 = float(np.vdot(res.whitened, res.whitened)) / rank_dof  # no squared copy
         if self.robust_covariance and lag > 1 and scores.shape[0] > 1:
             # too few blocks for batch means: the Newey–West sandwich of the micro-block
             # scores, bandwidth _NW_BANDWIDTH times the residuals' correlation length

@@ -165,8 +165,12 @@ def noise_weights(y: np.ndarray, weighting: str) -> np.ndarray:
     if weighting == "none":
         return np.ones(r)
     sig = channel_noise(y)
-    scale = np.sqrt(np.mean(y**2, axis=0))
-    return np.maximum(sig, _NOISE_FLOOR * np.maximum(scale, 1.0))
+    return np.maximum(sig, _NOISE_FLOOR * np.maximum(_column_rms(y), 1.0))
+
+
+def _column_rms(y: np.ndarray) -> np.ndarray:
+    """RMS of every column of ``y`` (n, r), without a squared copy of it."""
+    return np.sqrt(np.einsum("ij,ij->j", y, y) / max(y.shape[0], 1))
 
 
 #: The noise weights are replaced by the fit's residual RMS when the per-channel ratios of
@@ -218,7 +222,7 @@ def residual_weights(residual_rms: np.ndarray, sigma: np.ndarray, y: np.ndarray,
     are visibly wrong, so that on a log whose third differences do measure the noise the
     estimate is that of the first pass exactly.
     """
-    floor = _NOISE_FLOOR * np.maximum(np.sqrt(np.mean(y**2, axis=0)), 1.0)
+    floor = _NOISE_FLOOR * np.maximum(_column_rms(y), 1.0)
     res = np.maximum(residual_rms, floor)
     ratio = res / np.maximum(sigma, floor)
     if ratio.max() <= WEIGHT_RATIO_LIMIT * ratio.min():
@@ -879,7 +883,7 @@ def internal_wrench_summary(hint: np.ndarray) -> InternalWrench:
 
     def rms_of(j: int) -> float:  # one channel per worker thread
         varying = hint[:, j] - hint[:, j].mean()
-        return float(np.sqrt(np.mean(varying**2)))
+        return float(np.sqrt(np.vdot(varying, varying) / varying.size))
 
     rms = np.array(list(ordered_map(rms_of, range(hint.shape[1]))))
     excess = np.sqrt(np.maximum(rms**2 - noise**2, 0.0))
