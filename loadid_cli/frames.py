@@ -194,6 +194,12 @@ def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      a[0] * b[1] - a[1] * b[0]])
 
 
+def _quat_rows(rotation: Rotation, sl: slice) -> np.ndarray:
+    """The quaternions (x, y, z, w) of the samples ``sl`` as rows, (4, T) contiguous."""
+    q = rotation.as_quat()[None, :][sl] if rotation.single else rotation[sl].as_quat()
+    return np.ascontiguousarray(q.T)
+
+
 def _mean_matrix(gram: np.ndarray) -> np.ndarray:
     """The mean of ``R(q_k)`` over samples from ``gram = mean(q_k q_kᵀ)`` (4 × 4, x y z w):
     every entry of ``R(q)`` is a quadratic form of ``q``."""
@@ -249,18 +255,16 @@ def grasp_geometry(recording: Recording) -> GraspGeometry:
     """
     sensors = recording.ordered_sensors()
     ref = sensors[0]
-    q_ref = ref.rotation.as_quat().reshape(-1, 4)
-    n = q_ref.shape[0]
+    n = 1 if ref.rotation.single else len(ref.rotation)
     # blocks of samples on the worker threads: their temporaries stay in cache
     blocks = _blocks(n)
     rots, poss = [np.eye(3)], [np.zeros(3)]
     dps, das = [0.0], [0.0]
     for s in sensors[1:]:
-        q_s = s.rotation.as_quat().reshape(-1, 4)
 
-        def relative(sl: slice, q_s: np.ndarray = q_s, s=s) -> tuple[np.ndarray, np.ndarray]:
-            qr = np.ascontiguousarray(q_ref[sl].T)
-            q = _conj_mul(qr, np.ascontiguousarray(q_s[sl].T))
+        def relative(sl: slice, s=s) -> tuple[np.ndarray, np.ndarray]:
+            qr = _quat_rows(ref.rotation, sl)
+            q = _conj_mul(qr, _quat_rows(s.rotation, sl))
             rel_pos = _rotate_back(qr, np.ascontiguousarray((s.position[sl]
                                                              - ref.position[sl]).T))
             return q, rel_pos
