@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from .._parallel import ordered_map
 from ..errors import DataFormatError
 from .decode_cdr import decode_cdr, gather
 from .decode_json import decode_json
@@ -719,11 +720,16 @@ def scan_mcap(path: str | Path, decode: Callable[[str, str], bool] | None = None
         else:
             warnings.append(f"{path}: topic {info.topic} appears with two types "
                             f"({first.schema}, {info.schema}); kept the first")
-    for info in chans.values():
-        info.log_time = (np.concatenate(info._times) if info._times
-                         else np.zeros(0, np.int64))
-        if info._parts:
-            info.fields = concat_fields(info._parts)
+    def joined(info: ChannelData) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
+        times = np.concatenate(info._times) if info._times else np.zeros(0, np.int64)
+        return times, (concat_fields(info._parts) if info._parts else None)
+
+    infos = list(chans.values())
+    # a channel per worker thread: the joins are copies, which release the GIL
+    for info, (times, fields) in zip(infos, ordered_map(joined, infos), strict=True):
+        info.log_time = times
+        if fields is not None:
+            info.fields = fields
         info._parts, info._times = [], []
     return McapScan(path=str(path), channels=chans, messages=sc.messages,
                     warnings=warnings, truncated_at=sc.truncated_at,
