@@ -249,10 +249,10 @@ def _wrenches(recording: Recording, names: tuple[str, ...], index: slice | np.nd
               ) -> np.ndarray:
     """``[f₁ τ₁ f₂ τ₂ …]`` of the sensors ``names`` at ``index``, (T, 6N), written once."""
     sensors = [recording.sensor(n) for n in names]
-    rows = sensors[0].force[index].shape[0]
-    h = np.empty((rows, 6 * len(sensors)))
+    first = sensors[0].force[index]
+    h = np.empty((first.shape[0], 6 * len(sensors)))
     for i, s in enumerate(sensors):
-        h[:, 6 * i : 6 * i + 3] = s.force[index]
+        h[:, 6 * i : 6 * i + 3] = first if i == 0 else s.force[index]
         h[:, 6 * i + 3 : 6 * i + 6] = s.torque[index]
     return h
 
