@@ -24,7 +24,7 @@ from .errors import OptionError
 if TYPE_CHECKING:  # concurrent.futures is imported with the first pool (start-up time)
     from concurrent.futures import Future, ThreadPoolExecutor
 
-__all__ = ["MAX_THREADS", "THREADS_VARIABLE", "ordered_map", "share_malloc_arena",
+__all__ = ["MAX_THREADS", "THREADS_VARIABLE", "for_each", "ordered_map", "share_malloc_arena",
            "thread_count"]
 
 #: Default ceiling of the worker threads: the passes are memory-bound beyond a few cores.
@@ -160,3 +160,10 @@ def ordered_map(fn: Callable[[_T], _R], items: Iterable[_T]) -> Iterator[_R]:
     finally:  # an abandoned or failed pass leaves no work queued behind it
         for f in pending:
             f.cancel()
+
+
+def for_each(fn: Callable[[_T], object], items: Iterable[_T]) -> None:
+    """:func:`ordered_map` for an ``fn`` that works by its side effects (it writes its own part
+    of an output array): every item done, the first error raised, the results dropped."""
+    for _ in ordered_map(fn, items):
+        pass

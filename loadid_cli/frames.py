@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._parallel import ordered_map
+from ._parallel import for_each, ordered_map
 from .types import Recording
 
 if TYPE_CHECKING:  # an annotation only: frames imports no scipy (start-up time)
@@ -396,8 +396,7 @@ def savgol_derivative(x: np.ndarray, window: int, order: int, dt: float) -> np.n
     def inside(j: int) -> None:  # a column per worker thread, into its own column of out
         out[h : n - h, j] = np.correlate(x[:, j], m[h], mode="valid")
 
-    for _ in ordered_map(inside, range(x.shape[1])):
-        pass
+    for_each(inside, range(x.shape[1]))
     out[:h] = m[:h] @ x[:window]
     out[n - h :] = m[h + 1 :] @ x[n - window :]
     return out
@@ -494,7 +493,6 @@ def reference_kinematics(
             for v, out in zip(vectors, (acc, w, dw, g), strict=True):
                 out[sl] = rotate(m, v if v.ndim == 1 else v[sl], inverse=True)
 
-        for _ in ordered_map(local, _blocks(n)):
-            pass
+        for_each(local, _blocks(n))
     return ReferenceKinematics(acceleration=acc, angular_velocity=w, angular_acceleration=dw,
                                gravity=g, derived=derived)

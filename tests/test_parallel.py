@@ -12,7 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from loadid_cli._parallel import MAX_THREADS, THREADS_VARIABLE, ordered_map, thread_count
+from loadid_cli._parallel import (
+    MAX_THREADS,
+    THREADS_VARIABLE,
+    for_each,
+    ordered_map,
+    thread_count,
+)
 from loadid_cli.errors import OptionError
 from loadid_cli.estimators.base import make_problem
 from loadid_cli.estimators.batch import BatchLeastSquares
@@ -93,6 +99,24 @@ def test_an_error_of_the_work_reaches_the_caller(threads):
         for r in ordered_map(work, range(30)):
             got.append(r)
     assert got == list(range(7))
+
+
+def test_for_each_does_every_item_and_raises_the_first_error(threads):
+    threads(2)
+    out = np.zeros(30)
+
+    def fill(i: int) -> None:  # each item its own element, as the passes write their columns
+        out[i] = i + 1.0
+
+    for_each(fill, range(30))
+    np.testing.assert_array_equal(out, np.arange(1.0, 31.0))
+
+    def fail(i: int) -> None:
+        if i in (4, 9):
+            raise ValueError(f"item {i}")
+
+    with pytest.raises(ValueError, match="item 4"):
+        for_each(fail, range(30))
 
 
 @pytest.mark.parametrize("text", ["0", "-2", "two", "1.5"])

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .._parallel import ordered_map
+from .._parallel import for_each, ordered_map
 from ..errors import EstimationError, OptionError
 from ..frames import DerivativeSettings, GraspGeometry, reference_kinematics, savgol_derivative
 from ..identifiability import (
@@ -280,8 +280,7 @@ def _z_map(chunks: Iterable[np.ndarray], m: np.ndarray, n: int) -> np.ndarray:
         z, pos = item
         out[:, pos : pos + z.shape[0]] = m.T @ z.T
 
-    for _ in ordered_map(chunk, _with_positions(chunks)):
-        pass
+    for_each(chunk, _with_positions(chunks))
     return out.T
 
 
