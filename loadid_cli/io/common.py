@@ -215,7 +215,8 @@ def sensor_stream(raw: SensorStream, conventions: SensorConventions) -> SensorSt
                "linear_acceleration": raw.linear_acceleration,
                "angular_acceleration": raw.angular_acceleration}
     if conventions.twist_frame == "sensor":
-        vectors = {k: None if v is None else rotate(raw.rotation, v) for k, v in vectors.items()}
+        m = raw.rotation.as_matrix()  # once for the (up to) four vectors
+        vectors = {k: None if v is None else rotate(m, v) for k, v in vectors.items()}
     # float64 arrays as they come (views of a reader's table stay views: no copy of the log)
     return SensorStream(
         name=raw.name,
