@@ -11,10 +11,11 @@ for matplotlib and the simulator.
 
 from __future__ import annotations
 
+import atexit
 import importlib
 import os
 import sys
-from typing import Any
+from typing import Any, NoReturn
 
 import click
 
@@ -91,8 +92,9 @@ def run() -> None:
     are set to 1, unless one of :data:`_BLAS_THREAD_VARIABLES` is set already. Child
     processes (``loadid batch``) inherit the setting. The worker threads of the passes over a
     log share one malloc arena (:func:`loadid_cli._parallel.share_malloc_arena`), so that
-    their freed memory is reused across threads. The library itself (``import loadid_cli``)
-    changes nothing.
+    their freed memory is reused across threads. A command that succeeds leaves through
+    :func:`_leave`, without the interpreter's teardown. The library itself
+    (``import loadid_cli``) changes nothing.
     """
     if "numpy" not in sys.modules and not any(v in os.environ for v in _BLAS_THREAD_VARIABLES):
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
@@ -100,4 +102,42 @@ def run() -> None:
     from .._parallel import share_malloc_arena
 
     share_malloc_arena()
-    main()
+    try:
+        main()
+    except SystemExit as stop:
+        _leave(stop.code)
+    _leave(0)
+
+
+def _leave(code: object) -> NoReturn:
+    """End the program with ``code``; after a success, without the interpreter's teardown.
+
+    Notes
+    -----
+    When a command has finished, the process still holds the few hundred modules it imported
+    (numpy, scipy, pandas, loadid). Python's finalisation takes them apart one object at a
+    time: about 0.1 s at the end of every ``loadid estimate`` on the development machine
+    (docs/method.md, Performance of the batch fit), for memory that the operating system
+    takes back at once. So after a success (exit code 0) this does what the interpreter
+    would do before its teardown, then ends the process with :func:`os._exit`:
+
+    - the exit handlers run (:mod:`atexit`: multiprocessing's and dask's clean-ups, a
+      coverage run's data);
+    - stdout and stderr are flushed.
+
+    Every command has joined its worker threads and closed (and renamed) its outputs by then.
+    A failure, a stream that cannot be flushed (a closed pipe) or a Python without
+    ``atexit._run_exitfuncs`` leaves the ordinary way, through :class:`SystemExit`, so that
+    Python reports it as usual.
+    """
+    run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if code not in (0, None) or run_exit_handlers is None:
+        raise SystemExit(code)
+    run_exit_handlers()  # and clears them, so an ordinary exit below does not run them again
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+    except (OSError, ValueError):
+        raise SystemExit(code) from None
+    os._exit(0)

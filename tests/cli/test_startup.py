@@ -36,7 +36,9 @@ def test_help_imports_no_heavy_library(argv):
 _RUN_PROBE = """
 import json, os, sys
 import loadid_cli._parallel as par
+import loadid_cli.cli as cli
 from loadid_cli.cli import run
+cli._leave = sys.exit  # the ordinary exit, so that this probe can print what it found
 arena = []
 par.share_malloc_arena = lambda: arena.append(True)
 sys.argv = ["loadid", *sys.argv[1:]]
@@ -79,3 +81,37 @@ def test_library_import_leaves_the_blas_threads_alone():
     got = _probe("import json, os, loadid_cli\nloadid_cli.Recording\n"
                  "print(json.dumps({'env': os.environ.get('OPENBLAS_NUM_THREADS')}))", [])
     assert got["env"] is None
+
+
+_LEAVE_PROBE = """
+import atexit, sys
+from pathlib import Path
+from loadid_cli.cli import run
+class Teardown:
+    def __del__(self):
+        sys.stderr.write("teardown ran\\n")
+kept = Teardown()  # a module global: deleted by the interpreter's teardown, if it runs
+marker = Path(sys.argv.pop())
+atexit.register(lambda: marker.write_text("exit handlers ran"))
+sys.argv = ["loadid", *sys.argv[1:]]
+run()
+"""
+
+
+@pytest.mark.parametrize("argv, code", [(["estimate", _DATA, "--json"], 0),
+                                        (["estimate", _DATA, "--model", "nope"], 2),
+                                        (["estimate", "missing.csv"], 2)])
+def test_success_leaves_without_the_teardown(tmp_path, argv, code):
+    """cli._leave: after a success the exit handlers run and stdout is complete (flushed),
+    without the interpreter's teardown; a failure leaves the ordinary way, with its code."""
+    marker = tmp_path / "atexit.txt"
+    out = subprocess.run([sys.executable, "-c", _LEAVE_PROBE, *argv, str(marker)],
+                         capture_output=True, text=True)
+    assert out.returncode == code, out.stderr
+    assert marker.read_text() == "exit handlers ran"
+    if code == 0:
+        assert json.loads(out.stdout)["mass"]  # the whole JSON document arrived
+        assert "teardown ran" not in out.stderr
+    else:
+        assert out.stderr.startswith("Usage:") or out.stderr.startswith("error:")
+        assert "teardown ran" in out.stderr
