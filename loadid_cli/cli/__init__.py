@@ -126,12 +126,14 @@ def _leave(code: object) -> NoReturn:
     - stdout and stderr are flushed.
 
     Every command has joined its worker threads and closed (and renamed) its outputs by then.
-    A failure, a stream that cannot be flushed (a closed pipe) or a Python without
-    ``atexit._run_exitfuncs`` leaves the ordinary way, through :class:`SystemExit`, so that
-    Python reports it as usual.
+    A failure, a stream that cannot be flushed (a closed pipe), a profiler or tracer at work
+    (``python -m cProfile``, pyinstrument, a debugger: they report after the program returns)
+    or a Python without ``atexit._run_exitfuncs`` leaves the ordinary way, through
+    :class:`SystemExit`, so that Python reports it as usual.
     """
     run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
-    if code not in (0, None) or run_exit_handlers is None:
+    if (code not in (0, None) or run_exit_handlers is None or sys.getprofile() is not None
+            or sys.gettrace() is not None):
         raise SystemExit(code)
     run_exit_handlers()  # and clears them, so an ordinary exit below does not run them again
     try:

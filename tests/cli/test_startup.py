@@ -115,3 +115,12 @@ def test_success_leaves_without_the_teardown(tmp_path, argv, code):
     else:
         assert out.stderr.startswith("Usage:") or out.stderr.startswith("error:")
         assert "teardown ran" in out.stderr
+
+
+def test_a_profiler_still_reports():
+    """cli._leave: under ``python -m cProfile`` the program leaves the ordinary way, so the
+    profiler prints its statistics after the command."""
+    out = subprocess.run([sys.executable, "-m", "cProfile", "-s", "cumulative", "-m",
+                          "loadid_cli", "inspect", _DATA], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "function calls" in out.stdout and "Ordered by: cumulative time" in out.stdout
