@@ -24,8 +24,8 @@ from .errors import OptionError
 if TYPE_CHECKING:  # concurrent.futures is imported with the first pool (start-up time)
     from concurrent.futures import Future, ThreadPoolExecutor
 
-__all__ = ["MAX_THREADS", "THREADS_VARIABLE", "for_each", "ordered_map", "share_malloc_arena",
-           "thread_count"]
+__all__ = ["MAX_THREADS", "MMAP_THRESHOLD", "THREADS_VARIABLE", "TRIM_THRESHOLD", "for_each",
+           "keep_freed_memory", "ordered_map", "share_malloc_arena", "thread_count"]
 
 #: Default ceiling of the worker threads: the passes are memory-bound beyond a few cores.
 MAX_THREADS = 4
@@ -78,6 +78,12 @@ def thread_count() -> int:
 
 #: glibc's ``mallopt`` parameter for the largest number of malloc arenas
 _M_ARENA_MAX = -8
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+#: blocks up to this size come from the heap, not from mmap (glibc's largest on 64 bits)
+MMAP_THRESHOLD = 32 * 1024 * 1024
+#: freed memory kept at the top of the heap before glibc gives it back to the system
+TRIM_THRESHOLD = 256 * 1024 * 1024
 
 
 def share_malloc_arena() -> bool:
@@ -101,15 +107,57 @@ def share_malloc_arena() -> bool:
     """
     if "MALLOC_ARENA_MAX" in os.environ:
         return False
+    mallopt = _mallopt()
+    return mallopt is not None and bool(mallopt(_M_ARENA_MAX, 1))
+
+
+def keep_freed_memory() -> bool:
+    """Make glibc's malloc reuse the memory of freed arrays instead of mapping it afresh.
+
+    Returns
+    -------
+    bool
+        Whether the settings were made (False off glibc, or when the user chose one of
+        ``MALLOC_MMAP_THRESHOLD_``, ``MALLOC_TRIM_THRESHOLD_`` or their ``GLIBC_TUNABLES``).
+
+    Notes
+    -----
+    By default glibc maps every block above its mmap threshold (128 KiB, raised by itself
+    up to the size of the largest block freed) straight from the system and unmaps it when
+    it is freed, and gives the top of the heap back once more than twice that threshold is
+    free there. A pass over a long log allocates and frees arrays of tens of MB one after
+    the other (a column per sensor axis: 14 MB for 600,000 samples), so each new array was
+    mapped afresh and the kernel zeroed its pages again, one page fault per 4 KiB. With
+    ``mallopt(M_MMAP_THRESHOLD, 32 MiB)`` and ``mallopt(M_TRIM_THRESHOLD, 256 MiB)`` blocks up
+    to 32 MiB come from the heap and the freed ones are reused. The cost: up to 256 MiB of
+    freed memory stay with the process until it ends, which raises the peak memory of the
+    streamed one-hour MCAP fit (``python benchmarks/bench_mcap.py`` prints it). A setting of
+    the whole process: the ``loadid`` program makes it (:func:`loadid_cli.cli.run`), the
+    library does not.
+    """
+    tunables = os.environ.get("GLIBC_TUNABLES", "")
+    if any(k in os.environ for k in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")) or (
+            "mmap_threshold" in tunables or "trim_threshold" in tunables):
+        return False
+    mallopt = _mallopt()
+    if mallopt is None:
+        return False
+    # the trim threshold first: setting either turns off glibc's own raising of both
+    trimmed = bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and trimmed
+
+
+def _mallopt():
+    """glibc's ``mallopt`` through ctypes, or None off glibc (macOS, Windows)."""
     import ctypes
 
     try:
         mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError, TypeError):  # not glibc (macOS, Windows)
-        return False
+    except (OSError, AttributeError, TypeError):
+        return None
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
-    return bool(mallopt(_M_ARENA_MAX, 1))
+    return mallopt
 
 
 def _pool(workers: int) -> ThreadPoolExecutor:

@@ -203,6 +203,49 @@ def test_the_program_keeps_the_threads_on_one_malloc_arena():
     assert _arenas("share", MALLOC_ARENA_MAX="4")[0] == "False"
 
 
+_REFAULTS = """
+import resource, sys
+import numpy as np
+from loadid_cli._parallel import keep_freed_memory
+kept = keep_freed_memory() if sys.argv[1] == "keep" else False
+
+def rounds(n):  # the arrays of a pass over a long log: several columns alive, then all freed
+    for _ in range(n):
+        columns = [np.ones(600_000 * 3) for _ in range(4)]  # 14 MB each, every page written
+        del columns
+
+rounds(1)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+rounds(20)
+print(kept, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+def _refaults(mode: str, **env: str) -> tuple[str, int]:
+    clean = {k: v for k, v in os.environ.items()
+             if k not in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "GLIBC_TUNABLES")}
+    out = subprocess.run([sys.executable, "-c", _REFAULTS, mode], capture_output=True,
+                         text=True, check=True, env={**clean, **env})
+    kept, faults = out.stdout.split()
+    return kept, int(faults)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
+def test_the_program_reuses_freed_arrays_instead_of_new_pages():
+    """keep_freed_memory (called by loadid_cli.cli.run): arrays of 14 MB freed and allocated
+    again reuse the heap's memory, where glibc's defaults map new pages again (a page fault
+    per 4 KiB); a user's setting is left alone."""
+    kept, faults = _refaults("keep")
+    _, default = _refaults("default")
+    pages = 20 * 4 * 600_000 * 3 * 8 // 4096  # the faults of mapping every round afresh
+    if default < pages // 20:
+        pytest.skip("this malloc reuses the freed arrays by itself")
+    assert kept == "True"
+    assert faults < default // 10, (faults, default)
+    assert _refaults("keep", MALLOC_TRIM_THRESHOLD_="1048576")[0] == "False"
+    assert _refaults("keep", GLIBC_TUNABLES="glibc.malloc.mmap_threshold=65536")[0] == "False"
+
+
 _FORK = """
 import os, sys
 os.environ["LOADID_NUM_THREADS"] = "2"

@@ -92,16 +92,18 @@ def run() -> None:
     are set to 1, unless one of :data:`_BLAS_THREAD_VARIABLES` is set already. Child
     processes (``loadid batch``) inherit the setting. The worker threads of the passes over a
     log share one malloc arena (:func:`loadid_cli._parallel.share_malloc_arena`), so that
-    their freed memory is reused across threads. A command that succeeds leaves through
-    :func:`_leave`, without the interpreter's teardown. The library itself
-    (``import loadid_cli``) changes nothing.
+    their freed memory is reused across threads, and arrays up to 32 MiB reuse freed memory
+    instead of mapping new pages (:func:`loadid_cli._parallel.keep_freed_memory`). A command
+    that succeeds leaves through :func:`_leave`, without the interpreter's teardown. The
+    library itself (``import loadid_cli``) changes nothing.
     """
     if "numpy" not in sys.modules and not any(v in os.environ for v in _BLAS_THREAD_VARIABLES):
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
         os.environ["MKL_NUM_THREADS"] = "1"
-    from .._parallel import share_malloc_arena
+    from .._parallel import keep_freed_memory, share_malloc_arena
 
     share_malloc_arena()
+    keep_freed_memory()
     try:
         main()
     except SystemExit as stop:

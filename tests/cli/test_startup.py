@@ -41,6 +41,7 @@ from loadid_cli.cli import run
 cli._leave = sys.exit  # the ordinary exit, so that this probe can print what it found
 arena = []
 par.share_malloc_arena = lambda: arena.append(True)
+par.keep_freed_memory = lambda: arena.append(True)
 sys.argv = ["loadid", *sys.argv[1:]]
 try:
     run()
@@ -69,7 +70,7 @@ def test_program_runs_one_blas_thread_unless_the_user_chose():
     assert got["exit"] == 0
     assert got["env"] == "1"
     assert got["blas"] and set(got["blas"]) == {1}
-    assert got["arena"] == 1  # and one malloc arena for the worker threads
+    assert got["arena"] == 2  # one malloc arena for the worker threads, freed arrays reused
     chosen = _probe(_RUN_PROBE, ["inspect", _DATA], OMP_NUM_THREADS="2")
     assert chosen["exit"] == 0 and chosen["env"] is None
     chosen = _probe(_RUN_PROBE, ["inspect", _DATA], OPENBLAS_NUM_THREADS="2")
