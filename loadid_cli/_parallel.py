@@ -8,7 +8,9 @@ bit for bit, with any number of threads.
 
 ``LOADID_NUM_THREADS`` sets the number of threads (1: everything in the calling thread);
 by default it is the number of CPUs the process may use, at most :data:`MAX_THREADS`. The
-``loadid`` program also keeps all threads on one malloc arena (:func:`share_malloc_arena`).
+``loadid`` program also keeps all threads on one malloc arena (:func:`share_malloc_arena`),
+makes malloc reuse freed arrays (:func:`keep_freed_memory`) and starts the BLAS with one
+thread (:func:`one_blas_thread`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import os
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING, TypeVar
 
 from .errors import OptionError
@@ -25,7 +28,8 @@ if TYPE_CHECKING:  # concurrent.futures is imported with the first pool (start-u
     from concurrent.futures import Future, ThreadPoolExecutor
 
 __all__ = ["MAX_THREADS", "MMAP_THRESHOLD", "THREADS_VARIABLE", "TRIM_THRESHOLD", "for_each",
-           "keep_freed_memory", "ordered_map", "share_malloc_arena", "thread_count"]
+           "keep_freed_memory", "note_one_blas_thread", "one_blas_thread", "ordered_map",
+           "share_malloc_arena", "thread_count"]
 
 #: Default ceiling of the worker threads: the passes are memory-bound beyond a few cores.
 MAX_THREADS = 4
@@ -145,6 +149,41 @@ def keep_freed_memory() -> bool:
     # the trim threshold first: setting either turns off glibc's own raising of both
     trimmed = bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
     return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and trimmed
+
+
+#: whether the BLAS was started with one thread (:func:`note_one_blas_thread`)
+_one_blas_thread = False
+
+
+def note_one_blas_thread() -> None:
+    """Record that the BLAS threads were set to one before numpy loaded.
+
+    The ``loadid`` program calls this when it sets ``OPENBLAS_NUM_THREADS`` and
+    ``MKL_NUM_THREADS`` to 1 before importing numpy (:func:`loadid_cli.cli.run`).
+    """
+    global _one_blas_thread
+    _one_blas_thread = True
+
+
+@contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """One BLAS thread inside the block.
+
+    Notes
+    -----
+    loadid's products have a few dozen columns, where BLAS threads only cost
+    synchronisation (several times the work on a loaded two-core machine). threadpoolctl
+    limits the BLAS that numpy and scipy loaded; finding those libraries costs it about
+    30 ms a process (a walk over the loaded libraries, ``realpath`` of each), so when the
+    BLAS was started with one thread (:func:`note_one_blas_thread`) the block runs as it is.
+    """
+    if _one_blas_thread:
+        yield
+        return
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
 
 
 def _mallopt():

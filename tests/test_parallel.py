@@ -265,3 +265,33 @@ def test_a_forked_child_maps_on_threads_of_its_own():
     out = subprocess.run([sys.executable, "-c", _FORK], capture_output=True, text=True,
                          timeout=60, check=True)
     assert out.stdout.split() == ["0"]
+
+
+def test_one_blas_thread_limits_the_blas_unless_it_was_started_with_one(monkeypatch):
+    """_parallel.one_blas_thread: threadpoolctl's limit of one BLAS thread, skipped when the
+    program started the BLAS with one thread (note_one_blas_thread)."""
+    import threadpoolctl
+
+    import loadid_cli._parallel as par
+
+    calls = []
+
+    class Limit:
+        def __init__(self, **kwargs):
+            calls.append(kwargs)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr(threadpoolctl, "threadpool_limits", Limit)
+    monkeypatch.setattr(par, "_one_blas_thread", False)
+    with par.one_blas_thread():
+        pass
+    assert calls == [{"limits": 1, "user_api": "blas"}]
+    par.note_one_blas_thread()
+    with par.one_blas_thread():
+        pass
+    assert len(calls) == 1

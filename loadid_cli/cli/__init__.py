@@ -97,11 +97,12 @@ def run() -> None:
     that succeeds leaves through :func:`_leave`, without the interpreter's teardown. The
     library itself (``import loadid_cli``) changes nothing.
     """
+    from .._parallel import keep_freed_memory, note_one_blas_thread, share_malloc_arena
+
     if "numpy" not in sys.modules and not any(v in os.environ for v in _BLAS_THREAD_VARIABLES):
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
         os.environ["MKL_NUM_THREADS"] = "1"
-    from .._parallel import keep_freed_memory, share_malloc_arena
-
+        note_one_blas_thread()  # the fit then needs no threadpoolctl limit
     share_malloc_arena()
     keep_freed_memory()
     try:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .._parallel import for_each, ordered_map
+from .._parallel import for_each, one_blas_thread, ordered_map
 from ..errors import EstimationError, OptionError
 from ..frames import DerivativeSettings, GraspGeometry, reference_kinematics, savgol_derivative
 from ..identifiability import (
@@ -164,11 +164,9 @@ class _Data:
 
 @contextmanager
 def _small_products() -> Iterator[None]:
-    """One BLAS thread for the fit: its products have 25 or so columns, where threads only
-    cost synchronisation (several times the work on a loaded two-core machine)."""
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1, user_api="blas"):
+    """One BLAS thread for the fit (:func:`~loadid_cli._parallel.one_blas_thread`): its
+    products have 25 or so columns."""
+    with one_blas_thread():
         yield
 
 

@@ -50,7 +50,7 @@ except SystemExit as stop:
 from threadpoolctl import threadpool_info
 blas = [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
 print(json.dumps({"exit": code, "env": os.environ.get("OPENBLAS_NUM_THREADS"), "blas": blas,
-                  "arena": len(arena)}))
+                  "arena": len(arena), "noted": par._one_blas_thread}))
 """
 
 _DATA = str(Path(__file__).resolve().parents[2] / "data" / "thesis-sim.csv")
@@ -71,8 +71,9 @@ def test_program_runs_one_blas_thread_unless_the_user_chose():
     assert got["env"] == "1"
     assert got["blas"] and set(got["blas"]) == {1}
     assert got["arena"] == 2  # one malloc arena for the worker threads, freed arrays reused
+    assert got["noted"]  # so the fit skips threadpoolctl's search of the libraries
     chosen = _probe(_RUN_PROBE, ["inspect", _DATA], OMP_NUM_THREADS="2")
-    assert chosen["exit"] == 0 and chosen["env"] is None
+    assert chosen["exit"] == 0 and chosen["env"] is None and not chosen["noted"]
     chosen = _probe(_RUN_PROBE, ["inspect", _DATA], OPENBLAS_NUM_THREADS="2")
     assert chosen["env"] == "2"
 
