@@ -148,6 +148,26 @@ def test_a_batch_fit_gives_the_same_numbers_with_any_number_of_threads(threads, 
         assert est.details == fits[0].details
 
 
+@pytest.mark.parametrize("fast", [False, True])
+def test_a_replay_gives_the_same_trajectory_with_any_number_of_threads(threads, fast):
+    """RecursiveLeastSquares.replay: the workers build the chunks' rows ahead of the
+    recursion, which still takes them in order (compiled and numpy paths)."""
+    if fast:
+        pytest.importorskip("numba")
+    from loadid_cli.estimators.recursive import RecursiveLeastSquares
+
+    rec = load(DATA / "thesis-sim.csv")
+    runs = []
+    for n in (1, 2, 3):
+        threads(n)
+        problem = make_problem(rec, model="stacked")
+        runs.append(RecursiveLeastSquares(chunk_size=1700, fast=fast).replay(problem))
+    for run in runs[1:]:
+        np.testing.assert_array_equal(run.estimate.theta, runs[0].estimate.theta)
+        np.testing.assert_array_equal(run.trajectory.theta, runs[0].trajectory.theta)
+        np.testing.assert_array_equal(run.trajectory.std, runs[0].trajectory.std)
+
+
 def test_the_cli_names_a_bad_thread_setting(threads):
     from click.testing import CliRunner
 

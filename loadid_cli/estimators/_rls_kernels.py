@@ -38,6 +38,13 @@ def _jit(func):
     return numba.njit(cache=True, fastmath={"contract"})(func)
 
 
+def _jit_nogil(func):
+    # an entry point that runs long on arrays alone: without the GIL, so that a worker thread
+    # builds the next chunk's rows meanwhile (RecursiveLeastSquares.replay). The per-update
+    # kernels keep the GIL: releasing it costs more than their microseconds gain.
+    return numba.njit(cache=True, fastmath={"contract"}, nogil=True)(func)
+
+
 @_jit
 def _accumulate(mat, nrows, j, m, s):
     """``s[j+1:m] += Σ_i mat[i, j] · mat[i, j+1:m]`` over the rows with a nonzero in column j."""
@@ -357,7 +364,7 @@ def _block_sums(phi, y, ell, j0, j1, cols, counts, s, bv, g, xw, x):  # noqa: PL
     return logw
 
 
-@_jit
+@_jit_nogil
 def replay_blocks(phi, y, ell, n, first_block, every, perm, cols, counts,  # noqa: PLR0913
                   a, b, a0, b0, out_theta, out_var):
     """Blocks of ``n`` samples of ``_BlockReplay`` (``reset='none'``), compiled.

@@ -32,6 +32,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from scipy.linalg import lapack, solve_triangular
 
+from .._parallel import ordered_map
 from ..errors import EstimationError, OptionError
 from ..identifiability import DEFAULT_THRESHOLD
 from .base import Estimate, Problem, RecursiveDetails, ResetEvent, check_common_options
@@ -1261,16 +1262,24 @@ class RecursiveLeastSquares:
                     f"({at_reset:g} for p0={self.p0:g}); it would reset at every block"
                 )
 
-        def chunks():
-            at = 0  # where the chunk starts in y_all
+        def rows(item: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            chunk, at = item  # at: where the chunk starts in y_all
+            phi = model.regressor_rows(problem.kinematics, chunk, sigma=sigma)
+            y = y_all[at : at + chunk.size]
+            return problem.recording.t[chunk], phi, _whiten(y, sigma[None, :])
+
+        def positions():
+            at = 0
             for chunk in problem.chunks(self.chunk_size):
-                phi = model.regressor_rows(problem.kinematics, chunk, sigma=sigma)
-                y = y_all[at : at + chunk.size]
+                yield chunk, at
                 at += chunk.size
-                yield problem.recording.t[chunk], phi, _whiten(y, sigma[None, :])
+
+        # the worker threads build the next chunks' rows while the recursion (the compiled
+        # kernel runs without the GIL) takes this one; at most two chunks a thread ahead
+        chunks = ordered_map(rows, positions())
 
         state = replay_arrays(
-            chunks(), n_parameters=p, forgetting=self.forgetting, memory=self.memory,
+            chunks, n_parameters=p, forgetting=self.forgetting, memory=self.memory,
             theta0=theta0, p0=p0, block=n_block, every_blocks=every_blocks, reset=policy,
             detector=self.detector, scales=scales,
             fast=_use_fast(self.fast, problem.n_samples, _FAST_MIN_SAMPLES),
