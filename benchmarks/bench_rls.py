@@ -15,15 +15,17 @@ out of the rates.
   (:func:`loadid_cli.estimators.recursive.textbook_rls`), carried across the chunks.
 - **loadid:** :func:`loadid_cli.estimators.recursive.replay_arrays`, the same recursion
   evaluated exactly at the end of blocks of ``--every`` seconds, compiled with numba (one
-  Gram matrix per block on the rows' nonzero columns, θ and ``diag P`` by a Cholesky
-  factorisation at every row), and its numpy reference path (``fast=False``).
+  Gram matrix per block on the rows' nonzero columns, computed on the worker threads; θ and
+  ``diag P`` by a Cholesky factorisation at every row), and its numpy reference path
+  (``fast=False``).
 - **OnlineRLS.update** (22 parameters, 12 rows of the same log), compiled and numpy, λ = 1 and
   λ = 0.99: the best time per call over repeated runs, the four cases taking turns.
 - **First call:** the compilation of the kernels in a fresh process with an empty numba cache,
   and their loading from the cache (what every later run pays).
 - **End to end:** ``loadid estimate`` of the 10-minute two-arm CSV
   (:func:`benchmarks._common.long_csv`) with ``--model stacked --method rls --trajectory
-  --every 0.01``, against ``pandas.read_csv`` of the same file, each in a fresh process.
+  --every 0.01``, against ``pandas.read_csv`` of the same file, each in a fresh process, the
+  two taking turns, the best of three runs each.
 
 It prints the ``TARGET`` lines of issue 13 (:func:`benchmarks._common.target`).
 """
@@ -200,8 +202,10 @@ def end_to_end(repeats: int) -> tuple[float, float, float, float]:
         rls = [sys.executable, "-m", "loadid_cli", "estimate", csv,
                "--model", "stacked", "--method", "rls", "--trajectory", traj, "--every", "0.01"]
         base = [sys.executable, "-c", "import sys, pandas; pandas.read_csv(sys.argv[1])", csv]
-        runs_rls = [fresh_process(rls) for _ in range(repeats)]
-        runs_base = [fresh_process(base) for _ in range(repeats)]
+        runs_rls, runs_base = [], []
+        for _ in range(repeats):  # interleaved, so that load spikes hit both
+            runs_base.append(fresh_process(base))
+            runs_rls.append(fresh_process(rls))
     (t_rls, m_rls), (t_base, m_base) = min(runs_rls), min(runs_base)
     return t_rls, m_rls, t_base, m_base
 
@@ -382,7 +386,7 @@ def main() -> None:  # noqa: C901 - one report, section by section
         target(f"OnlineRLS.update (p=22, 12 rows, lambda={lam:g})", upd[lam, True], "<=", 10,
                unit="us")
     if not args.no_end_to_end:
-        t_rls, m_rls, t_base, m_base = end_to_end(1 if args.quick else 2)
+        t_rls, m_rls, t_base, m_base = end_to_end(1 if args.quick else 3)
         print(f"end to end, 10-minute two-arm CSV: loadid estimate --model stacked --method rls "
               f"--trajectory --every 0.01 {t_rls:.2f} s ({m_rls:.0f} MiB); pandas.read_csv "
               f"{t_base:.2f} s ({m_base:.0f} MiB)")

@@ -7,10 +7,11 @@ compare it with (``tests/estimators/test_recursive_fast.py``, to 1e-10 relative)
   QR factorisation of its stacked array (the reference calls LAPACK's ``dgeqrf``), here by
   Householder reflections that use the triangular structure of the stacked array, on
   preallocated arrays (no allocation per call).
-* :func:`replay_blocks` — a run of whole blocks of ``_BlockReplay`` with ``reset='none'``:
-  the weighted Gram matrix of every block (the rows' zero entries skipped), the
-  block-to-block recursion, and θ with ``diag P`` at the trajectory rows by a Jacobi-scaled
-  Cholesky factorisation, in one pass without temporaries (the reference: a batched
+* :func:`block_sums` and :func:`recurse_blocks` — a run of whole blocks of ``_BlockReplay``
+  with ``reset='none'``: the weighted Gram matrix of every block (the rows' zero entries
+  skipped; ranges of blocks at once on the worker threads), then the block-to-block
+  recursion, and θ with ``diag P`` at the trajectory rows by a Jacobi-scaled Cholesky
+  factorisation, in one pass without temporaries (the reference: a batched
   ``matmul``, a cumulative sum and batched Cholesky factorisations).
 
 The order of the floating-point operations differs from the references, so the results agree
@@ -31,7 +32,8 @@ import numpy as np
 # the trajectory's CSV text (Trajectory.to_csv) is written by these, re-exported here
 from .._numtext import fallback_bytes, fallbacks, write_rows
 
-__all__ = ["sri_update", "replay_blocks", "write_rows", "fallbacks", "fallback_bytes"]
+__all__ = ["sri_update", "block_sums", "recurse_blocks", "supports", "write_rows", "fallbacks",
+           "fallback_bytes"]
 
 
 def _jit(func):
@@ -365,54 +367,83 @@ def _block_sums(phi, y, ell, j0, j1, cols, counts, s, bv, g, xw, x):  # noqa: PL
 
 
 @_jit_nogil
-def replay_blocks(phi, y, ell, n, first_block, every, perm, cols, counts,  # noqa: PLR0913
-                  a, b, a0, b0, out_theta, out_var):
-    """Blocks of ``n`` samples of ``_BlockReplay`` (``reset='none'``), compiled.
+def block_sums(phi, y, ell, n, blk0, blk1, cols, counts, s_out, b_out, logw_out):  # noqa: PLR0913
+    """The sums of the blocks ``blk0 … blk1−1`` of ``n`` samples, compiled.
 
     Parameters
     ----------
     phi, y, ell : (T, r, p), (T, r), (T,)
-        Whitened rows, measurements and ``ln λ`` of every sample (``T`` a multiple of ``n``).
+        Whitened rows, measurements and ``ln λ`` of every sample.
     n : int
         Samples per block.
+    blk0, blk1 : int
+        The blocks to sum (block ``k`` is samples ``k n … (k+1) n − 1``).
+    cols, counts : (r, p), (r,) int
+        The support of every row (:func:`supports`), e.g. of the first samples.
+    s_out, b_out, logw_out : (K, p, p), (K, p), (K,)
+        ``S = Σ_j w_j Φ_jᵀΦ_j`` (upper triangle), ``Σ_j w_j Φ_jᵀy_j`` and ``Σ_j ln λ_j`` of
+        block ``k`` at index ``k``.
+
+    Returns
+    -------
+    int
+        0; −2 when a sample has a nonzero entry outside its row's support.
+
+    Notes
+    -----
+    Each block's sums depend on its own samples alone, so ranges of blocks run on worker
+    threads at once (without the GIL); :func:`recurse_blocks` then takes them in order.
+    """
+    p = s_out.shape[1]
+    g = np.empty((p + 5, p + 5))
+    xw = np.zeros((n, p + 5))
+    x = np.zeros((n, p + 5))
+    for blk in range(blk0, blk1):
+        logw = _block_sums(phi, y, ell, blk * n, (blk + 1) * n, cols, counts, s_out[blk],
+                           b_out[blk], g, xw, x)
+        if np.isnan(logw):
+            return -2
+        logw_out[blk] = logw
+    return 0
+
+
+@_jit_nogil
+def recurse_blocks(s_blk, b_blk, logw_blk, first_block, every, perm,  # noqa: PLR0913
+                   a, b, a0, b0, out_theta, out_var):
+    """The block recursion of ``_BlockReplay`` (``reset='none'``) on the blocks' sums, compiled.
+
+    Parameters
+    ----------
+    s_blk, b_blk, logw_blk : (K, p, p), (K, p), (K,)
+        The sums of K consecutive blocks (:func:`block_sums`).
     first_block : int
         Global index of the first block (the trajectory rows are blocks ``g % every == 0``).
     every : int
     perm : (p,) int
         Order of the parameters in the factorisations (sparsest columns first).
-    cols, counts : (r, p), (r,) int
-        The support of every row (:func:`supports`), e.g. of the first samples; a sample
-        with a nonzero entry outside it stops the run (returns −2).
     a, b : (p, p), (p,)
         Information and information vector, updated in place (full symmetric ``a``).
     a0, b0 : (p, p), (p,)
         The prior's information and ``A₀ θ₀``.
-    out_theta, out_var : (K, p)
-        θ and ``diag P`` of the trajectory rows of this run, in order.
+    out_theta, out_var : (rows, p)
+        θ and ``diag P`` of the trajectory rows of these blocks, in order.
 
     Returns
     -------
     int
         The number of rows written; −1 when an information matrix was not positive definite
-        to rounding (the caller then takes the numpy path), −2 when a row left its support.
+        to rounding (the caller then takes the numpy path).
     """
-    t = phi.shape[0]
     p = a.shape[0]
-    nb = t // n
-    s = np.empty((p, p))
     u = np.empty((p, p))
     xi = np.empty((p, p))
-    g = np.empty((p + 5, p + 5))
-    xw = np.zeros((n, p + 5))
-    x = np.zeros((n, p + 5))
-    bv = np.empty(p)
     d = np.empty(p)
     w = np.empty(p)
     row = 0
-    for blk in range(nb):
-        logw = _block_sums(phi, y, ell, blk * n, (blk + 1) * n, cols, counts, s, bv, g, xw, x)
-        if np.isnan(logw):
-            return -2
+    for blk in range(s_blk.shape[0]):
+        s = s_blk[blk]
+        bv = b_blk[blk]
+        logw = logw_blk[blk]
         if logw == 0.0:
             for i in range(p):
                 b[i] += bv[i]

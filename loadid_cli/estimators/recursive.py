@@ -70,6 +70,9 @@ def _kernels():
     return _KERNELS or None
 
 
+#: Blocks whose sums a worker of the compiled replay computes at a time (2 MB for 22
+#: parameters; at most two batches a thread ahead of the recursion)
+_SUM_BLOCKS = 512
 #: Below these sizes a ``fast=None`` job runs the numpy path unless numba is already loaded:
 #: importing numba and loading the cached kernels (about 0.4 s) would cost more than it saves.
 _FAST_MIN_SAMPLES = 50_000  # samples of a replay
@@ -963,18 +966,50 @@ class _BlockReplay:
             self.perm = np.argsort(counts, kind="stable").astype(np.int64)
         kern = _kernels()
         phi, y, ell = (np.ascontiguousarray(v) for v in (phi, y, ell))
-        r = phi.shape[1]
-        cols, counts = np.empty((r, self.p), dtype=np.int64), np.empty(r, dtype=np.int64)
+        r, p = phi.shape[1], self.p
+        cols, counts = np.empty((r, p), dtype=np.int64), np.empty(r, dtype=np.int64)
         # the support of every row from the first samples; the kernel checks the others
         kern.supports(phi[:64], cols, counts)
-        for _ in range(2):
-            a, b = self.a.copy(), self.b.copy()
-            got = kern.replay_blocks(phi, y, ell, n, g0, self.every, self.perm, cols, counts,
-                                     a, b, self.a0, self.b0, theta, var)
-            if got != -2:
+
+        def sums(item):  # the sums of a batch of blocks, on a worker thread
+            lo, hi, cols, counts = item
+            k = hi - lo
+            s_blk, b_blk, logw = np.empty((k, p, p)), np.empty((k, p)), np.empty(k)
+            code = kern.block_sums(phi[lo * n : hi * n], y[lo * n : hi * n],
+                                   ell[lo * n : hi * n], n, 0, k, cols, counts, s_blk, b_blk,
+                                   logw)
+            return code, s_blk, b_blk, logw
+
+        a, b = self.a.copy(), self.b.copy()
+        done = 0  # trajectory rows written
+        todo = list(range(0, nb, _SUM_BLOCKS))  # the first block of every batch
+        for attempt in range(2):
+            # the workers sum the next batches while this thread runs the recursion through
+            # the ones before (in order: the numbers are those of one thread)
+            batches = ordered_map(sums, [(lo, min(nb, lo + _SUM_BLOCKS), cols, counts)
+                                         for lo in todo])
+            try:
+                for code, s_blk, b_blk, logw in batches:
+                    if code == -2:
+                        break
+                    got = kern.recurse_blocks(s_blk, b_blk, logw, g0 + todo[0], self.every,
+                                              self.perm, a, b, self.a0, self.b0,
+                                              theta[done:], var[done:])
+                    if got < 0:
+                        return False
+                    done += got
+                    todo.pop(0)
+            finally:
+                batches.close()  # no batch is left queued
+            if not todo:
                 break
-            kern.supports(phi, cols, counts)  # a later sample has other nonzero entries
-        if got != rows.size:
+            if attempt:
+                return False
+            # a later sample has other nonzero entries: the supports of the whole run, in
+            # new arrays (a batch still running reads the old ones)
+            cols, counts = np.empty((r, p), dtype=np.int64), np.empty(r, dtype=np.int64)
+            kern.supports(phi, cols, counts)
+        if done != rows.size:
             return False
         self.a, self.b = a, b
         self.t_prev = float(t[-1])
@@ -1079,7 +1114,8 @@ def replay_arrays(  # noqa: PLR0913 - keyword-only, the settings of RecursiveLea
         Physical scales for the ``trace``/``eig`` bounds (default ones).
     fast : bool, optional
         With ``reset='none'``, run the blocks compiled with numba
-        (:func:`._rls_kernels.replay_blocks`); default: when numba is installed. The other
+        (:func:`._rls_kernels.block_sums` on the worker threads,
+        :func:`._rls_kernels.recurse_blocks`); default: when numba is installed. The other
         reset policies run the numpy reference.
 
     Returns
