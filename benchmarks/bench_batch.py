@@ -2,7 +2,7 @@
 
 Run on demand (not part of the tests)::
 
-    python benchmarks/bench_batch.py [--repeat 3] [--quick] [--minutes 10]
+    python benchmarks/bench_batch.py [--repeat 5] [--quick] [--minutes 10]
 
 Issue 13's target: a batch estimate with any model (``net``, ``stacked``, ``single``) of the
 10-minute two-arm 1 kHz canonical CSV (``_common.long_csv()``, generated once and cached) takes
@@ -33,7 +33,7 @@ def _loadid() -> list[str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="net model only, one run")
     args = ap.parse_args()
     models = ["net"] if args.quick else ["net", "stacked", "single"]
