@@ -1314,12 +1314,15 @@ class RecursiveLeastSquares:
         # kernel runs without the GIL) takes this one; at most two chunks a thread ahead
         chunks = ordered_map(rows, positions())
 
-        state = replay_arrays(
-            chunks, n_parameters=p, forgetting=self.forgetting, memory=self.memory,
-            theta0=theta0, p0=p0, block=n_block, every_blocks=every_blocks, reset=policy,
-            detector=self.detector, scales=scales,
-            fast=_use_fast(self.fast, problem.n_samples, _FAST_MIN_SAMPLES),
-        )
+        try:
+            state = replay_arrays(
+                chunks, n_parameters=p, forgetting=self.forgetting, memory=self.memory,
+                theta0=theta0, p0=p0, block=n_block, every_blocks=every_blocks, reset=policy,
+                detector=self.detector, scales=scales,
+                fast=_use_fast(self.fast, problem.n_samples, _FAST_MIN_SAMPLES),
+            )
+        finally:
+            chunks.close()  # a replay that fails leaves no chunk queued
         resets = tuple(state.resets)
         details = RecursiveDetails(
             forgetting=self.forgetting,
