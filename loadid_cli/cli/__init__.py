@@ -120,8 +120,9 @@ def _leave(code: object) -> NoReturn:
     When a command has finished, the process still holds the few hundred modules it imported
     (numpy, scipy, pandas, loadid). Python's finalisation takes them apart one object at a
     time at the end of every command (docs/method.md, Performance of the batch fit), for
-    memory that the operating system takes back at once. So after a success (exit code 0) this does what the interpreter
-    would do before its teardown, then ends the process with :func:`os._exit`:
+    memory that the operating system takes back at once. So after a success (exit code 0)
+    this does what the interpreter would do before its teardown, then ends the process with
+    :func:`os._exit`:
 
     - the exit handlers run (:mod:`atexit`: multiprocessing's and dask's clean-ups, a
       coverage run's data);
