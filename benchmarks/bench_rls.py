@@ -27,14 +27,25 @@ out of the rates.
   --every 0.01``, against ``pandas.read_csv`` of the same file, each in a fresh process, the
   two taking turns, the best of three runs each.
 
+BLAS runs one thread, as in the ``loadid`` program, unless the environment sets its threads.
 It prints the ``TARGET`` lines of issue 13 (:func:`benchmarks._common.target`).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 import tracemalloc
+
+# one BLAS thread, as the ``loadid`` program runs (loadid_cli.cli.run), unless the caller
+# chose: the log's generation between the chunks would otherwise leave OpenBLAS's threads
+# spinning beside the replay's worker threads, and the textbook loop's 22 × 22 solves gain
+# nothing from them. Set before numpy loads.
+if not any(v in os.environ for v in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS",
+                                     "OMP_NUM_THREADS", "MKL_NUM_THREADS")):
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    os.environ["MKL_NUM_THREADS"] = "1"
 
 import numpy as np
 from scipy.spatial.transform import Rotation

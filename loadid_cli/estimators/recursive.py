@@ -70,9 +70,9 @@ def _kernels():
     return _KERNELS or None
 
 
-#: Blocks whose sums a worker of the compiled replay computes at a time (2 MB for 22
+#: Blocks whose sums a worker of the compiled replay computes at a time (0.5 MB for 22
 #: parameters; at most two batches a thread ahead of the recursion)
-_SUM_BLOCKS = 512
+_SUM_BLOCKS = 128
 #: Below these sizes a ``fast=None`` job runs the numpy path unless numba is already loaded:
 #: importing numba and loading the cached kernels (about 0.4 s) would cost more than it saves.
 _FAST_MIN_SAMPLES = 50_000  # samples of a replay
@@ -971,14 +971,19 @@ class _BlockReplay:
         # the support of every row from the first samples; the kernel checks the others
         kern.supports(phi[:64], cols, counts)
 
+        size = min(nb, _SUM_BLOCKS)
+        free: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # buffers to reuse
+
         def sums(item):  # the sums of a batch of blocks, on a worker thread
             lo, hi, cols, counts = item
+            try:
+                buf = free.pop()  # one that the recursion is done with (atomic under the GIL)
+            except IndexError:
+                buf = (np.empty((size, p, p)), np.empty((size, p)), np.empty(size))
             k = hi - lo
-            s_blk, b_blk, logw = np.empty((k, p, p)), np.empty((k, p)), np.empty(k)
             code = kern.block_sums(phi[lo * n : hi * n], y[lo * n : hi * n],
-                                   ell[lo * n : hi * n], n, 0, k, cols, counts, s_blk, b_blk,
-                                   logw)
-            return code, s_blk, b_blk, logw
+                                   ell[lo * n : hi * n], n, 0, k, cols, counts, *buf)
+            return code, k, buf
 
         a, b = self.a.copy(), self.b.copy()
         done = 0  # trajectory rows written
@@ -989,26 +994,29 @@ class _BlockReplay:
             batches = ordered_map(sums, [(lo, min(nb, lo + _SUM_BLOCKS), cols, counts)
                                          for lo in todo])
             try:
-                for code, s_blk, b_blk, logw in batches:
+                for code, k, buf in batches:
                     if code == -2:
                         break
-                    got = kern.recurse_blocks(s_blk, b_blk, logw, g0 + todo[0], self.every,
-                                              self.perm, a, b, self.a0, self.b0,
+                    s_blk, b_blk, logw = buf
+                    got = kern.recurse_blocks(s_blk[:k], b_blk[:k], logw[:k], g0 + todo[0],
+                                              self.every, self.perm, a, b, self.a0, self.b0,
                                               theta[done:], var[done:])
                     if got < 0:
                         return False
                     done += got
                     todo.pop(0)
+                    free.append(buf)
             finally:
                 batches.close()  # no batch is left queued
             if not todo:
                 break
             if attempt:
                 return False
-            # a later sample has other nonzero entries: the supports of the whole run, in
-            # new arrays (a batch still running reads the old ones)
+            # a later sample has other nonzero entries: the supports of the whole run, and
+            # buffers, in new arrays (a batch still running uses the old ones)
             cols, counts = np.empty((r, p), dtype=np.int64), np.empty(r, dtype=np.int64)
             kern.supports(phi, cols, counts)
+            free = []
         if done != rows.size:
             return False
         self.a, self.b = a, b
