@@ -159,6 +159,31 @@ def test_replay_kernel_agrees_with_the_reference(rng, kwargs, block, every):
     np.testing.assert_allclose(tf.std, tr.std, rtol=1e-8)
 
 
+@pytest.mark.parametrize("block", [1, 7])
+def test_replay_kernel_gives_the_same_numbers_with_any_number_of_threads(rng, monkeypatch,
+                                                                         block):
+    """The compiled replay sums batches of blocks on the worker threads, the recursion takes
+    them in order: bit-identical with 1, 2 and 3 threads, also when a row's support grows
+    in the middle of a chunk (the batches after it are summed again)."""
+    pytest.importorskip("numba")
+    phi, y = _stacked_like(rng, 2500)
+    phi[2100:, 3, 11] = 0.7  # a support that grows after the first samples of a chunk
+    sizes = [1, 333, 1000, 7, 1159]
+    p = phi.shape[2]
+    names = tuple(f"p{i}" for i in range(p))
+    runs = []
+    for threads in (1, 2, 3):
+        monkeypatch.setenv("LOADID_NUM_THREADS", str(threads))
+        st = replay_arrays(_chunks(phi, y, sizes), n_parameters=p, p0=1e3, block=block,
+                           every_blocks=2, memory=0.5, fast=True)
+        runs.append((st.theta, st.a, st.trajectory(names)))
+    for theta, a, traj in runs[1:]:
+        np.testing.assert_array_equal(theta, runs[0][0])
+        np.testing.assert_array_equal(a, runs[0][1])
+        np.testing.assert_array_equal(traj.theta, runs[0][2].theta)
+        np.testing.assert_array_equal(traj.std, runs[0][2].std)
+
+
 def test_estimator_fast_and_reference_give_the_same_estimate():
     rec, _, _ = thesis_sim(4.0, rng=np.random.default_rng(7))
     prob = make_problem(rec, model="stacked", offsets=True)
