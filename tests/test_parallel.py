@@ -203,12 +203,19 @@ os.remove(path)
 """
 
 
-def _arenas(mode: str, **env: str) -> tuple[str, int]:
-    clean = {k: v for k, v in os.environ.items() if k != "MALLOC_ARENA_MAX"}
-    out = subprocess.run([sys.executable, "-c", _ARENAS, mode], capture_output=True,
+def _malloc_probe(script: str, mode: str, unset: tuple[str, ...], **env: str
+                  ) -> tuple[str, int]:
+    """``script`` in a fresh process without the variables ``unset`` (and with ``env``):
+    the two words it prints, the second as an int."""
+    clean = {k: v for k, v in os.environ.items() if k not in unset}
+    out = subprocess.run([sys.executable, "-c", script, mode], capture_output=True,
                          text=True, check=True, env={**clean, **env})
-    shared, heaps = out.stdout.split()
-    return shared, int(heaps)
+    made, count = out.stdout.split()
+    return made, int(count)
+
+
+def _arenas(mode: str, **env: str) -> tuple[str, int]:
+    return _malloc_probe(_ARENAS, mode, ("MALLOC_ARENA_MAX",), **env)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc arenas")
@@ -242,12 +249,8 @@ print(kept, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 
 
 def _refaults(mode: str, **env: str) -> tuple[str, int]:
-    clean = {k: v for k, v in os.environ.items()
-             if k not in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "GLIBC_TUNABLES")}
-    out = subprocess.run([sys.executable, "-c", _REFAULTS, mode], capture_output=True,
-                         text=True, check=True, env={**clean, **env})
-    kept, faults = out.stdout.split()
-    return kept, int(faults)
+    return _malloc_probe(_REFAULTS, mode, ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_",
+                                           "GLIBC_TUNABLES"), **env)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
