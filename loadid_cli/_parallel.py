@@ -173,8 +173,8 @@ def one_blas_thread() -> Iterator[None]:
     -----
     loadid's products have a few dozen columns, where BLAS threads only cost
     synchronisation (several times the work on a loaded two-core machine). threadpoolctl
-    limits the BLAS that numpy and scipy loaded; finding those libraries costs it about
-    30 ms a process (a walk over the loaded libraries, ``realpath`` of each), so when the
+    limits the BLAS that numpy and scipy loaded; finding those libraries costs it time in
+    every process (a walk over the loaded libraries, ``realpath`` of each), so when the
     BLAS was started with one thread (:func:`note_one_blas_thread`) the block runs as it is.
     """
     if _one_blas_thread:
