@@ -367,17 +367,15 @@ def _block_sums(phi, y, ell, j0, j1, cols, counts, s, bv, g, xw, x):  # noqa: PL
 
 
 @_jit_nogil
-def block_sums(phi, y, ell, n, blk0, blk1, cols, counts, s_out, b_out, logw_out):  # noqa: PLR0913
-    """The sums of the blocks ``blk0 … blk1−1`` of ``n`` samples, compiled.
+def block_sums(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: PLR0913
+    """The sums of every block of ``n`` samples (block ``k``: samples ``k n … (k+1) n − 1``).
 
     Parameters
     ----------
     phi, y, ell : (T, r, p), (T, r), (T,)
-        Whitened rows, measurements and ``ln λ`` of every sample.
+        Whitened rows, measurements and ``ln λ`` of every sample (``T`` a multiple of ``n``).
     n : int
         Samples per block.
-    blk0, blk1 : int
-        The blocks to sum (block ``k`` is samples ``k n … (k+1) n − 1``).
     cols, counts : (r, p), (r,) int
         The support of every row (:func:`supports`), e.g. of the first samples.
     s_out, b_out, logw_out : (K, p, p), (K, p), (K,)
@@ -391,14 +389,14 @@ def block_sums(phi, y, ell, n, blk0, blk1, cols, counts, s_out, b_out, logw_out)
 
     Notes
     -----
-    Each block's sums depend on its own samples alone, so ranges of blocks run on worker
+    Each block's sums depend on its own samples alone, so batches of blocks run on worker
     threads at once (without the GIL); :func:`recurse_blocks` then takes them in order.
     """
     p = s_out.shape[1]
     g = np.empty((p + 5, p + 5))
     xw = np.zeros((n, p + 5))
     x = np.zeros((n, p + 5))
-    for blk in range(blk0, blk1):
+    for blk in range(phi.shape[0] // n):
         logw = _block_sums(phi, y, ell, blk * n, (blk + 1) * n, cols, counts, s_out[blk],
                            b_out[blk], g, xw, x)
         if np.isnan(logw):

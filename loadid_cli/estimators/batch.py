@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -42,6 +41,7 @@ from .core import (
     residual_weights,
     rough_solution,
     solve_observable,
+    with_offsets,
 )
 
 __all__ = ["BatchLeastSquares", "StreamedLog", "stream_log", "QR_FALLBACK_CONDITION",
@@ -162,14 +162,6 @@ class _Data:
         return self.maps["g"], self.maps["r"], self.maps["yy"]
 
 
-@contextmanager
-def _small_products() -> Iterator[None]:
-    """One BLAS thread for the fit (:func:`~loadid_cli._parallel.one_blas_thread`): its
-    products have 25 or so columns."""
-    with one_blas_thread():
-        yield
-
-
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     """``index`` as a slice when it is a run of consecutive samples (no gather copy)."""
     if index.size and int(index[-1]) - int(index[0]) + 1 == index.size:
@@ -278,7 +270,7 @@ def _z_map(chunks: Iterable[np.ndarray], m: np.ndarray, n: int) -> np.ndarray:
         z, pos = item
         out[:, pos : pos + z.shape[0]] = m.T @ z.T
 
-    for_each(chunk, _with_positions(chunks))
+    for_each(chunk, with_offsets(chunks))
     return out.T
 
 
@@ -288,14 +280,6 @@ def _internal_map(model: LinearModel, n_sensors: int) -> np.ndarray:
     m = np.zeros((BASIS_SIZE + 6 * n_sensors + 1, g.shape[1]))
     m[BASIS_SIZE : BASIS_SIZE + g.shape[1]] = (np.eye(g.shape[1]) - np.linalg.pinv(g) @ g).T
     return m
-
-
-def _with_positions(chunks: Iterable[np.ndarray]) -> Iterator[tuple[np.ndarray, int]]:
-    """Each chunk with the index of its first sample."""
-    pos = 0
-    for z in chunks:
-        yield z, pos
-        pos += len(z)
 
 
 class _Regroup:
@@ -820,7 +804,7 @@ class BatchLeastSquares:
 
         micro = []
         zte = np.zeros((d, nout))
-        for zte_chunk, scores_chunk in ordered_map(chunk, _with_positions(data.chunks())):
+        for zte_chunk, scores_chunk in ordered_map(chunk, with_offsets(data.chunks())):
             zte += zte_chunk  # in the chunks' order
             micro.append(scores_chunk)
         scores = np.vstack(micro) if micro else np.zeros((0, k))
@@ -919,7 +903,7 @@ class BatchLeastSquares:
             With fewer measurements than parameters.
         """
         check_enough_data(problem)
-        with _small_products():
+        with one_blas_thread():  # products of 25 or so columns
             return self._fit_data(_problem_data(problem, self.chunk_size))
 
     def fit_stream(self, log: StreamedLog | Iterable[Recording], *, model: str | None = None,
@@ -958,7 +942,7 @@ class BatchLeastSquares:
             raise EstimationError(
                 f"{log.source}: {data.n_samples} sample(s) for {m.n_parameters} parameters; "
                 f"expected at least {need} samples")
-        with _small_products():
+        with one_blas_thread():  # products of 25 or so columns
             return self._fit_data(data)
 
     def _fit_data(self, data: _Data) -> Estimate:

@@ -19,7 +19,7 @@ The identifiability judgement itself is :func:`loadid_cli.identifiability.judge_
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, replace
 from math import comb
 
@@ -66,6 +66,7 @@ __all__ = [
     "solve_observable",
     "observable_information",
     "check_enough_data",
+    "with_offsets",
     "sample_period",
     "theta0_vector",
     "InternalWrench",
@@ -929,6 +930,14 @@ class RecursionState:
     prior_information: np.ndarray | None = None
 
 
+def with_offsets(chunks: Iterable[np.ndarray]) -> Iterator[tuple[np.ndarray, int]]:
+    """Each chunk (a block of samples or their index) with the index of its first sample."""
+    at = 0
+    for chunk in chunks:
+        yield chunk, at
+        at += len(chunk)
+
+
 def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
                       chunk_size: int, measurements: np.ndarray | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:
@@ -937,11 +946,9 @@ def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
     ss = np.zeros(model.n_outputs)
     tail: list[np.ndarray] = []
     kept = 0
-    at = 0  # where the chunk starts in ``measurements``
-    for chunk in problem.chunks(chunk_size):
+    for chunk, at in with_offsets(problem.chunks(chunk_size)):  # at: the row in measurements
         y = (model.measurements(problem.recording, chunk) if measurements is None
              else measurements[at : at + chunk.size])
-        at += chunk.size
         e = y - model.predict(problem.kinematics, theta, chunk)
         ss += np.sum(e**2, axis=0)
         tail.append(e / sigma[None, :])

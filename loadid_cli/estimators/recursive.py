@@ -44,6 +44,7 @@ from .core import (
     noise_weights,
     sample_period,
     theta0_vector,
+    with_offsets,
 )
 from .detect import ChiSquareDetector
 
@@ -980,10 +981,9 @@ class _BlockReplay:
                 buf = free.pop()  # one that the recursion is done with (atomic under the GIL)
             except IndexError:
                 buf = (np.empty((size, p, p)), np.empty((size, p)), np.empty(size))
-            k = hi - lo
             code = kern.block_sums(phi[lo * n : hi * n], y[lo * n : hi * n],
-                                   ell[lo * n : hi * n], n, 0, k, cols, counts, *buf)
-            return code, k, buf
+                                   ell[lo * n : hi * n], n, cols, counts, *buf)
+            return code, hi - lo, buf
 
         a, b = self.a.copy(), self.b.copy()
         done = 0  # trajectory rows written
@@ -1312,15 +1312,9 @@ class RecursiveLeastSquares:
             y = y_all[at : at + chunk.size]
             return problem.recording.t[chunk], phi, _whiten(y, sigma[None, :])
 
-        def positions():
-            at = 0
-            for chunk in problem.chunks(self.chunk_size):
-                yield chunk, at
-                at += chunk.size
-
         # the worker threads build the next chunks' rows while the recursion (the compiled
         # kernel runs without the GIL) takes this one; at most two chunks a thread ahead
-        chunks = ordered_map(rows, positions())
+        chunks = ordered_map(rows, with_offsets(problem.chunks(self.chunk_size)))
 
         try:
             state = replay_arrays(
