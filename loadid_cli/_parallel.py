@@ -10,7 +10,7 @@ bit for bit, with any number of threads.
 by default it is the number of CPUs the process may use, at most :data:`MAX_THREADS`. The
 ``loadid`` program also keeps all threads on one malloc arena (:func:`share_malloc_arena`),
 makes malloc reuse freed arrays (:func:`keep_freed_memory`) and starts the BLAS with one
-thread (:func:`one_blas_thread`).
+thread, which :func:`one_blas_thread` then need not ask threadpoolctl for.
 """
 
 from __future__ import annotations
