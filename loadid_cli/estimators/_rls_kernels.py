@@ -7,17 +7,20 @@ compare it with (``tests/estimators/test_recursive_fast.py``, to 1e-10 relative)
   QR factorisation of its stacked array (the reference calls LAPACK's ``dgeqrf``), here by
   Householder reflections that use the triangular structure of the stacked array, on
   preallocated arrays (no allocation per call).
-* :func:`block_sums` and :func:`recurse_blocks` — a run of whole blocks of ``_BlockReplay``
-  with ``reset='none'``: the weighted Gram matrix of every block (the rows' zero entries
-  skipped; ranges of blocks at once on the worker threads), then the block-to-block
-  recursion, and θ with ``diag P`` at the trajectory rows by a Jacobi-scaled Cholesky
-  factorisation, in one pass without temporaries (the reference: a batched
-  ``matmul``, a cumulative sum and batched Cholesky factorisations).
+* :func:`block_sums`, :func:`accumulate_blocks` and :func:`recurse_blocks` — a run of whole
+  blocks of ``_BlockReplay`` with ``reset='none'``: the weighted Gram matrix of every block (the
+  rows' zero entries skipped; batches of blocks at once on the worker threads), the
+  block-to-block recursion (additions only, in order), and θ with ``diag P`` at the trajectory
+  rows (a batch at a time on the worker threads, from the state before it) by eliminating the
+  offsets' diagonal block first (:func:`_schur_solve`) or a Jacobi-scaled Cholesky
+  factorisation, without temporaries (the reference: a batched ``matmul``, a cumulative sum
+  and batched Cholesky factorisations).
 
 The order of the floating-point operations differs from the references, so the results agree
 to rounding, not bit for bit. Loops are written so that the innermost one runs over contiguous
-memory (numba vectorises them). Of ``fastmath`` only ``contract`` is on: a multiply and an add
-may fuse into one FMA (one rounding instead of two), but no sum is reordered.
+memory. Of ``fastmath`` only ``contract`` is on: a multiply and an add may fuse into one FMA
+(one rounding instead of two), but no sum is reordered (so sums are not vectorised: the Gram
+tiles keep independent sums in registers instead).
 
 This module imports numba; :mod:`.recursive` imports it only when a kernel is first needed,
 and runs the numpy reference when numba is not installed. Compiled kernels are cached on disk
@@ -32,8 +35,8 @@ import numpy as np
 # the trajectory's CSV text (Trajectory.to_csv) is written by these, re-exported here
 from .._numtext import fallback_bytes, fallbacks, write_rows
 
-__all__ = ["sri_update", "block_sums", "recurse_blocks", "supports", "write_rows", "fallbacks",
-           "fallback_bytes"]
+__all__ = ["sri_update", "block_sums", "recurse_blocks", "accumulate_blocks", "supports",
+           "write_rows", "fallbacks", "fallback_bytes"]
 
 
 def _jit(func):
@@ -260,6 +263,162 @@ def _cholesky_solve(a, b, perm, u, x, d, w, theta, var):  # noqa: PLR0913 - comp
 
 
 @_jit
+def _diagonal_lead(a, perm):
+    """The number q of leading parameters (in the order ``perm``) whose block of ``A`` is
+    diagonal: ``A[perm[i], perm[k]] = 0`` exactly for ``i ≠ k < q`` (upper triangle read)."""
+    n = a.shape[0]
+    for q in range(1, n):
+        pq = perm[q]
+        for k in range(q):
+            pk = perm[k]
+            if (a[pk, pq] if pk <= pq else a[pq, pk]) != 0.0:
+                return q
+    return n
+
+
+@_jit
+def _schur_solve(a, b, perm, q, work, theta, var):  # noqa: PLR0913 - compiled kernel
+    """θ = A⁻¹ b and ``diag A⁻¹`` when ``Δ = A[o, o]`` is diagonal (``o = perm[:q]``).
+
+    With ``r = perm[q:]`` and ``C = A[r, o]``, block elimination of ``o`` first gives the
+    Schur complement ``S = A[r, r] − C Δ⁻¹ Cᵀ`` and, with ``M = C Δ⁻¹`` and ``S⁻¹ = Y Yᵀ``
+    (``D S D = UᵀU``, ``Y = D U⁻¹``; ``D = diag(S)^{-1/2}``)::
+
+        θ_r = S⁻¹ (b_r − M b_o),       θ_o = Δ⁻¹ b_o − Mᵀ θ_r
+        diag P_rr = diag S⁻¹,           diag P_oo = Δ⁻¹ + ‖Yᵀ M‖² (column by column)
+
+    The same elimination as the Cholesky factorisation of ``A`` with ``o`` first, without
+    the zero tests and indirect reads of the general factorisation. ``work`` holds at least
+    (4 (p − q) + 5) × p numbers. Only the upper triangle of ``a`` is read; ``theta`` and
+    ``var`` are in the parameters' order. Returns 1 when ``Δ`` or the scaled ``S`` is not
+    positive definite to rounding.
+    """
+    n = a.shape[0]
+    nr = n - q
+    cm = work[:nr, :q]  # C
+    mm = work[nr : 2 * nr, :q]  # M = C Δ⁻¹
+    u = work[2 * nr : 3 * nr, :nr]  # D S D, then U, then (in place) Y
+    z = work[3 * nr : 4 * nr, :q]  # Yᵀ M
+    vec = work[4 * nr]  # Δ⁻¹ b_o in [:q], then θ_o
+    dinv = work[4 * nr + 1]  # Δ⁻¹ in [:q]
+    d = work[4 * nr + 2]
+    rhs = work[4 * nr + 3]
+    w = work[4 * nr + 4]
+    if _schur_complement(a, b, perm, q, cm, mm, u, vec, dinv, d, rhs):
+        return 1
+    if _cholesky_upper(u):
+        return 1
+    _scaled_upper_inverse(u, d, w)
+    _rest_solve(u, rhs, perm, q, w, theta, var)
+    for c in range(nr):  # Z = Yᵀ M
+        for k in range(q):
+            z[c, k] = 0.0
+    for i in range(nr):
+        mi = mm[i]
+        for c in range(i, nr):
+            f = u[i, c]
+            zc = z[c]
+            for k in range(q):
+                zc[k] += f * mi[k]
+    for k in range(q):  # θ_o = Δ⁻¹ b_o − Mᵀ θ_r;  diag P_oo = Δ⁻¹ + Σ_c Z[c, k]²
+        w[k] = dinv[k]
+    for i in range(nr):
+        th = theta[perm[q + i]]
+        mi = mm[i]
+        zi = z[i]
+        for k in range(q):
+            vec[k] -= mi[k] * th
+            w[k] += zi[k] * zi[k]
+    for k in range(q):
+        theta[perm[k]] = vec[k]
+        var[perm[k]] = w[k]
+    return 0
+
+
+@_jit
+def _rest_solve(y, rhs, perm, q, w, theta, var):  # noqa: PLR0913 - compiled kernel
+    """θ_r = Y Yᵀ rhs and ``diag P_rr = ‖Y[i]‖²`` (``Y`` upper), into ``perm[q:]``."""
+    nr = y.shape[0]
+    for c in range(nr):  # w = Yᵀ rhs
+        w[c] = 0.0
+    for i in range(nr):
+        ri = rhs[i]
+        for c in range(i, nr):
+            w[c] += y[i, c] * ri
+    for i in range(nr):
+        acc = 0.0
+        ss = 0.0
+        for c in range(i, nr):
+            acc += y[i, c] * w[c]
+            ss += y[i, c] * y[i, c]
+        theta[perm[q + i]] = acc
+        var[perm[q + i]] = ss
+
+
+@_jit
+def _schur_complement(a, b, perm, q, cm, mm, u, vec, dinv, d, rhs):  # noqa: PLR0913
+    """The pieces of :func:`_schur_solve`: ``C``, ``M = C Δ⁻¹``, ``Δ⁻¹``, ``Δ⁻¹ b_o``, the
+    right-hand side ``b_r − C Δ⁻¹ b_o``, and ``D S D`` (upper) with ``D = diag(S)^{-1/2}``.
+    Returns 1 when a diagonal entry of ``Δ`` or ``S`` is not positive."""
+    nr = a.shape[0] - q
+    for k in range(q):
+        v = a[perm[k], perm[k]]
+        if not v > 0.0:
+            return 1
+        dinv[k] = 1.0 / v
+        vec[k] = b[perm[k]] / v
+    for i in range(nr):
+        pi = perm[q + i]
+        acc = b[pi]
+        for k in range(q):
+            pk = perm[k]
+            c = a[pk, pi] if pk <= pi else a[pi, pk]
+            cm[i, k] = c
+            mm[i, k] = c * dinv[k]
+            acc -= c * vec[k]
+        rhs[i] = acc
+    for i in range(nr):  # S = A[r, r] − C Mᵀ (upper)
+        pi = perm[q + i]
+        ci = cm[i]
+        for j in range(i, nr):
+            pj = perm[q + j]
+            mj = mm[j]
+            acc = a[pi, pj] if pi <= pj else a[pj, pi]
+            for k in range(q):
+                acc -= ci[k] * mj[k]
+            u[i, j] = acc
+    for i in range(nr):
+        v = u[i, i]
+        if not v > 0.0:
+            return 1
+        d[i] = 1.0 / np.sqrt(v)
+    for i in range(nr):
+        for j in range(i, nr):
+            u[i, j] *= d[i] * d[j]
+    return 0
+
+
+@_jit
+def _scaled_upper_inverse(u, d, w):
+    """``u ← D U⁻¹`` in place (upper), row by row from the bottom: the rows below ``i`` hold
+    ``U⁻¹`` already when row ``i`` is computed (its entries of ``U`` saved in ``w``)."""
+    nr = u.shape[0]
+    for i in range(nr - 1, -1, -1):
+        inv = 1.0 / u[i, i]
+        for c in range(i + 1, nr):
+            w[c] = u[i, c]
+            u[i, c] = 0.0
+        u[i, i] = inv
+        for k in range(i + 1, nr):
+            f = w[k] * inv
+            for c in range(k, nr):
+                u[i, c] -= f * u[k, c]
+    for i in range(nr):
+        for c in range(i, nr):
+            u[i, c] *= d[i]
+
+
+@_jit
 def supports(phi, cols, counts):
     """The columns that are nonzero in row ``i`` of any sample: ``cols[i, :counts[i]]``.
 
@@ -313,56 +472,85 @@ def _gram_tiles(xw, x, n, m, mc, g):
 
 
 @_jit
-def _gather(phi, j, i, ci, m, out, jj):
-    """``out[jj, :m] = phi[j, i, ci[:m]]``; False when a column outside the support is nonzero."""
-    for a in range(m):
-        out[jj, a] = phi[j, i, ci[a]]
-    for a in range(m, phi.shape[2]):  # same cache lines: the check costs no memory traffic
-        if phi[j, i, ci[a]] != 0.0:
-            return False
-    return True
+def _offsets(cols, counts, p, off, pairs):
+    """Flat indices of the supports: ``off[i, a] = i p + cols[i, a]`` (into a sample's rows),
+    and ``pairs[i, a, c] = cols[i, a] p + cols[i, c]`` (into ``S``) for ``a ≤ c < counts[i]``.
+
+    Unsigned, so that the compiled indexing needs no test for negative indices.
+    """
+    nr = cols.shape[0]
+    for i in range(nr):
+        for a in range(p):
+            off[i, a] = np.uint64(i * p + cols[i, a])
+        for a in range(counts[i]):
+            for c in range(a, counts[i]):
+                pairs[i, a, c] = np.uint64(cols[i, a] * p + cols[i, c])
 
 
 @_jit
-def _block_sums(phi, y, ell, j0, j1, cols, counts, s, bv, g, xw, x):  # noqa: PLR0913
-    """``S = Σ_j w_j Φ_jᵀΦ_j`` (upper triangle) and ``Σ_j w_j Φ_jᵀy_j`` of samples j0…j1−1.
+def _gather_block(flat, y, j0, n, counts, off, unweighted, wts, xw, x):  # noqa: PLR0913
+    """Row ``i`` of samples j0…j0+n−1 on its support into ``x[i]`` (n × m, the measurement as
+    column m) and ``xw[i] = w x[i]``, in one pass over each sample's numbers. Returns True
+    when an entry outside a support is nonzero (or NaN)."""
+    p = flat.shape[1] // x.shape[0]
+    nr = x.shape[0]
+    bad = 0.0
+    for jj in range(n):
+        row = flat[j0 + jj]
+        for i in range(nr):
+            m = counts[i]
+            xi = x[i, jj]
+            for a in range(m):
+                xi[a] = row[off[i, a]]
+            # the other columns must be zero (in the same cache lines: no extra traffic)
+            for a in range(m, p):
+                bad += abs(row[off[i, a]])
+            xi[m] = y[j0 + jj, i]  # the measurement as column m: its products are Φᵀy
+            if not unweighted:
+                w = wts[jj]
+                xwi = xw[i, jj]
+                for a in range(m):
+                    xwi[a] = w * xi[a]
+    return bad != 0.0
 
-    ``w_j = exp(Σ_{i>j} ℓ_i)`` over the block; returns ``Σ_j ℓ_j`` (the log of ``W``). Row
-    ``i`` of the samples is gathered on its support ``cols[i]`` (a compact block ``x``, and
-    ``xw = w x``), its Gram computed by :func:`_gram_tiles` and added into ``S``.
+
+@_jit
+def _block_sums(flat, y, ell, j0, n, cols, counts, off, pairs, s, bv, wts, g, xw, x):  # noqa: PLR0913
+    """``S = Σ_j w_j Φ_jᵀΦ_j`` (upper triangle) and ``Σ_j w_j Φ_jᵀy_j`` of samples j0…j0+n−1.
+
+    ``w_j = exp(Σ_{i>j} ℓ_i)`` over the block; returns ``Σ_j ℓ_j`` (the log of ``W``), or NaN
+    when an entry outside a row's support is nonzero. ``flat`` holds each sample's rows end
+    to end (T, r p). One pass over the block's samples gathers row ``i`` of every sample on
+    its support into ``x[i]`` (n × m, the measurement as column m; ``xw[i] = w x[i]``); the
+    Gram of each row is then computed by :func:`_gram_tiles` and added into ``S``.
     """
     p = s.shape[0]
-    nr = phi.shape[1]
-    nj = j1 - j0
+    nr = x.shape[0]
+    sf = s.reshape(p * p)
     for i in range(p):
         bv[i] = 0.0
         for q in range(i, p):
             s[i, q] = 0.0
     unweighted = True
-    for j in range(j0, j1):
-        if ell[j] != 0.0:
+    for jj in range(n):
+        if ell[j0 + jj] != 0.0:
             unweighted = False
+    # the weights from the block's end back: w = exp(Σ of the later ℓ), 1 for the last
     logw = 0.0
+    for jj in range(n - 1, -1, -1):
+        wts[jj] = np.exp(logw) if logw != 0.0 else 1.0
+        logw += ell[j0 + jj]
+    if _gather_block(flat, y, j0, n, counts, off, unweighted, wts, xw, x):
+        return np.nan
     for i in range(nr):
         m = counts[i]
+        _gram_tiles(x[i] if unweighted else xw[i], x[i], n, m, m + 1, g)
         ci = cols[i]
-        logw = 0.0
-        for jj in range(nj - 1, -1, -1):
-            j = j0 + jj
-            w = np.exp(logw) if logw != 0.0 else 1.0
-            logw += ell[j]
-            if not _gather(phi, j, i, ci, m, x, jj):
-                return np.nan
-            x[jj, m] = y[j, i]  # the measurement as column m: its products are Φᵀy
-            if not unweighted:
-                for a in range(m):
-                    xw[jj, a] = w * x[jj, a]
-        _gram_tiles(x if unweighted else xw, x, nj, m, m + 1, g)
+        pi = pairs[i]
         for a in range(m):
-            ia = ci[a]
-            bv[ia] += g[a, m]
+            bv[ci[a]] += g[a, m]
             for c in range(a, m):
-                s[ia, ci[c]] += g[a, c]
+                sf[pi[a, c]] += g[a, c]
     return logw
 
 
@@ -392,13 +580,18 @@ def block_sums(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: P
     Each block's sums depend on its own samples alone, so batches of blocks run on worker
     threads at once (without the GIL); :func:`recurse_blocks` then takes them in order.
     """
-    p = s_out.shape[1]
+    t, nr, p = phi.shape
+    flat = phi.reshape(t, nr * p)
+    off = np.empty((nr, p), dtype=np.uint64)
+    pairs = np.zeros((nr, p, p), dtype=np.uint64)
+    _offsets(cols, counts, p, off, pairs)
+    wts = np.empty(n)
     g = np.empty((p + 5, p + 5))
-    xw = np.zeros((n, p + 5))
-    x = np.zeros((n, p + 5))
-    for blk in range(phi.shape[0] // n):
-        logw = _block_sums(phi, y, ell, blk * n, (blk + 1) * n, cols, counts, s_out[blk],
-                           b_out[blk], g, xw, x)
+    xw = np.zeros((nr, n, p + 5))
+    x = np.zeros((nr, n, p + 5))
+    for blk in range(t // n):
+        logw = _block_sums(flat, y, ell, blk * n, n, cols, counts, off, pairs, s_out[blk],
+                           b_out[blk], wts, g, xw, x)
         if np.isnan(logw):
             return -2
         logw_out[blk] = logw
@@ -437,28 +630,58 @@ def recurse_blocks(s_blk, b_blk, logw_blk, first_block, every, perm,  # noqa: PL
     xi = np.empty((p, p))
     d = np.empty(p)
     w = np.empty(p)
+    work = np.empty((4 * p + 5, p))
     row = 0
     for blk in range(s_blk.shape[0]):
-        s = s_blk[blk]
-        bv = b_blk[blk]
-        logw = logw_blk[blk]
-        if logw == 0.0:
-            for i in range(p):
-                b[i] += bv[i]
-                for q in range(i, p):
-                    a[i, q] += s[i, q]
-        else:
-            wb = np.exp(logw)
-            for i in range(p):
-                b[i] = wb * b[i] + (1.0 - wb) * b0[i] + bv[i]
-                for q in range(i, p):
-                    a[i, q] = wb * a[i, q] + (1.0 - wb) * a0[i, q] + s[i, q]
+        _accumulate_block(s_blk[blk], b_blk[blk], logw_blk[blk], a, b, a0, b0)
         if (first_block + blk) % every == 0:
-            if _cholesky_solve(a, b, perm, u, xi, d, w, out_theta[row], out_var[row]):
+            th, v = out_theta[row], out_var[row]
+            # the leading diagonal block (the offsets, whose rows are the identity) first;
+            # the general factorisation when there is none, or rounding made S indefinite
+            q = _diagonal_lead(a, perm)
+            if (q < 2 or _schur_solve(a, b, perm, q, work, th, v)) and _cholesky_solve(
+                    a, b, perm, u, xi, d, w, th, v):
                 return -1
             row += 1
-    for i in range(p):  # the lower triangle, for the caller
+    _fill_lower(a)
+    return row
+
+
+@_jit
+def _accumulate_block(s, bv, logw, a, b, a0, b0):
+    """``A ← W A + (1 − W) A₀ + S`` and ``b ← W b + (1 − W) b₀ + Σ w Φᵀy`` (upper triangle)."""
+    p = a.shape[0]
+    if logw == 0.0:
+        for i in range(p):
+            b[i] += bv[i]
+            for q in range(i, p):
+                a[i, q] += s[i, q]
+    else:
+        wb = np.exp(logw)
+        for i in range(p):
+            b[i] = wb * b[i] + (1.0 - wb) * b0[i] + bv[i]
+            for q in range(i, p):
+                a[i, q] = wb * a[i, q] + (1.0 - wb) * a0[i, q] + s[i, q]
+
+
+@_jit
+def _fill_lower(a):
+    """The lower triangle from the upper one (for the caller)."""
+    p = a.shape[0]
+    for i in range(p):
         for q in range(i + 1, p):
             a[q, i] = a[i, q]
-    return row
+
+
+@_jit
+def accumulate_blocks(s_blk, b_blk, logw_blk, a, b, a0, b0):
+    """The recursion of :func:`recurse_blocks` through K blocks without the solves.
+
+    ``a`` and ``b`` are updated in place by the same operations, in the same order, so that
+    :func:`recurse_blocks` started from the state before these blocks gives θ and ``diag P``
+    at their trajectory rows (on another thread) and the same state after them.
+    """
+    for blk in range(s_blk.shape[0]):
+        _accumulate_block(s_blk[blk], b_blk[blk], logw_blk[blk], a, b, a0, b0)
+    _fill_lower(a)
 

@@ -978,36 +978,55 @@ class _BlockReplay:
         def sums(item):  # the sums of a batch of blocks, on a worker thread
             lo, hi, cols, counts = item
             try:
-                buf = free.pop()  # one that the recursion is done with (atomic under the GIL)
+                buf = free.pop()  # one whose solves are done (atomic under the GIL)
             except IndexError:
                 buf = (np.empty((size, p, p)), np.empty((size, p)), np.empty(size))
             code = kern.block_sums(phi[lo * n : hi * n], y[lo * n : hi * n],
                                    ell[lo * n : hi * n], n, cols, counts, *buf)
-            return code, hi - lo, buf
+            return code, lo, hi - lo, buf
+
+        def solves(item):  # θ and diag P at a batch's rows, on a worker thread
+            lo, k, buf, a_start, b_start, row = item
+            s_blk, b_blk, logw = buf
+            got = kern.recurse_blocks(s_blk[:k], b_blk[:k], logw[:k], g0 + lo, self.every,
+                                      self.perm, a_start, b_start, self.a0, self.b0,
+                                      theta[row:], var[row:])
+            return got, buf
 
         a, b = self.a.copy(), self.b.copy()
-        done = 0  # trajectory rows written
+        done = 0  # trajectory rows of the batches accumulated
         todo = list(range(0, nb, _SUM_BLOCKS))  # the first block of every batch
+        failed = False
+
+        def accumulated(batches):
+            # in this thread and in order, the recursion through each batch (additions
+            # only); the solves, started from the state before the batch, go to the workers
+            nonlocal done
+            for code, lo, k, buf in batches:
+                if code == -2:
+                    return
+                s_blk, b_blk, logw = buf
+                a_start, b_start = a.copy(), b.copy()
+                kern.accumulate_blocks(s_blk[:k], b_blk[:k], logw[:k], a, b, self.a0,
+                                       self.b0)
+                row = done
+                done += len(range((-(g0 + lo)) % self.every, k, self.every))
+                todo.pop(0)
+                yield lo, k, buf, a_start, b_start, row
+
         for attempt in range(2):
-            # the workers sum the next batches while this thread runs the recursion through
-            # the ones before (in order: the numbers are those of one thread)
             batches = ordered_map(sums, [(lo, min(nb, lo + _SUM_BLOCKS), cols, counts)
                                          for lo in todo])
+            solved = ordered_map(solves, accumulated(batches))
             try:
-                for code, k, buf in batches:
-                    if code == -2:
-                        break
-                    s_blk, b_blk, logw = buf
-                    got = kern.recurse_blocks(s_blk[:k], b_blk[:k], logw[:k], g0 + todo[0],
-                                              self.every, self.perm, a, b, self.a0, self.b0,
-                                              theta[done:], var[done:])
-                    if got < 0:
-                        return False
-                    done += got
-                    todo.pop(0)
+                for got, buf in solved:
+                    failed = failed or got < 0
                     free.append(buf)
             finally:
-                batches.close()  # no batch is left queued
+                solved.close()  # no batch is left queued
+                batches.close()
+            if failed:
+                return False
             if not todo:
                 break
             if attempt:

@@ -184,6 +184,51 @@ def test_replay_kernel_gives_the_same_numbers_with_any_number_of_threads(rng, mo
         np.testing.assert_array_equal(traj.std, runs[0][2].std)
 
 
+def _lead_diagonal_spd(rng, p, q):
+    """An SPD matrix (upper triangle filled, lower garbage) and an order ``perm`` in which the
+    first ``q`` parameters' block is diagonal and parameter ``perm[q]`` couples to them."""
+    perm = rng.permutation(p).astype(np.int64)
+    x = rng.normal(size=(4 * p, p)) * rng.uniform(0.1, 10.0, size=p)
+    lead = perm[:q]
+    for k, col in enumerate(lead):  # each leading column only in its own rows
+        x[:, col] = 0.0
+        x[4 * k : 4 * k + 4, col] = rng.uniform(0.5, 2.0, size=4)
+    a = x.T @ x + np.diag(rng.uniform(0.1, 1.0, size=p))
+    if q < p:
+        assert a[lead[0], perm[q]] != 0.0 or a[perm[q], lead[0]] != 0.0 or q == 0
+    full = a.copy()
+    a[np.tril_indices(p, -1)] = np.nan  # only the upper triangle may be read
+    return a, full, perm
+
+
+@pytest.mark.parametrize("p, q", [(22, 12), (22, 2), (7, 6), (9, 9)])
+def test_schur_kernel_solves_like_numpy(rng, p, q):
+    """θ = A⁻¹b and diag A⁻¹ by eliminating the diagonal block first, against LAPACK."""
+    from loadid_cli.estimators import _rls_kernels as kern
+
+    a, full, perm = _lead_diagonal_spd(rng, p, q)
+    b = rng.normal(size=p)
+    assert kern._diagonal_lead(a, perm) == q
+    theta, var = np.empty(p), np.empty(p)
+    assert kern._schur_solve(a, b, perm, q, np.empty((4 * p + 5, p)), theta, var) == 0
+    np.testing.assert_allclose(theta, np.linalg.solve(full, b), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(var, np.diag(np.linalg.inv(full)), rtol=1e-10)
+
+
+def test_schur_kernel_refuses_what_is_not_positive_definite(rng):
+    """A Schur complement that is not positive definite is refused (the replay then takes
+    the general factorisation, and the numpy path after it)."""
+    from loadid_cli.estimators import _rls_kernels as kern
+
+    a, full, perm = _lead_diagonal_spd(rng, 8, 3)
+    a[perm[5], perm[5]] = -1.0
+    out = np.empty(8), np.empty(8)
+    assert kern._schur_solve(a, rng.normal(size=8), perm, 3, np.empty((37, 8)), *out) == 1
+    a[perm[5], perm[5]] = full[perm[5], perm[5]]
+    a[perm[1], perm[1]] = 0.0  # a diagonal entry of Δ
+    assert kern._schur_solve(a, rng.normal(size=8), perm, 3, np.empty((37, 8)), *out) == 1
+
+
 def test_estimator_fast_and_reference_give_the_same_estimate():
     rec, _, _ = thesis_sim(4.0, rng=np.random.default_rng(7))
     prob = make_problem(rec, model="stacked", offsets=True)
