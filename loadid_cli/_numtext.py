@@ -14,11 +14,21 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["fallbacks", "fallback_bytes", "put_int", "put_g10", "put_f6", "write_rows"]
+__all__ = ["fallbacks", "fallback_bytes", "put_int", "put_g10", "put_f6", "rows_text",
+           "write_rows"]
+
+#: rows of a piece of :func:`rows_text` (below this, a table is written as one piece)
+PIECE_ROWS = 4096
 
 
 def _jit(func):
     return numba.njit(cache=True, fastmath=False)(func)
+
+
+def _jit_nogil(func):
+    # runs long on arrays alone: without the GIL, so that pieces of a table are written by
+    # several threads at once (rows_text)
+    return numba.njit(cache=True, fastmath=False, nogil=True)(func)
 
 
 # Python formats about 4·10⁶ numbers a second; a 10-minute log with rows every 10 ms has
@@ -82,7 +92,7 @@ def _f6_parts(v):
     return int(np.rint(mf)), True
 
 
-@_jit
+@_jit_nogil
 def fallbacks(values, first_f6=True):
     """Which entries of ``values`` Python must format: column 0 as ``%.6f`` when ``first_f6``,
     the others as ``%.10g`` (NaN and ±inf never: the kernels write them)."""
@@ -197,7 +207,7 @@ def put_f6(buf, at, v):
     return put_int(buf, at + 1, units % 1000000, 6)
 
 
-@_jit
+@_jit_nogil
 def write_rows(values, mask, fb_bytes, fb_offsets, first_f6, nan_empty, counts,  # noqa: PLR0913
                newline, buf):
     """CSV rows of ``values`` into ``buf``; returns the number of bytes written.
@@ -257,3 +267,46 @@ def fallback_bytes(values: np.ndarray, first_f6: bool) -> tuple[np.ndarray, np.n
     np.cumsum([len(x) for x in text], out=offsets[1:])
     return mask, data, offsets
 
+
+
+def rows_text(values: np.ndarray, first_f6: bool, nan_empty: bool, counts: np.ndarray,  # noqa: PLR0913
+              newline: bytes, pieces: int = 1, map_fn=map, head: bytes = b"") -> bytes:
+    """The CSV rows of ``values`` (and ``counts``) by :func:`write_rows`, in pieces of rows.
+
+    Parameters
+    ----------
+    values : (rows, cols) ndarray
+    first_f6, nan_empty, counts
+        As for :func:`write_rows` (``counts`` empty for none).
+    newline : bytes
+        The end of every row.
+    pieces : int
+        Pieces to write apart (at most one per :data:`PIECE_ROWS` rows), each into its own
+        buffer; their texts are joined in order.
+    map_fn : callable
+        ``map`` or an order-keeping parallel map (:func:`loadid_cli._parallel.ordered_map`):
+        the pieces are independent and :func:`write_rows` runs without the GIL.
+    head : bytes
+        Written before the rows (a header), without another copy of the text.
+
+    Returns
+    -------
+    bytes
+        The same bytes for any ``pieces``.
+    """
+    rows = values.shape[0]
+    pieces = max(1, min(int(pieces), rows // PIECE_ROWS))
+    bounds = np.linspace(0, rows, pieces + 1).astype(np.int64)
+    end = np.frombuffer(newline, dtype=np.uint8)
+
+    def piece(k: int) -> bytes:
+        lo, hi = int(bounds[k]), int(bounds[k + 1])
+        block = np.ascontiguousarray(values[lo:hi], dtype=float)
+        mask, fb_bytes, fb_offsets = fallback_bytes(block, first_f6)
+        # at most 24 bytes a number (a sign, 10 digits, a point, e±NNN, a comma), and a count
+        buf = np.empty(block.size * 24 + (hi - lo) * (24 + end.size) + 16, dtype=np.uint8)
+        n = write_rows(block, mask, fb_bytes, fb_offsets, first_f6, nan_empty,
+                       counts[lo:hi] if counts.size else counts, end, buf)
+        return buf[:n].tobytes()
+
+    return b"".join([head, *map_fn(piece, range(pieces))])

@@ -33,10 +33,10 @@ import numba
 import numpy as np
 
 # the trajectory's CSV text (Trajectory.to_csv) is written by these, re-exported here
-from .._numtext import fallback_bytes, fallbacks, write_rows
+from .._numtext import fallback_bytes, fallbacks, rows_text, write_rows
 
 __all__ = ["sri_update", "block_sums", "recurse_blocks", "accumulate_blocks", "supports",
-           "write_rows", "fallbacks", "fallback_bytes"]
+           "rows_text", "write_rows", "fallbacks", "fallback_bytes"]
 
 
 def _jit(func):

@@ -32,7 +32,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from scipy.linalg import lapack, solve_triangular
 
-from .._parallel import ordered_map
+from .._parallel import ordered_map, thread_count
 from ..errors import EstimationError, OptionError
 from ..identifiability import DEFAULT_THRESHOLD
 from .base import Estimate, Problem, RecursiveDetails, ResetEvent, check_common_options
@@ -671,14 +671,11 @@ class Trajectory:
                                                                    counts.tolist(),
                                                                    strict=True)]
             return "\n".join(lines) + "\n"
-        kern = _kernels()
-        values = np.ascontiguousarray(values)
-        mask, fb_bytes, fb_offsets = kern.fallback_bytes(values, True)
-        # at most 24 bytes a number (a sign, 10 digits, a point, e±NNN, a comma)
-        buf = np.empty(values.size * 24 + counts.size * 24 + 16, dtype=np.uint8)
-        n = kern.write_rows(values, mask, fb_bytes, fb_offsets, True, False, counts,
-                            np.frombuffer(b"\n", dtype=np.uint8), buf)
-        return header + "\n" + buf[:n].tobytes().decode("ascii")
+        # pieces of rows on the worker threads (the kernel runs without the GIL)
+        text = _kernels().rows_text(values, True, False, counts, b"\n",
+                                    pieces=2 * thread_count(), map_fn=ordered_map,
+                                    head=(header + "\n").encode("utf-8"))
+        return text.decode("utf-8")
 
 
 def _lower_inverse(low: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_path
+from .._parallel import ordered_map, thread_count
 from ..errors import OptionError
 from ..types import Recording
 
@@ -140,18 +141,15 @@ def _write_compiled(path: str | Path, names: list[str], table: np.ndarray) -> No
 
     head = _io.StringIO()
     _csv.writer(head, lineterminator=os.linesep).writerow(names)
-    newline = np.frombuffer(os.linesep.encode("ascii"), dtype=np.uint8)
+    newline = os.linesep.encode("ascii")
     no_counts = np.zeros(0, dtype=np.int64)
     with open(path, "wb") as fh:
         fh.write(head.getvalue().encode("utf-8"))
         for start in range(0, table.shape[0], _BLOCK):
-            block = np.ascontiguousarray(table[start:start + _BLOCK])
-            mask, fb_bytes, fb_offsets = _numtext.fallback_bytes(block, False)
-            # at most 17 bytes a number (a sign, 10 digits, a point, e±NNN) and its comma
-            buf = np.empty(block.size * 18 + block.shape[0] * newline.size + 16, np.uint8)
-            n = _numtext.write_rows(block, mask, fb_bytes, fb_offsets, False, True, no_counts,
-                                    newline, buf)
-            fh.write(buf[:n].tobytes())
+            # pieces of the block on the worker threads (the kernel runs without the GIL)
+            fh.write(_numtext.rows_text(table[start:start + _BLOCK], False, True, no_counts,
+                                        newline, pieces=2 * thread_count(),
+                                        map_fn=ordered_map))
 
 
 def write_csv(recording: Recording, path: str | Path, extras: bool = True) -> None:
