@@ -20,16 +20,16 @@ import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Generic, TypeVar
 
 from .errors import OptionError
 
 if TYPE_CHECKING:  # concurrent.futures is imported with the first pool (start-up time)
     from concurrent.futures import Future, ThreadPoolExecutor
 
-__all__ = ["MAX_THREADS", "MMAP_THRESHOLD", "THREADS_VARIABLE", "TRIM_THRESHOLD", "for_each",
-           "keep_freed_memory", "note_one_blas_thread", "one_blas_thread", "ordered_map",
-           "share_malloc_arena", "thread_count"]
+__all__ = ["MAX_THREADS", "MMAP_THRESHOLD", "THREADS_VARIABLE", "TRIM_THRESHOLD", "Pending",
+           "background", "for_each", "keep_freed_memory", "note_one_blas_thread",
+           "one_blas_thread", "ordered_map", "share_malloc_arena", "thread_count"]
 
 #: Default ceiling of the worker threads: the passes are memory-bound beyond a few cores.
 MAX_THREADS = 4
@@ -254,3 +254,30 @@ def for_each(fn: Callable[[_T], object], items: Iterable[_T]) -> None:
     of an output array): every item done, the first error raised, the results dropped."""
     for _ in ordered_map(fn, items):
         pass
+
+
+class Pending(Generic[_R]):
+    """The result of a call started by :func:`background`."""
+
+    def __init__(self, future: Future[_R] | None, fn: Callable[..., _R], args: tuple) -> None:
+        self._future, self._fn, self._args = future, fn, args
+
+    def result(self) -> _R:
+        """The call's return value (waiting for it); its exception is raised here."""
+        if self._future is not None:
+            return self._future.result()
+        return self._fn(*self._args)
+
+
+def background(fn: Callable[..., _R], *args: object) -> Pending[_R]:
+    """Start ``fn(*args)`` on a worker thread; its result is taken by ``.result()``.
+
+    For work that the caller needs later and that does not depend on what it does meanwhile
+    (the worker threads are otherwise idle then). With one thread, or called from a worker
+    thread (see :func:`ordered_map`), the call runs in the calling thread when its result is
+    asked for.
+    """
+    workers = thread_count()
+    if workers == 1 or threading.current_thread().name.startswith(_WORKER_PREFIX):
+        return Pending(None, fn, args)
+    return Pending(_pool(workers).submit(fn, *args), fn, args)

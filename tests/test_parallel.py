@@ -15,6 +15,7 @@ import pytest
 from loadid_cli._parallel import (
     MAX_THREADS,
     THREADS_VARIABLE,
+    background,
     for_each,
     ordered_map,
     thread_count,
@@ -99,6 +100,49 @@ def test_an_error_of_the_work_reaches_the_caller(threads):
         for r in ordered_map(work, range(30)):
             got.append(r)
     assert got == list(range(7))
+
+
+def test_background_work_runs_on_a_worker_while_the_caller_goes_on(threads):
+    threads(2)
+    started = threading.Event()
+    release = threading.Event()
+
+    def work(x: int) -> tuple[int, str]:
+        started.set()
+        assert release.wait(5.0)  # the caller must get here first: it did not wait
+        return x * 2, threading.current_thread().name
+
+    pending = background(work, 21)
+    assert started.wait(5.0)
+    release.set()
+    value, name = pending.result()
+    assert value == 42 and name.startswith("loadid") and pending.result()[0] == 42
+
+
+def test_background_error_is_raised_by_result(threads):
+    threads(2)
+
+    def fail() -> None:
+        raise ValueError("in the background")
+
+    pending = background(fail)
+    with pytest.raises(ValueError, match="in the background"):
+        pending.result()
+
+
+def test_background_with_one_thread_or_from_a_worker_runs_when_asked(threads):
+    threads(1)
+    calls = []
+    pending = background(lambda: calls.append(threading.current_thread().name) or 7)
+    assert calls == [] and pending.result() == 7
+    assert calls == [threading.current_thread().name]
+    threads(2)
+
+    def nested(_: int) -> bool:  # a worker waiting on work queued behind it would hang
+        me = threading.current_thread().name
+        return background(lambda: threading.current_thread().name).result() == me
+
+    assert all(ordered_map(nested, range(4)))
 
 
 def test_for_each_does_every_item_and_raises_the_first_error(threads):

@@ -958,14 +958,16 @@ def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
     return ss, np.vstack(tail)[-_CORRELATION_SAMPLES:]
 
 
-def estimate_from_recursion(method: str, problem: Problem, state: RecursionState,
+def estimate_from_recursion(method: str, problem: Problem, state: RecursionState,  # noqa: PLR0913
                             sigma: np.ndarray, details: FitDetails, *, threshold: float,
-                            chunk_size: int, measurements: np.ndarray | None = None
-                            ) -> Estimate:
+                            chunk_size: int, measurements: np.ndarray | None = None,
+                            internal_wrench: InternalWrench | None = None) -> Estimate:
     """An :class:`Estimate` from the final θ and information of a recursive estimator.
 
     ``measurements`` (T, n_outputs), when given, are ``model.measurements`` of the problem's
     samples, computed once by the caller; else they are read chunk by chunk.
+    ``internal_wrench``, when given, is :func:`internal_wrench_check` of the problem (a
+    stacked model's), computed by the caller (it depends on the log alone).
 
     Notes
     -----
@@ -1013,7 +1015,7 @@ def estimate_from_recursion(method: str, problem: Problem, state: RecursionState
             warnings.append(misfit)
     iw = None
     if model.kind == "stacked":
-        iw = internal_wrench_check(problem)
+        iw = internal_wrench if internal_wrench is not None else internal_wrench_check(problem)
         warnings.extend(iw.warnings)
     details = replace(
         details, residual_correlation_lag=lag, variance_inflation=inflation,

@@ -6,6 +6,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .._parallel import background
 from ..errors import OptionError
 from ..identifiability import DEFAULT_THRESHOLD
 from .base import Estimate, GradientDetails, Problem, check_common_options
@@ -13,6 +14,7 @@ from .core import (
     RecursionState,
     check_enough_data,
     estimate_from_recursion,
+    internal_wrench_check,
     load_scales,
     noise_weights,
     sample_period,
@@ -93,6 +95,9 @@ class GradientEstimator:
         names = model.parameter_names
         dt = sample_period(problem)
         every = max(1, int(round(self.every / dt)))
+        # depends on the log alone: a worker thread computes it meanwhile
+        internal = (background(internal_wrench_check, problem) if model.kind == "stacked"
+                    else None)
         sigma = noise_weights(model.measurements(problem.recording, problem.index),
                               self.weighting)
         gamma = load_scales(problem) ** 2
@@ -136,7 +141,8 @@ class GradientEstimator:
         )
         est = estimate_from_recursion(
             "gradient", problem, RecursionState(theta, info, np.full((p, p), np.nan)), sigma,
-            details, threshold=self.threshold, chunk_size=self.chunk_size)
+            details, threshold=self.threshold, chunk_size=self.chunk_size,
+            internal_wrench=None if internal is None else internal.result())
         ratio = _residual_ratio(info, info_y, yy, theta)
         if ratio > CONVERGENCE_RATIO:
             est = replace(est, warnings=(*est.warnings, (

@@ -32,7 +32,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from scipy.linalg import lapack, solve_triangular
 
-from .._parallel import ordered_map, thread_count
+from .._parallel import background, ordered_map, thread_count
 from ..errors import EstimationError, OptionError
 from ..identifiability import DEFAULT_THRESHOLD
 from .base import Estimate, Problem, RecursiveDetails, ResetEvent, check_common_options
@@ -40,6 +40,7 @@ from .core import (
     RecursionState,
     check_enough_data,
     estimate_from_recursion,
+    internal_wrench_check,
     load_scales,
     noise_weights,
     sample_period,
@@ -1302,6 +1303,11 @@ class RecursiveLeastSquares:
         """
         check_enough_data(problem)
         model = problem.model
+        # the internal-wrench check of the final estimate depends on the log alone: a worker
+        # thread computes it while this one prepares the replay (numpy releases the GIL in
+        # its loops, so the two share the cores; the replay itself is not delayed)
+        internal = (background(internal_wrench_check, problem) if model.kind == "stacked"
+                    else None)
         p = model.n_parameters
         names = model.parameter_names
         dt = sample_period(problem)
@@ -1359,5 +1365,6 @@ class RecursiveLeastSquares:
         )
         est = estimate_from_recursion(
             "rls", problem, RecursionState(state.theta, state.a, state.cov, state.a0), sigma,
-            details, threshold=self.threshold, chunk_size=self.chunk_size, measurements=y_all)
+            details, threshold=self.threshold, chunk_size=self.chunk_size, measurements=y_all,
+            internal_wrench=None if internal is None else internal.result())
         return Replay(est, state.trajectory(names), resets)
