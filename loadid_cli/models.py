@@ -344,17 +344,29 @@ class LinearModel:
         ``tests/test_models.py`` checks it against :func:`regressor` and the explicit
         ``G₁⁺ φ``.
         """
-        u = self._basis(kinematics, index)
+        return self.rows_from_basis(self.basis_functions(kinematics, index), sigma)
+
+    def rows_from_basis(self, u: np.ndarray, sigma: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`regressor_rows` of the samples whose basis functions are ``u`` (T, 12)."""
+        coef, scale = self.regressor_coefficients(sigma)
         m, p = self.n_outputs, self.n_parameters
-        coef = np.zeros((BASIS_SIZE, m, p))
-        coef[:, :, :10] = self._linear().transpose(2, 0, 1)
-        scale = np.ones(m) if sigma is None else 1.0 / np.asarray(sigma, dtype=float)
-        coef *= scale[None, :, None]
         phi = np.empty((u.shape[0], m, p))  # owned, so that callers may work on it in place
         np.matmul(u, coef.reshape(BASIS_SIZE, m * p), out=phi.reshape(u.shape[0], m * p))
         if self.offsets:
             phi[:, np.arange(m), 10 + np.arange(m)] = scale
         return phi
+
+    def regressor_coefficients(self, sigma: np.ndarray | None = None
+                               ) -> tuple[np.ndarray, np.ndarray]:
+        """``C`` (12, n_outputs, n_parameters) and ``s`` (n_outputs,) with, for every sample,
+        ``Φ_k[j, q] = Σ_a u_ka C[a, j, q]`` (``q`` < 10) and ``Φ_k[j, 10 + j] = s_j`` (the
+        offsets), rows divided by ``sigma`` when given (:meth:`regressor_rows`)."""
+        m, p = self.n_outputs, self.n_parameters
+        coef = np.zeros((BASIS_SIZE, m, p))
+        coef[:, :, :10] = self._linear().transpose(2, 0, 1)
+        scale = np.ones(m) if sigma is None else 1.0 / np.asarray(sigma, dtype=float)
+        coef *= scale[None, :, None]
+        return coef, scale
 
     def predict(
         self,
@@ -371,13 +383,16 @@ class LinearModel:
         larger.
         """
         theta = np.asarray(theta, dtype=float)
-        u = self._basis(kinematics, index)
+        u = self.basis_functions(kinematics, index)
         out = u @ np.einsum("jps,p->sj", self._linear(), theta[:10])
         if self.offsets:
             out += theta[10:]
         return out
 
-    def _basis(self, kinematics: ReferenceKinematics, index: slice | np.ndarray) -> np.ndarray:
+    def basis_functions(self, kinematics: ReferenceKinematics,
+                        index: slice | np.ndarray = slice(None)) -> np.ndarray:
+        """The twelve basis functions ``u`` (T, 12) of the samples ``index``
+        (:func:`regressor_basis`): every regressor row is a linear map of them."""
         return regressor_basis(
             kinematics.acceleration[index],
             kinematics.angular_velocity[index],

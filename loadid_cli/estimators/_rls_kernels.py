@@ -35,8 +35,8 @@ import numpy as np
 # the trajectory's CSV text (Trajectory.to_csv) is written by these, re-exported here
 from .._numtext import fallback_bytes, fallbacks, rows_text, write_rows
 
-__all__ = ["sri_update", "block_sums", "recurse_blocks", "accumulate_blocks", "supports",
-           "rows_text", "write_rows", "fallbacks", "fallback_bytes"]
+__all__ = ["sri_update", "block_sums", "block_stats", "recurse_blocks", "accumulate_blocks",
+           "supports", "rows_text", "write_rows", "fallbacks", "fallback_bytes"]
 
 
 def _jit(func):
@@ -594,6 +594,69 @@ def block_sums(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: P
                            b_out[blk], wts, g, xw, x)
         if np.isnan(logw):
             return -2
+        logw_out[blk] = logw
+    return 0
+
+
+@_jit_nogil
+def block_stats(u, y, ell, n, out, logw_out):  # noqa: C901 - one pass, written out
+    """The weighted moments of the basis functions of every block of ``n`` samples.
+
+    Parameters
+    ----------
+    u, y, ell : (T, b), (T, r), (T,)
+        Basis functions of the regressor rows (:meth:`~loadid_cli.models.LinearModel.
+        basis_functions`), whitened measurements and ``ln λ`` of every sample (``T`` a
+        multiple of ``n``).
+    n : int
+    out : (K, b(b+1)/2 + b r + b + r + 1)
+        Block ``k``'s ``Σ_j w_j u_j u_jᵀ`` (upper triangle, row by row), ``Σ_j w_j u_j y_jᵀ``
+        (row by row), ``Σ_j w_j u_j``, ``Σ_j w_j y_j`` and ``Σ_j w_j``, with the weights of
+        :func:`block_sums`.
+    logw_out : (K,)
+        ``Σ_j ln λ_j`` of every block.
+
+    Notes
+    -----
+    Every regressor row is a linear map of ``u`` and a constant (the offsets), so the block
+    sums of :func:`block_sums` are linear maps of these moments
+    (``recursive._BasisSums``): ``b(b+1)/2 + b r + b + r + 1`` = 247 numbers a block for
+    twelve functions and two sensors, against 22 × 22 + 22 of the sums, and the regressor
+    rows (2112 bytes a sample) are never written.
+    """
+    nb = u.shape[1]
+    r = y.shape[1]
+    nu = nb * (nb + 1) // 2
+    ov = nu
+    osu = ov + nb * r
+    osy = osu + nb
+    osw = osy + r
+    wts = np.empty(n)
+    for blk in range(u.shape[0] // n):
+        o = out[blk]
+        for i in range(o.shape[0]):
+            o[i] = 0.0
+        j0 = blk * n
+        logw = 0.0
+        for jj in range(n - 1, -1, -1):
+            wts[jj] = np.exp(logw) if logw != 0.0 else 1.0
+            logw += ell[j0 + jj]
+        for jj in range(n):
+            w = wts[jj]
+            uk = u[j0 + jj]
+            yk = y[j0 + jj]
+            idx = 0
+            for a in range(nb):
+                wa = w * uk[a]
+                for c in range(a, nb):
+                    o[idx] += wa * uk[c]
+                    idx += 1
+                for q in range(r):
+                    o[ov + a * r + q] += wa * yk[q]
+                o[osu + a] += wa
+            for q in range(r):
+                o[osy + q] += w * yk[q]
+            o[osw] += w
         logw_out[blk] = logw
     return 0
 

@@ -27,6 +27,7 @@ For λ = 1 the extra terms vanish and this is (2.14) exactly; for λ < 1 the ter
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -767,6 +768,56 @@ def _jacobi_solve(a: np.ndarray, b: np.ndarray, full: bool = True):
     return theta, cov
 
 
+class _BasisSums:
+    """The block sums of regressor rows ``Φ_k[j] = [u_k C_j | s_j e_j]`` from moments of ``u``.
+
+    ``C`` (b, r, p) and ``s`` (r,) are :meth:`~loadid_cli.models.LinearModel.
+    regressor_coefficients` (rows already whitened); ``expand(u)`` gives the rows themselves
+    (for the numpy path and the order of the factorisations). With the moments of a block
+    (:func:`._rls_kernels.block_stats`: ``M = Σ w u uᵀ``, ``V = Σ w u yᵀ``, ``Σ w u``,
+    ``Σ w y``, ``Σ w``), for the columns ``q, q' < 10`` and the offsets ``10 + j``::
+
+        S[q, q'] = Σ_j Σ_ab C[a, j, q] C[b, j, q'] M[a, b]      b[q] = Σ_aj C[a, j, q] V[a, j]
+        S[q, 10 + j] = s_j Σ_a C[a, j, q] (Σ w u)_a             b[10 + j] = s_j (Σ w y)_j
+        S[10 + j, 10 + j] = s_j² Σ w                             (other offsets' pairs: 0)
+
+    The first two are one matrix product each over a batch of blocks (BLAS), the third one
+    more: the regressor rows are never formed.
+    """
+
+    def __init__(self, coef: np.ndarray, scale: np.ndarray, offsets: bool, expand) -> None:
+        nb, r, p = coef.shape
+        self.expand, self.offsets, self.r, self.p, self.nb = expand, offsets, r, p, nb
+        c = coef[:, :, :10]
+        ia, ib = np.triu_indices(nb)
+        self.iq, self.ir = np.triu_indices(10)
+        g = np.einsum("ajq,bjr->abqr", c, c)
+        pair = g + g.transpose(1, 0, 2, 3)  # M[a, b] stands for M[a, b] and M[b, a]
+        gm = np.where((ia == ib)[:, None, None], g[ia, ib], pair[ia, ib])
+        self.m_map = np.ascontiguousarray(gm[:, self.iq, self.ir])  # (b(b+1)/2, 55)
+        self.v_map = np.ascontiguousarray(c.reshape(nb * r, 10))  # V row by row: a r + j
+        self.u_map = np.ascontiguousarray(
+            (c * scale[None, :, None]).transpose(0, 2, 1).reshape(nb, 10 * r))
+        self.scale = scale
+        self.n_stats = nb * (nb + 1) // 2 + nb * r + nb + r + 1
+
+    def fill(self, stats: np.ndarray, s_blk: np.ndarray, b_blk: np.ndarray) -> None:
+        """The upper triangle of ``S`` and ``b`` of every block from its moments ``stats``."""
+        k, nb, r = stats.shape[0], self.nb, self.r
+        nu = nb * (nb + 1) // 2
+        m, v = stats[:, :nu], stats[:, nu : nu + nb * r]
+        su, sy, sw = (stats[:, nu + nb * r : nu + nb * r + nb],
+                      stats[:, nu + nb * r + nb : -1], stats[:, -1])
+        s_blk[:, self.iq, self.ir] = m @ self.m_map
+        b_blk[:, :10] = v @ self.v_map
+        if self.offsets:
+            s_blk[:, :10, 10:] = (su @ self.u_map).reshape(k, 10, r)
+            s_blk[:, 10:, 10:] = 0.0
+            idx = 10 + np.arange(r)
+            s_blk[:, idx, idx] = sw[:, None] * self.scale[None, :] ** 2
+            b_blk[:, 10:] = sy * self.scale[None, :]
+
+
 class _BlockReplay:
     """The recursion of :class:`OnlineRLS` evaluated exactly at the end of blocks of samples.
 
@@ -784,8 +835,9 @@ class _BlockReplay:
 
     # noqa below: private, built only by replay_arrays; one keyword per setting of the replay
     def __init__(self, *, p, a0, theta0, log_lambda, tau, block, every_blocks,  # noqa: PLR0913
-                 policy, detector, scales, t0, dt0, fast=False):
+                 policy, detector, scales, t0, dt0, fast=False, basis=None):
         self.p = p
+        self.basis = basis  # the chunks hold the rows' basis functions (_BasisSums)
         self.a0 = a0
         self.prior = theta0.copy()
         self.b0 = a0 @ theta0
@@ -873,6 +925,8 @@ class _BlockReplay:
             ell = -np.diff(t, prepend=self.t_prev) / self.tau
         if self.fast and self._process_fast(t, phi, y, n, ell):
             return
+        if self.basis is not None:
+            phi = self.basis.expand(phi)
         self.t_prev = float(t[-1])
         cum = np.cumsum(ell.reshape(nb, n), axis=1)
         wb = np.exp(cum[:, -1])
@@ -961,31 +1015,23 @@ class _BlockReplay:
         var = np.empty((rows.size, self.p))
         if self.perm is None:
             # factorisations in the order sparsest column first (see _FastState)
-            counts = np.count_nonzero(phi[:64], axis=(0, 1))
+            head = phi[:64] if self.basis is None else self.basis.expand(phi[:64])
+            counts = np.count_nonzero(head, axis=(0, 1))
             self.perm = np.argsort(counts, kind="stable").astype(np.int64)
         kern = _kernels()
         phi, y, ell = (np.ascontiguousarray(v) for v in (phi, y, ell))
-        r, p = phi.shape[1], self.p
+        p = self.p
+        r = y.shape[1]
         cols, counts = np.empty((r, p), dtype=np.int64), np.empty(r, dtype=np.int64)
-        # the support of every row from the first samples; the kernel checks the others
-        kern.supports(phi[:64], cols, counts)
-
-        size = min(nb, _SUM_BLOCKS)
-        free: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # buffers to reuse
-
-        def sums(item):  # the sums of a batch of blocks, on a worker thread
-            lo, hi, cols, counts = item
-            try:
-                buf = free.pop()  # one whose solves are done (atomic under the GIL)
-            except IndexError:
-                buf = (np.empty((size, p, p)), np.empty((size, p)), np.empty(size))
-            code = kern.block_sums(phi[lo * n : hi * n], y[lo * n : hi * n],
-                                   ell[lo * n : hi * n], n, cols, counts, *buf)
-            return code, lo, hi - lo, buf
+        if self.basis is None:
+            # the support of every row from the first samples; the kernel checks the others
+            kern.supports(phi[:64], cols, counts)
+        free: list[tuple[np.ndarray, ...]] = []  # buffers to reuse
+        sums = self._batch_sums(kern, phi, y, ell, n, min(nb, _SUM_BLOCKS), free)
 
         def solves(item):  # θ and diag P at a batch's rows, on a worker thread
             lo, k, buf, a_start, b_start, row = item
-            s_blk, b_blk, logw = buf
+            s_blk, b_blk, logw, _ = buf
             got = kern.recurse_blocks(s_blk[:k], b_blk[:k], logw[:k], g0 + lo, self.every,
                                       self.perm, a_start, b_start, self.a0, self.b0,
                                       theta[row:], var[row:])
@@ -1003,7 +1049,7 @@ class _BlockReplay:
             for code, lo, k, buf in batches:
                 if code == -2:
                     return
-                s_blk, b_blk, logw = buf
+                s_blk, b_blk, logw, _ = buf
                 a_start, b_start = a.copy(), b.copy()
                 kern.accumulate_blocks(s_blk[:k], b_blk[:k], logw[:k], a, b, self.a0,
                                        self.b0)
@@ -1033,7 +1079,7 @@ class _BlockReplay:
             # buffers, in new arrays (a batch still running uses the old ones)
             cols, counts = np.empty((r, p), dtype=np.int64), np.empty(r, dtype=np.int64)
             kern.supports(phi, cols, counts)
-            free = []
+            free.clear()
         if done != rows.size:
             return False
         self.a, self.b = a, b
@@ -1044,6 +1090,30 @@ class _BlockReplay:
         self.n_blocks += nb
         self.stale = True
         return True
+
+    def _batch_sums(self, kern, phi, y, ell, n, size, free):  # noqa: PLR0913
+        """The function that sums a batch of blocks on a worker thread, into a buffer of
+        ``free`` (one whose solves are done) or a new one."""
+        p, basis = self.p, self.basis
+
+        def sums(item):
+            lo, hi, cols, counts = item
+            try:
+                buf = free.pop()  # atomic under the GIL
+            except IndexError:
+                buf = (np.empty((size, p, p)), np.empty((size, p)), np.empty(size),
+                       np.empty((size, basis.n_stats)) if basis is not None else None)
+            s_blk, b_blk, logw, stats = buf
+            sl = slice(lo * n, hi * n)
+            if basis is None:
+                code = kern.block_sums(phi[sl], y[sl], ell[sl], n, cols, counts, s_blk, b_blk,
+                                       logw)
+            else:  # from the moments of the basis functions (BLAS products release the GIL)
+                code = kern.block_stats(phi[sl], y[sl], ell[sl], n, stats, logw)
+                basis.fill(stats[: hi - lo], s_blk[: hi - lo], b_blk[: hi - lo])
+            return code, lo, hi - lo, buf
+
+        return sums
 
     def _block_sums(self, phi, y, nb, n, cum, unweighted):
         """``Σ_j w_j Φ_jᵀΦ_j`` and ``Σ_j w_j Φ_jᵀy_j`` of every block (one Gram each)."""
@@ -1149,6 +1219,16 @@ def replay_arrays(  # noqa: PLR0913 - keyword-only, the settings of RecursiveLea
         With ``theta``, ``cov`` (``P``), ``a`` (information), ``resets`` and
         ``trajectory(names)``.
     """
+    return _replay_chunks(chunks, n_parameters=n_parameters, forgetting=forgetting,
+                          memory=memory, theta0=theta0, p0=p0, block=block,
+                          every_blocks=every_blocks, reset=reset, detector=detector,
+                          scales=scales, fast=fast)
+
+
+def _replay_chunks(chunks, *, n_parameters, forgetting, memory, theta0, p0, block,  # noqa: PLR0913
+                   every_blocks, reset, detector, scales, fast, basis=None):
+    """:func:`replay_arrays`; with ``basis`` (:class:`_BasisSums`), the chunks hold the rows'
+    basis functions ``u`` (T, b) in place of Φ."""
     p = int(n_parameters)
     theta0 = np.zeros(p) if theta0 is None else np.asarray(theta0, dtype=float)
     p0 = np.broadcast_to(np.asarray(p0, dtype=float), (p,))
@@ -1165,7 +1245,7 @@ def replay_arrays(  # noqa: PLR0913 - keyword-only, the settings of RecursiveLea
                 p=p, a0=a0, theta0=theta0,
                 log_lambda=float(np.log(forgetting)), tau=memory, block=int(block),
                 every_blocks=int(every_blocks), policy=reset, detector=detector,
-                scales=scales, t0=float(t[0]), dt0=dt0, fast=_use_fast(fast),
+                scales=scales, t0=float(t[0]), dt0=dt0, fast=_use_fast(fast), basis=basis,
             )
         state.feed(np.asarray(t, dtype=float), np.asarray(phi, dtype=float),
                    np.asarray(y, dtype=float))
@@ -1328,9 +1408,19 @@ class RecursiveLeastSquares:
                     f"({at_reset:g} for p0={self.p0:g}); it would reset at every block"
                 )
 
+        fast = _use_fast(self.fast, problem.n_samples, _FAST_MIN_SAMPLES)
+        basis = None
+        if fast and policy.kind == "none":
+            # the compiled replay sums the blocks from the rows' basis functions: the rows
+            # (Φ, 2112 bytes a sample for two arms) are never formed
+            coef, scale = model.regressor_coefficients(sigma)
+            basis = _BasisSums(coef, scale, model.offsets,
+                               partial(model.rows_from_basis, sigma=sigma))
+
         def rows(item: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             chunk, at = item  # at: where the chunk starts in y_all
-            phi = model.regressor_rows(problem.kinematics, chunk, sigma=sigma)
+            phi = (model.regressor_rows(problem.kinematics, chunk, sigma=sigma)
+                   if basis is None else model.basis_functions(problem.kinematics, chunk))
             y = y_all[at : at + chunk.size]
             return problem.recording.t[chunk], phi, _whiten(y, sigma[None, :])
 
@@ -1339,11 +1429,10 @@ class RecursiveLeastSquares:
         chunks = ordered_map(rows, with_offsets(problem.chunks(self.chunk_size)))
 
         try:
-            state = replay_arrays(
+            state = _replay_chunks(
                 chunks, n_parameters=p, forgetting=self.forgetting, memory=self.memory,
                 theta0=theta0, p0=p0, block=n_block, every_blocks=every_blocks, reset=policy,
-                detector=self.detector, scales=scales,
-                fast=_use_fast(self.fast, problem.n_samples, _FAST_MIN_SAMPLES),
+                detector=self.detector, scales=scales, fast=fast, basis=basis,
             )
         finally:
             chunks.close()  # a replay that fails leaves no chunk queued

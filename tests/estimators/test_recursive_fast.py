@@ -229,6 +229,61 @@ def test_schur_kernel_refuses_what_is_not_positive_definite(rng):
     assert kern._schur_solve(a, rng.normal(size=8), perm, 3, np.empty((37, 8)), *out) == 1
 
 
+@pytest.mark.parametrize("kind, offsets", [("stacked", True), ("net", True),
+                                            ("single", False)])
+def test_block_sums_from_the_basis_moments_equal_those_of_the_rows(rng, kind, offsets):
+    """``_BasisSums``: the block sums from the moments of the basis functions (the replay of
+    a problem) against the Gram matrices of the rows themselves (``block_sums``)."""
+    from loadid_cli.estimators import _rls_kernels as kern
+    from loadid_cli.estimators.recursive import _BasisSums
+
+    rec, _, _ = thesis_sim(0.6, rng=np.random.default_rng(3))
+    prob = make_problem(rec, model=kind, offsets=offsets)
+    model = prob.model
+    u = np.ascontiguousarray(model.basis_functions(prob.kinematics))[:600]
+    r, p, n = model.n_outputs, model.n_parameters, 10
+    sigma = rng.uniform(0.05, 2.0, size=r)
+    phi = model.rows_from_basis(u, sigma)
+    np.testing.assert_allclose(phi, model.regressor_rows(prob.kinematics, slice(0, 600), sigma))
+    y = rng.normal(size=(600, r))
+    coef, scale = model.regressor_coefficients(sigma)
+    basis = _BasisSums(coef, scale, model.offsets, None)
+    for ell in (np.zeros(600), -rng.uniform(0.0, 1e-2, size=600)):
+        k = 600 // n
+        cols, counts = np.empty((r, p), dtype=np.int64), np.empty(r, dtype=np.int64)
+        kern.supports(phi, cols, counts)
+        want_s, want_b, want_w = np.empty((k, p, p)), np.empty((k, p)), np.empty(k)
+        assert kern.block_sums(phi, y, ell, n, cols, counts, want_s, want_b, want_w) == 0
+        stats, got_w = np.empty((k, basis.n_stats)), np.empty(k)
+        kern.block_stats(u, y, ell, n, stats, got_w)
+        got_s, got_b = np.full((k, p, p), np.nan), np.empty((k, p))
+        basis.fill(stats, got_s, got_b)
+        iu = np.triu_indices(p)
+        np.testing.assert_allclose(got_s[:, iu[0], iu[1]], want_s[:, iu[0], iu[1]],
+                                   rtol=1e-11, atol=1e-11 * np.abs(want_s).max())
+        np.testing.assert_allclose(got_b, want_b, rtol=1e-11, atol=1e-11 * np.abs(want_b).max())
+        np.testing.assert_allclose(got_w, want_w, rtol=1e-14)
+
+
+def test_replay_from_the_basis_takes_the_numpy_path_when_a_solve_fails(monkeypatch):
+    """A compiled solve that fails hands the run to the numpy path, which forms the rows from
+    the basis functions: the estimate is the reference's."""
+    from loadid_cli.estimators import recursive
+
+    rec, _, _ = thesis_sim(2.0, rng=np.random.default_rng(8))
+    prob = make_problem(rec, model="stacked", offsets=True)
+    ref = RecursiveLeastSquares(chunk_size=700, fast=False).replay(prob)
+    kern = recursive._kernels()
+    monkeypatch.setattr(kern, "recurse_blocks", lambda *args: -1)
+    got = RecursiveLeastSquares(chunk_size=700, fast=True).replay(prob)
+    np.testing.assert_allclose(got.estimate.theta, ref.estimate.theta, rtol=1e-10)
+    # the first rows (one sample and the prior) are barely determined: their solves amplify
+    # the rounding of the rows' products (fresh arrays against views of a chunk) to ~1e-6 σ
+    tg, tr = got.trajectory, ref.trajectory
+    assert np.max(np.abs(tg.theta[2:] - tr.theta[2:]) / tr.std[2:]) < 1e-8
+    np.testing.assert_allclose(tg.std[2:], tr.std[2:], rtol=1e-8)
+
+
 def test_estimator_fast_and_reference_give_the_same_estimate():
     rec, _, _ = thesis_sim(4.0, rng=np.random.default_rng(7))
     prob = make_problem(rec, model="stacked", offsets=True)
