@@ -15,9 +15,11 @@ out of the rates.
   (:func:`loadid_cli.estimators.recursive.textbook_rls`), carried across the chunks.
 - **loadid:** :func:`loadid_cli.estimators.recursive.replay_arrays`, the same recursion
   evaluated exactly at the end of blocks of ``--every`` seconds, compiled with numba (one
-  Gram matrix per block on the rows' nonzero columns, computed on the worker threads; θ and
-  ``diag P`` by a Cholesky factorisation at every row), and its numpy reference path
-  (``fast=False``).
+  Gram matrix per block on the rows' nonzero columns; θ and ``diag P`` at every row, the
+  offsets' diagonal block eliminated first; both on the worker threads), and its numpy
+  reference path (``fast=False``). It is given the rows, as a caller of ``replay_arrays``
+  is; the replay of a log from the command line sums the blocks from the rows' basis
+  functions instead (the end-to-end run below).
 - **OnlineRLS.update** (22 parameters, 12 rows of the same log), compiled and numpy, λ = 1 and
   λ = 0.99: the best time per call over repeated runs, the four cases taking turns.
 - **First call:** the compilation of the kernels in a fresh process with an empty numba cache,
