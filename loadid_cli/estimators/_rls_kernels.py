@@ -488,6 +488,17 @@ def _offsets(cols, counts, p, off, pairs):
 
 
 @_jit
+def _block_weights(ell, j0, n, wts):
+    """``wts[j] = exp(Σ_{i>j} ℓ_i)`` over samples j0…j0+n−1 (1 for the last); returns
+    ``Σ_j ℓ_j``, the log of the block's ``W``. Summed from the block's end back."""
+    logw = 0.0
+    for jj in range(n - 1, -1, -1):
+        wts[jj] = np.exp(logw) if logw != 0.0 else 1.0
+        logw += ell[j0 + jj]
+    return logw
+
+
+@_jit
 def _gather_block(flat, y, j0, n, counts, off, unweighted, wts, xw, x):  # noqa: PLR0913
     """Row ``i`` of samples j0…j0+n−1 on its support into ``x[i]`` (n × m, the measurement as
     column m) and ``xw[i] = w x[i]``, in one pass over each sample's numbers. Returns True
@@ -535,11 +546,7 @@ def _block_sums(flat, y, ell, j0, n, cols, counts, off, pairs, s, bv, wts, g, xw
     for jj in range(n):
         if ell[j0 + jj] != 0.0:
             unweighted = False
-    # the weights from the block's end back: w = exp(Σ of the later ℓ), 1 for the last
-    logw = 0.0
-    for jj in range(n - 1, -1, -1):
-        wts[jj] = np.exp(logw) if logw != 0.0 else 1.0
-        logw += ell[j0 + jj]
+    logw = _block_weights(ell, j0, n, wts)
     if _gather_block(flat, y, j0, n, counts, off, unweighted, wts, xw, x):
         return np.nan
     for i in range(nr):
@@ -637,10 +644,7 @@ def block_stats(u, y, ell, n, out, logw_out):  # noqa: C901 - one pass, written 
         for i in range(o.shape[0]):
             o[i] = 0.0
         j0 = blk * n
-        logw = 0.0
-        for jj in range(n - 1, -1, -1):
-            wts[jj] = np.exp(logw) if logw != 0.0 else 1.0
-            logw += ell[j0 + jj]
+        logw = _block_weights(ell, j0, n, wts)
         for jj in range(n):
             w = wts[jj]
             uk = u[j0 + jj]
