@@ -95,13 +95,14 @@ class GradientEstimator:
         names = model.parameter_names
         dt = sample_period(problem)
         every = max(1, int(round(self.every / dt)))
-        # depends on the log alone: a worker thread computes it meanwhile
+        theta = theta0_vector(self.theta0, names).copy()
+        # the options are good: the internal-wrench check depends on the log alone, a worker
+        # thread computes it meanwhile
         internal = (background(internal_wrench_check, problem) if model.kind == "stacked"
                     else None)
         sigma = noise_weights(model.measurements(problem.recording, problem.index),
                               self.weighting)
         gamma = load_scales(problem) ** 2
-        theta = theta0_vector(self.theta0, names).copy()
         info = np.zeros((p, p))
         info_y = np.zeros(p)
         yy = 0.0

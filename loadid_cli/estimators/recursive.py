@@ -1383,21 +1383,11 @@ class RecursiveLeastSquares:
         """
         check_enough_data(problem)
         model = problem.model
-        # the internal-wrench check of the final estimate depends on the log alone: a worker
-        # thread computes it while this one prepares the replay (numpy releases the GIL in
-        # its loops, so the two share the cores; the replay itself is not delayed)
-        internal = (background(internal_wrench_check, problem) if model.kind == "stacked"
-                    else None)
         p = model.n_parameters
         names = model.parameter_names
         dt = sample_period(problem)
         n_block = max(1, int(round(self.block / dt)))
         every_blocks = max(1, int(round(self.every / (n_block * dt))))
-        # the measurements once: the noise weights, the replay and the residual pass read them
-        y_all = model.measurements(problem.recording, problem.index)
-        sigma = noise_weights(y_all, self.weighting)
-        scales = load_scales(problem)
-        p0 = self.p0 * scales**2
         theta0 = theta0_vector(self.theta0, names)
         policy = self.reset
         if policy.kind in ("trace", "eig"):
@@ -1407,6 +1397,16 @@ class RecursiveLeastSquares:
                     f"reset bound {policy} is not below its value right after a reset "
                     f"({at_reset:g} for p0={self.p0:g}); it would reset at every block"
                 )
+        # the options are good: the internal-wrench check of the final estimate, which depends
+        # on the log alone, runs on a worker thread while this one prepares the replay (numpy
+        # releases the GIL in its loops, so the two share the cores)
+        internal = (background(internal_wrench_check, problem) if model.kind == "stacked"
+                    else None)
+        # the measurements once: the noise weights, the replay and the residual pass read them
+        y_all = model.measurements(problem.recording, problem.index)
+        sigma = noise_weights(y_all, self.weighting)
+        scales = load_scales(problem)
+        p0 = self.p0 * scales**2
 
         fast = _use_fast(self.fast, problem.n_samples, _FAST_MIN_SAMPLES)
         basis = None
