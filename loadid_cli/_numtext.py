@@ -268,7 +268,6 @@ def fallback_bytes(values: np.ndarray, first_f6: bool) -> tuple[np.ndarray, np.n
     return mask, data, offsets
 
 
-
 def rows_text(values: np.ndarray, first_f6: bool, nan_empty: bool, counts: np.ndarray,  # noqa: PLR0913
               newline: bytes, pieces: int = 1, map_fn=map, head: bytes = b"") -> bytes:
     """The CSV rows of ``values`` (and ``counts``) by :func:`write_rows`, in pieces of rows.

@@ -786,8 +786,8 @@ class _BasisSums:
     """
 
     def __init__(self, coef: np.ndarray, scale: np.ndarray, offsets: bool, expand) -> None:
-        nb, r, p = coef.shape
-        self.expand, self.offsets, self.r, self.p, self.nb = expand, offsets, r, p, nb
+        nb, r, _ = coef.shape
+        self.expand, self.offsets, self.r, self.nb = expand, offsets, r, nb
         c = coef[:, :, :10]
         ia, ib = np.triu_indices(nb)
         self.iq, self.ir = np.triu_indices(10)
