@@ -12,15 +12,16 @@ compare it with (``tests/estimators/test_recursive_fast.py``, to 1e-10 relative)
   rows' zero entries skipped; batches of blocks at once on the worker threads), the
   block-to-block recursion (additions only, in order), and θ with ``diag P`` at the trajectory
   rows (a batch at a time on the worker threads, from the state before it) by eliminating the
-  offsets' diagonal block first (:func:`_schur_solve`) or a Jacobi-scaled Cholesky
-  factorisation, without temporaries (the reference: a batched ``matmul``, a cumulative sum
-  and batched Cholesky factorisations).
+  offsets' diagonal block first (:func:`_schur_solve`, 32 systems at once in
+  :func:`_lanes_schur`) or a Jacobi-scaled Cholesky factorisation, without temporaries (the
+  reference: a batched ``matmul``, a cumulative sum and batched Cholesky factorisations).
 
 The order of the floating-point operations differs from the references, so the results agree
 to rounding, not bit for bit. Loops are written so that the innermost one runs over contiguous
 memory. Of ``fastmath`` only ``contract`` is on: a multiply and an add may fuse into one FMA
-(one rounding instead of two), but no sum is reordered (so sums are not vectorised: the Gram
-tiles keep independent sums in registers instead).
+(one rounding instead of two), but no sum is reordered, so a single sum is not vectorised:
+the Gram tiles keep independent sums in registers instead, and the solves run side by side
+in lanes (the innermost loop over independent systems, which the compiler vectorises).
 
 This module imports numba; :mod:`.recursive` imports it only when a kernel is first needed,
 and runs the numpy reference when numba is not installed. Compiled kernels are cached on disk
@@ -418,6 +419,258 @@ def _scaled_upper_inverse(u, d, w):
             u[i, c] *= d[i]
 
 
+def _jit_lanes(func):
+    # the lane kernels: every division follows a test of its divisor, so numpy's error model
+    # (no test of its own, which would keep a loop over lanes from being vectorised) changes
+    # no result
+    return numba.njit(cache=True, fastmath={"contract"}, error_model="numpy")(func)
+
+
+#: trajectory rows that :func:`recurse_blocks` solves at once, one per lane of the innermost,
+#: vectorised loops of :func:`_lanes_schur` (enough that a loop's remainder costs little; on
+#: bench_rls's log, 64 were no faster and 16 slower)
+_LANES = 32
+
+
+@_jit_lanes
+def _to_lane(a, b, perm, ap, bp, lane):
+    """Lane ``lane`` of ``ap``, ``bp``: ``A`` and ``b`` in the order ``perm`` (upper triangle;
+    ``A`` read on its upper triangle, as :func:`_schur_solve` reads it)."""
+    n = a.shape[0]
+    for i in range(n):
+        pi = perm[i]
+        bp[i, lane] = b[pi]
+        for j in range(i, n):
+            pj = perm[j]
+            ap[i, j, lane] = a[pi, pj] if pi <= pj else a[pj, pi]
+
+
+@_jit_lanes
+def _from_lane(ap, bp, perm, lane, a, b):
+    """The inverse of :func:`_to_lane`: ``a`` (both triangles) and ``b`` from lane ``lane``."""
+    n = a.shape[0]
+    for i in range(n):
+        pi = perm[i]
+        b[pi] = bp[i, lane]
+        for j in range(i, n):
+            pj = perm[j]
+            a[pi, pj] = ap[i, j, lane]
+            a[pj, pi] = ap[i, j, lane]
+
+
+@_jit_lanes
+def _lanes_positive(x, nl):
+    """Whether ``x[:nl]`` are all positive (False for NaN)."""
+    for lane in range(nl):
+        if not x[lane] > 0.0:
+            return False
+    return True
+
+
+@_jit_lanes
+def _lanes_schur(ap, bp, q, nl, w3, w2, theta, var):  # noqa: C901, PLR0912, PLR0913, PLR0915
+    """:func:`_schur_solve` of ``nl`` systems at once, one per lane; the same operations in
+    the same order, so each lane's result is bit for bit that of :func:`_schur_solve`.
+
+    Parameters
+    ----------
+    ap, bp : (p, p, L), (p, L)
+        The systems in the order of the factorisation (:func:`_to_lane`).
+    q : int
+        The leading diagonal block's size, the same in every lane.
+    nl : int
+        Lanes in use (≤ L).
+    w3, w2 : (4, p, p, L), (8, p, L)
+        Work arrays.
+    theta, var : (p, L)
+        θ and ``diag A⁻¹`` in the order of the factorisation.
+
+    Returns
+    -------
+    int
+        0; 1 when a pivot of a lane is not positive (nothing is then written to ``theta``
+        and ``var``, and the caller solves the lanes one by one).
+
+    Notes
+    -----
+    A lane holds one system in the innermost loop of every step, so that the loops run over
+    contiguous lanes and are vectorised (the scalar kernels' sums run one after another and
+    are bound by the latency of each multiply-add). The Cholesky factorisation does not skip
+    zero multipliers as :func:`_cholesky_upper` does: subtracting ``0 · x`` from a finite
+    number leaves it unchanged.
+    """
+    n = ap.shape[0]
+    nr = n - q
+    cm, mm, u, z = w3[0], w3[1], w3[2], w3[3]  # C, M = C Δ⁻¹, D S D → U → Y, Yᵀ M
+    dinv, vec, rhs, d, w, wq, wrow, scratch = (w2[0], w2[1], w2[2], w2[3], w2[4], w2[5],
+                                               w2[6], w2[7])
+    inv, fk, acc, ss = scratch[0], scratch[1], scratch[2], scratch[3]
+    for k in range(q):  # Δ⁻¹ and Δ⁻¹ b_o
+        if not _lanes_positive(ap[k, k], nl):
+            return 1
+        akk, dk, vk, bk = ap[k, k], dinv[k], vec[k], bp[k]
+        for lane in range(nl):
+            dk[lane] = 1.0 / akk[lane]
+            vk[lane] = bk[lane] / akk[lane]
+    for i in range(nr):  # C, M and the right-hand side b_r − C Δ⁻¹ b_o
+        ri, bi = rhs[i], bp[q + i]
+        for lane in range(nl):
+            ri[lane] = bi[lane]
+        for k in range(q):
+            src, ck, mk, dk, vk = ap[k, q + i], cm[i, k], mm[i, k], dinv[k], vec[k]
+            for lane in range(nl):
+                c = src[lane]
+                ck[lane] = c
+                mk[lane] = c * dk[lane]
+                ri[lane] -= c * vk[lane]
+    for i in range(nr):  # S = A[r, r] − C Mᵀ (upper)
+        for j in range(i, nr):
+            uij, src = u[i, j], ap[q + i, q + j]
+            for lane in range(nl):
+                uij[lane] = src[lane]
+            for k in range(q):
+                ci, mj = cm[i, k], mm[j, k]
+                for lane in range(nl):
+                    uij[lane] -= ci[lane] * mj[lane]
+    for i in range(nr):  # D = diag(S)^{-1/2}, u = D S D
+        if not _lanes_positive(u[i, i], nl):
+            return 1
+        di, uii = d[i], u[i, i]
+        for lane in range(nl):
+            di[lane] = 1.0 / np.sqrt(uii[lane])
+    for i in range(nr):
+        for j in range(i, nr):
+            uij, di, dj = u[i, j], d[i], d[j]
+            for lane in range(nl):
+                uij[lane] *= di[lane] * dj[lane]
+    for k in range(nr):  # U with UᵀU = u (right-looking, upper)
+        ukk = u[k, k]
+        if not _lanes_positive(ukk, nl):
+            return 1
+        for lane in range(nl):
+            piv = np.sqrt(ukk[lane])
+            ukk[lane] = piv
+            inv[lane] = 1.0 / piv
+        for c in range(k + 1, nr):
+            ukc = u[k, c]
+            for lane in range(nl):
+                ukc[lane] *= inv[lane]
+        for i in range(k + 1, nr):
+            f = u[k, i]
+            for c in range(i, nr):
+                uic, ukc = u[i, c], u[k, c]
+                for lane in range(nl):
+                    uic[lane] -= f[lane] * ukc[lane]
+    for i in range(nr - 1, -1, -1):  # u ← U⁻¹ row by row from the bottom, then D U⁻¹
+        uii = u[i, i]
+        for lane in range(nl):
+            inv[lane] = 1.0 / uii[lane]
+        for c in range(i + 1, nr):
+            wc, uic = wrow[c], u[i, c]
+            for lane in range(nl):
+                wc[lane] = uic[lane]
+                uic[lane] = 0.0
+        for lane in range(nl):
+            uii[lane] = inv[lane]
+        for k in range(i + 1, nr):
+            wk = wrow[k]
+            for lane in range(nl):
+                fk[lane] = wk[lane] * inv[lane]
+            for c in range(k, nr):
+                uic, ukc = u[i, c], u[k, c]
+                for lane in range(nl):
+                    uic[lane] -= fk[lane] * ukc[lane]
+    for i in range(nr):
+        di = d[i]
+        for c in range(i, nr):
+            uic = u[i, c]
+            for lane in range(nl):
+                uic[lane] *= di[lane]
+    for c in range(nr):  # θ_r = Y Yᵀ rhs and diag P_rr = ‖Y[i]‖² (_rest_solve)
+        wc = w[c]
+        for lane in range(nl):
+            wc[lane] = 0.0
+    for i in range(nr):
+        ri = rhs[i]
+        for c in range(i, nr):
+            wc, yic = w[c], u[i, c]
+            for lane in range(nl):
+                wc[lane] += yic[lane] * ri[lane]
+    for i in range(nr):
+        for lane in range(nl):
+            acc[lane] = 0.0
+            ss[lane] = 0.0
+        for c in range(i, nr):
+            yic, wc = u[i, c], w[c]
+            for lane in range(nl):
+                acc[lane] += yic[lane] * wc[lane]
+                ss[lane] += yic[lane] * yic[lane]
+        th, vv = theta[q + i], var[q + i]
+        for lane in range(nl):
+            th[lane] = acc[lane]
+            vv[lane] = ss[lane]
+    for c in range(nr):  # Z = Yᵀ M
+        for k in range(q):
+            zck = z[c, k]
+            for lane in range(nl):
+                zck[lane] = 0.0
+    for i in range(nr):
+        for c in range(i, nr):
+            f = u[i, c]
+            for k in range(q):
+                zck, mik = z[c, k], mm[i, k]
+                for lane in range(nl):
+                    zck[lane] += f[lane] * mik[lane]
+    for k in range(q):  # θ_o = Δ⁻¹ b_o − Mᵀ θ_r;  diag P_oo = Δ⁻¹ + Σ_c Z[c, k]²
+        wqk, dk = wq[k], dinv[k]
+        for lane in range(nl):
+            wqk[lane] = dk[lane]
+    for i in range(nr):
+        th = theta[q + i]
+        for k in range(q):
+            vk, mik, zik, wqk = vec[k], mm[i, k], z[i, k], wq[k]
+            for lane in range(nl):
+                vk[lane] -= mik[lane] * th[lane]
+                wqk[lane] += zik[lane] * zik[lane]
+    for k in range(q):
+        th, vv, vk, wqk = theta[k], var[k], vec[k], wq[k]
+        for lane in range(nl):
+            th[lane] = vk[lane]
+            vv[lane] = wqk[lane]
+    return 0
+
+
+@_jit
+def _solve_lanes(ap, bp, qs, nl, perm, lw, out_theta, out_var, row):  # noqa: PLR0913
+    """θ and ``diag P`` of the ``nl`` systems in the lanes into ``out_*[row : row + nl]``.
+
+    By :func:`_lanes_schur` when every lane has the same diagonal lead ``q ≥ 2``; otherwise,
+    or when a pivot of a lane is not positive, lane by lane as :func:`recurse_blocks` solves
+    one system (:func:`_schur_solve`, else :func:`_cholesky_solve`), on the system rebuilt
+    from its lane. Returns 1 when a system is not positive definite to rounding.
+    """
+    w3, w2, th_l, var_l, a, b, u, xi, d, w, work = lw
+    p = ap.shape[0]
+    q = qs[0]
+    same = q >= 2
+    for lane in range(nl):
+        same = same and qs[lane] == q
+    if same and _lanes_schur(ap, bp, q, nl, w3, w2, th_l, var_l) == 0:
+        for lane in range(nl):
+            th, v = out_theta[row + lane], out_var[row + lane]
+            for i in range(p):
+                th[perm[i]] = th_l[i, lane]
+                v[perm[i]] = var_l[i, lane]
+        return 0
+    for lane in range(nl):
+        _from_lane(ap, bp, perm, lane, a, b)
+        th, v = out_theta[row + lane], out_var[row + lane]
+        if (qs[lane] < 2 or _schur_solve(a, b, perm, qs[lane], work, th, v)) and \
+                _cholesky_solve(a, b, perm, u, xi, d, w, th, v):
+            return 1
+    return 0
+
+
 @_jit
 def supports(phi, cols, counts):
     """The columns that are nonzero in row ``i`` of any sample: ``cols[i, :counts[i]]``.
@@ -693,23 +946,32 @@ def recurse_blocks(s_blk, b_blk, logw_blk, first_block, every, perm,  # noqa: PL
         to rounding (the caller then takes the numpy path).
     """
     p = a.shape[0]
-    u = np.empty((p, p))
-    xi = np.empty((p, p))
-    d = np.empty(p)
-    w = np.empty(p)
-    work = np.empty((4 * p + 5, p))
+    # the rows' systems are copied into lanes and solved _LANES at a time (_solve_lanes): the
+    # leading diagonal block (the offsets, whose rows are the identity) first; the general
+    # factorisation when there is none, or rounding made S indefinite
+    ap = np.empty((p, p, _LANES))
+    bp = np.empty((p, _LANES))
+    qs = np.empty(_LANES, dtype=np.int64)
+    lw = (np.empty((4, p, p, _LANES)), np.empty((8, max(p, 4), _LANES)), np.empty((p, _LANES)),
+          np.empty((p, _LANES)), np.empty((p, p)), np.empty(p), np.empty((p, p)),
+          np.empty((p, p)), np.empty(p), np.empty(p), np.empty((4 * p + 5, p)))
     row = 0
+    nl = 0
     for blk in range(s_blk.shape[0]):
         _accumulate_block(s_blk[blk], b_blk[blk], logw_blk[blk], a, b, a0, b0)
         if (first_block + blk) % every == 0:
-            th, v = out_theta[row], out_var[row]
-            # the leading diagonal block (the offsets, whose rows are the identity) first;
-            # the general factorisation when there is none, or rounding made S indefinite
-            q = _diagonal_lead(a, perm)
-            if (q < 2 or _schur_solve(a, b, perm, q, work, th, v)) and _cholesky_solve(
-                    a, b, perm, u, xi, d, w, th, v):
-                return -1
-            row += 1
+            qs[nl] = _diagonal_lead(a, perm)
+            _to_lane(a, b, perm, ap, bp, nl)
+            nl += 1
+            if nl == _LANES:
+                if _solve_lanes(ap, bp, qs, nl, perm, lw, out_theta, out_var, row):
+                    return -1
+                row += nl
+                nl = 0
+    if nl:
+        if _solve_lanes(ap, bp, qs, nl, perm, lw, out_theta, out_var, row):
+            return -1
+        row += nl
     _fill_lower(a)
     return row
 

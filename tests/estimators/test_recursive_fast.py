@@ -229,6 +229,71 @@ def test_schur_kernel_refuses_what_is_not_positive_definite(rng):
     assert kern._schur_solve(a, rng.normal(size=8), perm, 3, np.empty((37, 8)), *out) == 1
 
 
+@pytest.mark.parametrize("every", [1, 3])
+def test_recurse_blocks_in_lanes_equals_one_system_at_a_time(rng, every):
+    """``recurse_blocks`` solves its rows' systems in lanes (``_lanes_schur``): bit for bit
+    the per-system path (``_schur_solve``, else ``_cholesky_solve``). From block 110 on, two
+    offsets are coupled: the offsets' block is no longer diagonal, and the group of lanes
+    with both kinds of system is solved one system at a time."""
+    from loadid_cli.estimators import _rls_kernels as kern
+
+    n_blk, n, r, q = 120, 10, 12, 10
+    p = q + r
+    phi, _ = _stacked_like(rng, n_blk * n, r=r, q=q)
+    phi[110 * n, 0, q + 1] = 0.3  # a row with two offsets' columns
+    y = rng.normal(size=(n_blk * n, r))
+    rows = phi.reshape(n_blk, n * r, p)
+    s_blk = np.einsum("kip,kiq->kpq", rows, rows)
+    b_blk = np.einsum("kip,ki->kp", rows, y.reshape(n_blk, n * r))
+    logw = np.full(n_blk, 10 * np.log(0.999))
+    a0 = np.diag(rng.uniform(0.01, 0.1, size=p))
+    b0 = a0 @ rng.normal(size=p)
+    perm = np.r_[np.arange(q, p), np.arange(q)].astype(np.int64)  # offsets first
+    n_rows = len(range(0, n_blk, every))
+    got_th, got_var = np.empty((n_rows, p)), np.empty((n_rows, p))
+    a, b = a0.copy(), b0.copy()
+    assert n_rows > kern._LANES + 2  # full groups and a partial one
+    assert kern.recurse_blocks(s_blk, b_blk, logw, 0, every, perm, a, b, a0, b0, got_th,
+                               got_var) == n_rows
+    ref_a, ref_b = a0.copy(), b0.copy()
+    th, var = np.empty(p), np.empty(p)
+    work, u, xi, d, w = (np.empty((4 * p + 5, p)), np.empty((p, p)), np.empty((p, p)),
+                         np.empty(p), np.empty(p))
+    leads = []
+    for blk in range(n_blk):
+        kern._accumulate_block(s_blk[blk], b_blk[blk], logw[blk], ref_a, ref_b, a0, b0)
+        if blk % every:
+            continue
+        lead = kern._diagonal_lead(ref_a, perm)
+        leads.append(lead)
+        assert not ((lead < 2 or kern._schur_solve(ref_a, ref_b, perm, lead, work, th, var))
+                    and kern._cholesky_solve(ref_a, ref_b, perm, u, xi, d, w, th, var))
+        np.testing.assert_array_equal(got_th[len(leads) - 1], th)
+        np.testing.assert_array_equal(got_var[len(leads) - 1], var)
+    assert set(leads) == {r, 1}  # both factorisations were taken
+    kern._fill_lower(ref_a)
+    np.testing.assert_array_equal(a, ref_a)
+    np.testing.assert_array_equal(b, ref_b)
+
+
+def test_recurse_blocks_refuses_a_system_that_is_not_positive_definite(rng):
+    """A row's information that is not positive definite ends the compiled run (−1): the
+    caller then takes the numpy path."""
+    from loadid_cli.estimators import _rls_kernels as kern
+
+    phi, y = _stacked_like(rng, 50 * 10)
+    p = phi.shape[2]
+    rows = phi.reshape(50, 120, p)
+    s_blk = np.einsum("kip,kiq->kpq", rows, rows)
+    s_blk[40, 3, 3] = -1e9  # block 40 makes the information indefinite
+    b_blk = np.einsum("kip,ki->kp", rows, y.reshape(50, 120))
+    a0, b0 = np.eye(p), np.zeros(p)
+    perm = np.r_[np.arange(10, p), np.arange(10)].astype(np.int64)
+    out = np.empty((50, p)), np.empty((50, p))
+    assert kern.recurse_blocks(s_blk, b_blk, np.zeros(50), 0, 1, perm, a0.copy(), b0.copy(),
+                               a0, b0, *out) == -1
+
+
 @pytest.mark.parametrize("kind, offsets", [("stacked", True), ("net", True),
                                             ("single", False)])
 def test_block_sums_from_the_basis_moments_equal_those_of_the_rows(rng, kind, offsets):
