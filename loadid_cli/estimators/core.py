@@ -943,14 +943,20 @@ def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
                       ) -> tuple[np.ndarray, np.ndarray]:
     """Per-channel sum of squared residuals, and the last whitened residuals (bounded)."""
     model = problem.model
-    ss = np.zeros(model.n_outputs)
-    tail: list[np.ndarray] = []
-    kept = 0
-    for chunk, at in with_offsets(problem.chunks(chunk_size)):  # at: the row in measurements
+
+    def residuals(item: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray]:
+        chunk, at = item  # at: the chunk's first row in measurements
         y = (model.measurements(problem.recording, chunk) if measurements is None
              else measurements[at : at + chunk.size])
         e = y - model.predict(problem.kinematics, theta, chunk)
-        ss += np.sum(e**2, axis=0)
+        return np.sum(e**2, axis=0), e
+
+    ss = np.zeros(model.n_outputs)
+    tail: list[np.ndarray] = []
+    kept = 0
+    # the chunks' residuals on the worker threads, summed here in the chunks' order
+    for ss_chunk, e in ordered_map(residuals, with_offsets(problem.chunks(chunk_size))):
+        ss += ss_chunk
         tail.append(e / sigma[None, :])
         kept += e.shape[0]
         while tail and kept - tail[0].shape[0] >= _CORRELATION_SAMPLES:
