@@ -16,7 +16,9 @@ out of the rates.
 - **loadid:** :func:`loadid_cli.estimators.recursive.replay_arrays`, the same recursion
   evaluated exactly at the end of blocks of ``--every`` seconds, compiled with numba (one
   Gram matrix per block on the rows' nonzero columns; θ and ``diag P`` at every row, the
-  offsets' diagonal block eliminated first; both on the worker threads), and its numpy
+  offsets' diagonal block eliminated first, 32 rows' systems at once in vector lanes; both on
+  the worker threads), the same in the calling thread alone (``LOADID_NUM_THREADS=1``: what
+  the worker threads add on the machine), and its numpy
   reference path (``fast=False``). It is given the rows, as a caller of ``replay_arrays``
   is; the replay of a log from the command line sums the blocks from the rows' basis
   functions instead (the end-to-end run below).
@@ -52,6 +54,7 @@ if not any(v in os.environ for v in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS",
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from loadid_cli._parallel import thread_count
 from loadid_cli.estimators.base import make_problem
 from loadid_cli.estimators.recursive import replay_arrays, textbook_rls
 from loadid_cli.identifiability import physical_scales
@@ -338,6 +341,16 @@ def main() -> None:  # noqa: C901 - one report, section by section
     for every in args.every:
         best = min((_run_loadid(log, p0, every) for _ in range(2)), key=lambda r: r[1])
         runs.append((every, *best[:2]))
+    # the same replay in the calling thread alone: what the worker threads add on this machine
+    threads = os.environ.get("LOADID_NUM_THREADS")
+    os.environ["LOADID_NUM_THREADS"] = "1"
+    try:
+        t_one = min(_run_loadid(log, p0, args.every[0])[1] for _ in range(2))
+    finally:
+        if threads is None:
+            del os.environ["LOADID_NUM_THREADS"]
+        else:
+            os.environ["LOADID_NUM_THREADS"] = threads
     _, t_numpy, _ = _run_loadid(log, p0, args.every[0], fast=False)
     theta_tb, t_tb = _run_textbook(log, p0)
     gen = log.generation_time
@@ -357,6 +370,8 @@ def main() -> None:  # noqa: C901 - one report, section by section
         print(f"loadid block RLS, rows {every:<5g} s  : {t_ours:8.3f} s  "
               f"{n / t_ours:10.0f} samples/s  ({rows} trajectory rows)  "
               f"ratio {t_tb / t_ours:.1f}")
+    print(f"  compiled, rows {args.every[0]:g} s, one thread (LOADID_NUM_THREADS=1): "
+          f"{t_one:8.3f} s  ratio {t_tb / t_one:.1f}  (threads now: {thread_count()})")
     print(f"  numpy reference path, rows {args.every[0]:g} s: {t_numpy:8.3f} s  "
           f"{n / t_numpy:10.0f} samples/s  ratio {t_tb / t_numpy:.1f}")
     state = runs[0][1]
