@@ -12,8 +12,8 @@ compare it with (``tests/estimators/test_recursive_fast.py``, to 1e-10 relative)
   rows' zero entries skipped; batches of blocks at once on the worker threads), the
   block-to-block recursion (additions only, in order), and θ with ``diag P`` at the trajectory
   rows (a batch at a time on the worker threads, from the state before it) by eliminating the
-  offsets' diagonal block first (:func:`_schur_solve`, 32 systems at once in
-  :func:`_lanes_schur`) or a Jacobi-scaled Cholesky factorisation, without temporaries (the
+  offsets' diagonal block first (:func:`_lanes_schur`, 32 systems at once) or a
+  Jacobi-scaled Cholesky factorisation, without temporaries (the
   reference: a batched ``matmul``, a cumulative sum and batched Cholesky factorisations).
 
 The order of the floating-point operations differs from the references, so the results agree
@@ -277,148 +277,6 @@ def _diagonal_lead(a, perm):
     return n
 
 
-@_jit
-def _schur_solve(a, b, perm, q, work, theta, var):  # noqa: PLR0913 - compiled kernel
-    """θ = A⁻¹ b and ``diag A⁻¹`` when ``Δ = A[o, o]`` is diagonal (``o = perm[:q]``).
-
-    With ``r = perm[q:]`` and ``C = A[r, o]``, block elimination of ``o`` first gives the
-    Schur complement ``S = A[r, r] − C Δ⁻¹ Cᵀ`` and, with ``M = C Δ⁻¹`` and ``S⁻¹ = Y Yᵀ``
-    (``D S D = UᵀU``, ``Y = D U⁻¹``; ``D = diag(S)^{-1/2}``)::
-
-        θ_r = S⁻¹ (b_r − M b_o),       θ_o = Δ⁻¹ b_o − Mᵀ θ_r
-        diag P_rr = diag S⁻¹,           diag P_oo = Δ⁻¹ + ‖Yᵀ M‖² (column by column)
-
-    The same elimination as the Cholesky factorisation of ``A`` with ``o`` first, without
-    the zero tests and indirect reads of the general factorisation. ``work`` holds at least
-    (4 (p − q) + 5) × p numbers. Only the upper triangle of ``a`` is read; ``theta`` and
-    ``var`` are in the parameters' order. Returns 1 when ``Δ`` or the scaled ``S`` is not
-    positive definite to rounding.
-    """
-    n = a.shape[0]
-    nr = n - q
-    cm = work[:nr, :q]  # C
-    mm = work[nr : 2 * nr, :q]  # M = C Δ⁻¹
-    u = work[2 * nr : 3 * nr, :nr]  # D S D, then U, then (in place) Y
-    z = work[3 * nr : 4 * nr, :q]  # Yᵀ M
-    vec = work[4 * nr]  # Δ⁻¹ b_o in [:q], then θ_o
-    dinv = work[4 * nr + 1]  # Δ⁻¹ in [:q]
-    d = work[4 * nr + 2]
-    rhs = work[4 * nr + 3]
-    w = work[4 * nr + 4]
-    if _schur_complement(a, b, perm, q, cm, mm, u, vec, dinv, d, rhs):
-        return 1
-    if _cholesky_upper(u):
-        return 1
-    _scaled_upper_inverse(u, d, w)
-    _rest_solve(u, rhs, perm, q, w, theta, var)
-    for c in range(nr):  # Z = Yᵀ M
-        for k in range(q):
-            z[c, k] = 0.0
-    for i in range(nr):
-        mi = mm[i]
-        for c in range(i, nr):
-            f = u[i, c]
-            zc = z[c]
-            for k in range(q):
-                zc[k] += f * mi[k]
-    for k in range(q):  # θ_o = Δ⁻¹ b_o − Mᵀ θ_r;  diag P_oo = Δ⁻¹ + Σ_c Z[c, k]²
-        w[k] = dinv[k]
-    for i in range(nr):
-        th = theta[perm[q + i]]
-        mi = mm[i]
-        zi = z[i]
-        for k in range(q):
-            vec[k] -= mi[k] * th
-            w[k] += zi[k] * zi[k]
-    for k in range(q):
-        theta[perm[k]] = vec[k]
-        var[perm[k]] = w[k]
-    return 0
-
-
-@_jit
-def _rest_solve(y, rhs, perm, q, w, theta, var):  # noqa: PLR0913 - compiled kernel
-    """θ_r = Y Yᵀ rhs and ``diag P_rr = ‖Y[i]‖²`` (``Y`` upper), into ``perm[q:]``."""
-    nr = y.shape[0]
-    for c in range(nr):  # w = Yᵀ rhs
-        w[c] = 0.0
-    for i in range(nr):
-        ri = rhs[i]
-        for c in range(i, nr):
-            w[c] += y[i, c] * ri
-    for i in range(nr):
-        acc = 0.0
-        ss = 0.0
-        for c in range(i, nr):
-            acc += y[i, c] * w[c]
-            ss += y[i, c] * y[i, c]
-        theta[perm[q + i]] = acc
-        var[perm[q + i]] = ss
-
-
-@_jit
-def _schur_complement(a, b, perm, q, cm, mm, u, vec, dinv, d, rhs):  # noqa: PLR0913
-    """The pieces of :func:`_schur_solve`: ``C``, ``M = C Δ⁻¹``, ``Δ⁻¹``, ``Δ⁻¹ b_o``, the
-    right-hand side ``b_r − C Δ⁻¹ b_o``, and ``D S D`` (upper) with ``D = diag(S)^{-1/2}``.
-    Returns 1 when a diagonal entry of ``Δ`` or ``S`` is not positive."""
-    nr = a.shape[0] - q
-    for k in range(q):
-        v = a[perm[k], perm[k]]
-        if not v > 0.0:
-            return 1
-        dinv[k] = 1.0 / v
-        vec[k] = b[perm[k]] / v
-    for i in range(nr):
-        pi = perm[q + i]
-        acc = b[pi]
-        for k in range(q):
-            pk = perm[k]
-            c = a[pk, pi] if pk <= pi else a[pi, pk]
-            cm[i, k] = c
-            mm[i, k] = c * dinv[k]
-            acc -= c * vec[k]
-        rhs[i] = acc
-    for i in range(nr):  # S = A[r, r] − C Mᵀ (upper)
-        pi = perm[q + i]
-        ci = cm[i]
-        for j in range(i, nr):
-            pj = perm[q + j]
-            mj = mm[j]
-            acc = a[pi, pj] if pi <= pj else a[pj, pi]
-            for k in range(q):
-                acc -= ci[k] * mj[k]
-            u[i, j] = acc
-    for i in range(nr):
-        v = u[i, i]
-        if not v > 0.0:
-            return 1
-        d[i] = 1.0 / np.sqrt(v)
-    for i in range(nr):
-        for j in range(i, nr):
-            u[i, j] *= d[i] * d[j]
-    return 0
-
-
-@_jit
-def _scaled_upper_inverse(u, d, w):
-    """``u ← D U⁻¹`` in place (upper), row by row from the bottom: the rows below ``i`` hold
-    ``U⁻¹`` already when row ``i`` is computed (its entries of ``U`` saved in ``w``)."""
-    nr = u.shape[0]
-    for i in range(nr - 1, -1, -1):
-        inv = 1.0 / u[i, i]
-        for c in range(i + 1, nr):
-            w[c] = u[i, c]
-            u[i, c] = 0.0
-        u[i, i] = inv
-        for k in range(i + 1, nr):
-            f = w[k] * inv
-            for c in range(k, nr):
-                u[i, c] -= f * u[k, c]
-    for i in range(nr):
-        for c in range(i, nr):
-            u[i, c] *= d[i]
-
-
 def _jit_lanes(func):
     # the lane kernels: every division follows a test of its divisor, so numpy's error model
     # (no test of its own, which would keep a loop over lanes from being vectorised) changes
@@ -435,7 +293,7 @@ _LANES = 32
 @_jit_lanes
 def _to_lane(a, b, perm, ap, bp, lane):
     """Lane ``lane`` of ``ap``, ``bp``: ``A`` and ``b`` in the order ``perm`` (upper triangle;
-    ``A`` read on its upper triangle, as :func:`_schur_solve` reads it)."""
+    ``A`` read on its upper triangle)."""
     n = a.shape[0]
     for i in range(n):
         pi = perm[i]
@@ -459,28 +317,29 @@ def _from_lane(ap, bp, perm, lane, a, b):
 
 
 @_jit_lanes
-def _lanes_positive(x, nl):
-    """Whether ``x[:nl]`` are all positive (False for NaN)."""
-    for lane in range(nl):
+def _lanes_positive(x, lo, hi):
+    """Whether ``x[lo:hi]`` are all positive (False for NaN)."""
+    for lane in range(lo, hi):
         if not x[lane] > 0.0:
             return False
     return True
 
 
 @_jit_lanes
-def _lanes_schur(ap, bp, q, nl, w3, w2, theta, var):  # noqa: C901, PLR0912, PLR0913, PLR0915
-    """:func:`_schur_solve` of ``nl`` systems at once, one per lane; the same operations in
-    the same order, so each lane's result is bit for bit that of :func:`_schur_solve`.
+def _lanes_schur(ap, bp, q, lo, hi, w3, w2, theta, var):  # noqa: C901, PLR0912, PLR0913, PLR0915
+    """θ = A⁻¹ b and ``diag A⁻¹`` of the systems in lanes ``lo … hi − 1``, when ``Δ = A[o, o]``
+    is diagonal (``o``: the first ``q`` parameters of the factorisation's order).
 
     Parameters
     ----------
     ap, bp : (p, p, L), (p, L)
-        The systems in the order of the factorisation (:func:`_to_lane`).
+        One system per lane, in the order of the factorisation (:func:`_to_lane`; upper
+        triangle).
     q : int
-        The leading diagonal block's size, the same in every lane.
-    nl : int
-        Lanes in use (≤ L).
-    w3, w2 : (4, p, p, L), (8, p, L)
+        The leading diagonal block's size, the same in every lane (:func:`_diagonal_lead`).
+    lo, hi : int
+        The lanes solved.
+    w3, w2 : (4, p, p, L), (8, ≥ max(p, 4), L)
         Work arrays.
     theta, var : (p, L)
         θ and ``diag A⁻¹`` in the order of the factorisation.
@@ -488,14 +347,26 @@ def _lanes_schur(ap, bp, q, nl, w3, w2, theta, var):  # noqa: C901, PLR0912, PLR
     Returns
     -------
     int
-        0; 1 when a pivot of a lane is not positive (nothing is then written to ``theta``
-        and ``var``, and the caller solves the lanes one by one).
+        0; 1 when ``Δ`` or the scaled ``S`` of a lane is not positive definite to rounding
+        (``theta`` and ``var`` are then not written; the caller solves the lanes one by one,
+        and takes the general factorisation for the one that fails again).
 
     Notes
     -----
-    A lane holds one system in the innermost loop of every step, so that the loops run over
-    contiguous lanes and are vectorised (the scalar kernels' sums run one after another and
-    are bound by the latency of each multiply-add). The Cholesky factorisation does not skip
+    With ``r`` the other parameters and ``C = A[r, o]``, block elimination of ``o`` first
+    gives the Schur complement ``S = A[r, r] − C Δ⁻¹ Cᵀ`` and, with ``M = C Δ⁻¹`` and
+    ``S⁻¹ = Y Yᵀ`` (``D S D = UᵀU``, ``Y = D U⁻¹``; ``D = diag(S)^{-1/2}``)::
+
+        θ_r = S⁻¹ (b_r − M b_o),       θ_o = Δ⁻¹ b_o − Mᵀ θ_r
+        diag P_rr = diag S⁻¹,           diag P_oo = Δ⁻¹ + ‖Yᵀ M‖² (column by column)
+
+    The same elimination as the Cholesky factorisation of ``A`` with ``o`` first, without
+    the zero tests and indirect reads of the general factorisation.
+
+    Every step is a loop over the lanes, innermost: the lanes' entries lie side by side, so
+    the loops are vectorised, where one system's sums would wait for each multiply-add in
+    turn. A lane's numbers do not depend on the others': solved alone (``hi = lo + 1``) or
+    with 31 others, a system gets the same bits. The Cholesky factorisation does not skip
     zero multipliers as :func:`_cholesky_upper` does: subtracting ``0 · x`` from a finite
     number leaves it unchanged.
     """
@@ -506,19 +377,19 @@ def _lanes_schur(ap, bp, q, nl, w3, w2, theta, var):  # noqa: C901, PLR0912, PLR
                                                w2[6], w2[7])
     inv, fk, acc, ss = scratch[0], scratch[1], scratch[2], scratch[3]
     for k in range(q):  # Δ⁻¹ and Δ⁻¹ b_o
-        if not _lanes_positive(ap[k, k], nl):
+        if not _lanes_positive(ap[k, k], lo, hi):
             return 1
         akk, dk, vk, bk = ap[k, k], dinv[k], vec[k], bp[k]
-        for lane in range(nl):
+        for lane in range(lo, hi):
             dk[lane] = 1.0 / akk[lane]
             vk[lane] = bk[lane] / akk[lane]
     for i in range(nr):  # C, M and the right-hand side b_r − C Δ⁻¹ b_o
         ri, bi = rhs[i], bp[q + i]
-        for lane in range(nl):
+        for lane in range(lo, hi):
             ri[lane] = bi[lane]
         for k in range(q):
             src, ck, mk, dk, vk = ap[k, q + i], cm[i, k], mm[i, k], dinv[k], vec[k]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 c = src[lane]
                 ck[lane] = c
                 mk[lane] = c * dk[lane]
@@ -526,115 +397,115 @@ def _lanes_schur(ap, bp, q, nl, w3, w2, theta, var):  # noqa: C901, PLR0912, PLR
     for i in range(nr):  # S = A[r, r] − C Mᵀ (upper)
         for j in range(i, nr):
             uij, src = u[i, j], ap[q + i, q + j]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 uij[lane] = src[lane]
             for k in range(q):
                 ci, mj = cm[i, k], mm[j, k]
-                for lane in range(nl):
+                for lane in range(lo, hi):
                     uij[lane] -= ci[lane] * mj[lane]
     for i in range(nr):  # D = diag(S)^{-1/2}, u = D S D
-        if not _lanes_positive(u[i, i], nl):
+        if not _lanes_positive(u[i, i], lo, hi):
             return 1
         di, uii = d[i], u[i, i]
-        for lane in range(nl):
+        for lane in range(lo, hi):
             di[lane] = 1.0 / np.sqrt(uii[lane])
     for i in range(nr):
         for j in range(i, nr):
             uij, di, dj = u[i, j], d[i], d[j]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 uij[lane] *= di[lane] * dj[lane]
     for k in range(nr):  # U with UᵀU = u (right-looking, upper)
         ukk = u[k, k]
-        if not _lanes_positive(ukk, nl):
+        if not _lanes_positive(ukk, lo, hi):
             return 1
-        for lane in range(nl):
+        for lane in range(lo, hi):
             piv = np.sqrt(ukk[lane])
             ukk[lane] = piv
             inv[lane] = 1.0 / piv
         for c in range(k + 1, nr):
             ukc = u[k, c]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 ukc[lane] *= inv[lane]
         for i in range(k + 1, nr):
             f = u[k, i]
             for c in range(i, nr):
                 uic, ukc = u[i, c], u[k, c]
-                for lane in range(nl):
+                for lane in range(lo, hi):
                     uic[lane] -= f[lane] * ukc[lane]
     for i in range(nr - 1, -1, -1):  # u ← U⁻¹ row by row from the bottom, then D U⁻¹
         uii = u[i, i]
-        for lane in range(nl):
+        for lane in range(lo, hi):
             inv[lane] = 1.0 / uii[lane]
         for c in range(i + 1, nr):
             wc, uic = wrow[c], u[i, c]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 wc[lane] = uic[lane]
                 uic[lane] = 0.0
-        for lane in range(nl):
+        for lane in range(lo, hi):
             uii[lane] = inv[lane]
         for k in range(i + 1, nr):
             wk = wrow[k]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 fk[lane] = wk[lane] * inv[lane]
             for c in range(k, nr):
                 uic, ukc = u[i, c], u[k, c]
-                for lane in range(nl):
+                for lane in range(lo, hi):
                     uic[lane] -= fk[lane] * ukc[lane]
     for i in range(nr):
         di = d[i]
         for c in range(i, nr):
             uic = u[i, c]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 uic[lane] *= di[lane]
-    for c in range(nr):  # θ_r = Y Yᵀ rhs and diag P_rr = ‖Y[i]‖² (_rest_solve)
+    for c in range(nr):  # θ_r = Y Yᵀ rhs and diag P_rr = ‖Y[i]‖²
         wc = w[c]
-        for lane in range(nl):
+        for lane in range(lo, hi):
             wc[lane] = 0.0
     for i in range(nr):
         ri = rhs[i]
         for c in range(i, nr):
             wc, yic = w[c], u[i, c]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 wc[lane] += yic[lane] * ri[lane]
     for i in range(nr):
-        for lane in range(nl):
+        for lane in range(lo, hi):
             acc[lane] = 0.0
             ss[lane] = 0.0
         for c in range(i, nr):
             yic, wc = u[i, c], w[c]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 acc[lane] += yic[lane] * wc[lane]
                 ss[lane] += yic[lane] * yic[lane]
         th, vv = theta[q + i], var[q + i]
-        for lane in range(nl):
+        for lane in range(lo, hi):
             th[lane] = acc[lane]
             vv[lane] = ss[lane]
     for c in range(nr):  # Z = Yᵀ M
         for k in range(q):
             zck = z[c, k]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 zck[lane] = 0.0
     for i in range(nr):
         for c in range(i, nr):
             f = u[i, c]
             for k in range(q):
                 zck, mik = z[c, k], mm[i, k]
-                for lane in range(nl):
+                for lane in range(lo, hi):
                     zck[lane] += f[lane] * mik[lane]
     for k in range(q):  # θ_o = Δ⁻¹ b_o − Mᵀ θ_r;  diag P_oo = Δ⁻¹ + Σ_c Z[c, k]²
         wqk, dk = wq[k], dinv[k]
-        for lane in range(nl):
+        for lane in range(lo, hi):
             wqk[lane] = dk[lane]
     for i in range(nr):
         th = theta[q + i]
         for k in range(q):
             vk, mik, zik, wqk = vec[k], mm[i, k], z[i, k], wq[k]
-            for lane in range(nl):
+            for lane in range(lo, hi):
                 vk[lane] -= mik[lane] * th[lane]
                 wqk[lane] += zik[lane] * zik[lane]
     for k in range(q):
         th, vv, vk, wqk = theta[k], var[k], vec[k], wq[k]
-        for lane in range(nl):
+        for lane in range(lo, hi):
             th[lane] = vk[lane]
             vv[lane] = wqk[lane]
     return 0
@@ -644,31 +515,41 @@ def _lanes_schur(ap, bp, q, nl, w3, w2, theta, var):  # noqa: C901, PLR0912, PLR
 def _solve_lanes(ap, bp, qs, nl, perm, lw, out_theta, out_var, row):  # noqa: PLR0913
     """θ and ``diag P`` of the ``nl`` systems in the lanes into ``out_*[row : row + nl]``.
 
-    By :func:`_lanes_schur` when every lane has the same diagonal lead ``q ≥ 2``; otherwise,
-    or when a pivot of a lane is not positive, lane by lane as :func:`recurse_blocks` solves
-    one system (:func:`_schur_solve`, else :func:`_cholesky_solve`), on the system rebuilt
-    from its lane. Returns 1 when a system is not positive definite to rounding.
+    All at once by :func:`_lanes_schur` when every lane has the same diagonal lead
+    ``q ≥ 2``; otherwise, or when a pivot of a lane is not positive, lane by lane: by
+    :func:`_lanes_schur` on the lane alone, else by the general factorisation
+    (:func:`_cholesky_solve`) of the system rebuilt from its lane. Returns 1 when a system is
+    not positive definite to rounding.
     """
-    w3, w2, th_l, var_l, a, b, u, xi, d, w, work = lw
-    p = ap.shape[0]
+    w3, w2, th_l, var_l, a, b, u, xi, d, w = lw
     q = qs[0]
     same = q >= 2
     for lane in range(nl):
         same = same and qs[lane] == q
-    if same and _lanes_schur(ap, bp, q, nl, w3, w2, th_l, var_l) == 0:
-        for lane in range(nl):
-            th, v = out_theta[row + lane], out_var[row + lane]
-            for i in range(p):
-                th[perm[i]] = th_l[i, lane]
-                v[perm[i]] = var_l[i, lane]
+    if same and _lanes_schur(ap, bp, q, 0, nl, w3, w2, th_l, var_l) == 0:
+        _from_lanes(th_l, var_l, perm, 0, nl, out_theta, out_var, row)
         return 0
     for lane in range(nl):
+        if qs[lane] >= 2 and _lanes_schur(ap, bp, qs[lane], lane, lane + 1, w3, w2, th_l,
+                                          var_l) == 0:
+            _from_lanes(th_l, var_l, perm, lane, lane + 1, out_theta, out_var, row)
+            continue
         _from_lane(ap, bp, perm, lane, a, b)
-        th, v = out_theta[row + lane], out_var[row + lane]
-        if (qs[lane] < 2 or _schur_solve(a, b, perm, qs[lane], work, th, v)) and \
-                _cholesky_solve(a, b, perm, u, xi, d, w, th, v):
+        if _cholesky_solve(a, b, perm, u, xi, d, w, out_theta[row + lane],
+                           out_var[row + lane]):
             return 1
     return 0
+
+
+@_jit
+def _from_lanes(th_l, var_l, perm, lo, hi, out_theta, out_var, row):  # noqa: PLR0913
+    """Lanes ``lo … hi − 1`` of θ and ``diag P`` into rows ``row + lane``, in the parameters'
+    order."""
+    for lane in range(lo, hi):
+        th, v = out_theta[row + lane], out_var[row + lane]
+        for i in range(th_l.shape[0]):
+            th[perm[i]] = th_l[i, lane]
+            v[perm[i]] = var_l[i, lane]
 
 
 @_jit
@@ -954,7 +835,7 @@ def recurse_blocks(s_blk, b_blk, logw_blk, first_block, every, perm,  # noqa: PL
     qs = np.empty(_LANES, dtype=np.int64)
     lw = (np.empty((4, p, p, _LANES)), np.empty((8, max(p, 4), _LANES)), np.empty((p, _LANES)),
           np.empty((p, _LANES)), np.empty((p, p)), np.empty(p), np.empty((p, p)),
-          np.empty((p, p)), np.empty(p), np.empty(p), np.empty((4 * p + 5, p)))
+          np.empty((p, p)), np.empty(p), np.empty(p))
     row = 0
     nl = 0
     for blk in range(s_blk.shape[0]):

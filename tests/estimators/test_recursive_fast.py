@@ -201,6 +201,21 @@ def _lead_diagonal_spd(rng, p, q):
     return a, full, perm
 
 
+def _schur_one(kern, a, b, perm, q):
+    """θ and diag A⁻¹ of one system by ``_lanes_schur`` alone in lane 3 of 5 (the other lanes
+    NaN), in the parameters' order; None when the kernel refuses it."""
+    p, lanes = a.shape[0], 5
+    ap, bp = np.full((p, p, lanes), np.nan), np.full((p, lanes), np.nan)
+    kern._to_lane(a, b, perm, ap, bp, 3)
+    th, var = np.full((p, lanes), np.nan), np.full((p, lanes), np.nan)
+    if kern._lanes_schur(ap, bp, q, 3, 4, np.empty((4, p, p, lanes)),
+                         np.empty((8, max(p, 4), lanes)), th, var):
+        return None
+    theta, diag = np.empty(p), np.empty(p)
+    theta[perm], diag[perm] = th[:, 3], var[:, 3]
+    return theta, diag
+
+
 @pytest.mark.parametrize("p, q", [(22, 12), (22, 2), (7, 6), (9, 9)])
 def test_schur_kernel_solves_like_numpy(rng, p, q):
     """θ = A⁻¹b and diag A⁻¹ by eliminating the diagonal block first, against LAPACK."""
@@ -209,8 +224,7 @@ def test_schur_kernel_solves_like_numpy(rng, p, q):
     a, full, perm = _lead_diagonal_spd(rng, p, q)
     b = rng.normal(size=p)
     assert kern._diagonal_lead(a, perm) == q
-    theta, var = np.empty(p), np.empty(p)
-    assert kern._schur_solve(a, b, perm, q, np.empty((4 * p + 5, p)), theta, var) == 0
+    theta, var = _schur_one(kern, a, b, perm, q)
     np.testing.assert_allclose(theta, np.linalg.solve(full, b), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(var, np.diag(np.linalg.inv(full)), rtol=1e-10)
 
@@ -222,19 +236,19 @@ def test_schur_kernel_refuses_what_is_not_positive_definite(rng):
 
     a, full, perm = _lead_diagonal_spd(rng, 8, 3)
     a[perm[5], perm[5]] = -1.0
-    out = np.empty(8), np.empty(8)
-    assert kern._schur_solve(a, rng.normal(size=8), perm, 3, np.empty((37, 8)), *out) == 1
+    assert _schur_one(kern, a, rng.normal(size=8), perm, 3) is None
     a[perm[5], perm[5]] = full[perm[5], perm[5]]
     a[perm[1], perm[1]] = 0.0  # a diagonal entry of Δ
-    assert kern._schur_solve(a, rng.normal(size=8), perm, 3, np.empty((37, 8)), *out) == 1
+    assert _schur_one(kern, a, rng.normal(size=8), perm, 3) is None
 
 
 @pytest.mark.parametrize("every", [1, 3])
 def test_recurse_blocks_in_lanes_equals_one_system_at_a_time(rng, every):
-    """``recurse_blocks`` solves its rows' systems in lanes (``_lanes_schur``): bit for bit
-    the per-system path (``_schur_solve``, else ``_cholesky_solve``). From block 110 on, two
-    offsets are coupled: the offsets' block is no longer diagonal, and the group of lanes
-    with both kinds of system is solved one system at a time."""
+    """``recurse_blocks`` solves its rows' systems 32 at a time in lanes (``_lanes_schur``):
+    bit for bit one system at a time (``_lanes_schur`` on its lane alone, else
+    ``_cholesky_solve``). From block 110 on, two offsets are coupled: the offsets' block is
+    no longer diagonal, and the group of lanes with both kinds of system is solved one
+    system at a time."""
     from loadid_cli.estimators import _rls_kernels as kern
 
     n_blk, n, r, q = 120, 10, 12, 10
@@ -257,8 +271,7 @@ def test_recurse_blocks_in_lanes_equals_one_system_at_a_time(rng, every):
                                got_var) == n_rows
     ref_a, ref_b = a0.copy(), b0.copy()
     th, var = np.empty(p), np.empty(p)
-    work, u, xi, d, w = (np.empty((4 * p + 5, p)), np.empty((p, p)), np.empty((p, p)),
-                         np.empty(p), np.empty(p))
+    u, xi, d, w = np.empty((p, p)), np.empty((p, p)), np.empty(p), np.empty(p)
     leads = []
     for blk in range(n_blk):
         kern._accumulate_block(s_blk[blk], b_blk[blk], logw[blk], ref_a, ref_b, a0, b0)
@@ -266,10 +279,12 @@ def test_recurse_blocks_in_lanes_equals_one_system_at_a_time(rng, every):
             continue
         lead = kern._diagonal_lead(ref_a, perm)
         leads.append(lead)
-        assert not ((lead < 2 or kern._schur_solve(ref_a, ref_b, perm, lead, work, th, var))
-                    and kern._cholesky_solve(ref_a, ref_b, perm, u, xi, d, w, th, var))
-        np.testing.assert_array_equal(got_th[len(leads) - 1], th)
-        np.testing.assert_array_equal(got_var[len(leads) - 1], var)
+        want = _schur_one(kern, ref_a, ref_b, perm, lead) if lead >= 2 else None
+        if want is None:
+            assert not kern._cholesky_solve(ref_a, ref_b, perm, u, xi, d, w, th, var)
+            want = th, var
+        np.testing.assert_array_equal(got_th[len(leads) - 1], want[0])
+        np.testing.assert_array_equal(got_var[len(leads) - 1], want[1])
     assert set(leads) == {r, 1}  # both factorisations were taken
     kern._fill_lower(ref_a)
     np.testing.assert_array_equal(a, ref_a)
