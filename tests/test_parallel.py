@@ -297,6 +297,7 @@ def _refaults(mode: str, **env: str) -> tuple[str, int]:
                                            "GLIBC_TUNABLES"), **env)
 
 
+@pytest.mark.slow  # fresh interpreters: seconds
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
 def test_the_program_reuses_freed_arrays_instead_of_new_pages():
     """keep_freed_memory (called by loadid_cli.cli.run): arrays of 14 MB freed and allocated

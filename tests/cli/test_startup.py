@@ -63,6 +63,7 @@ def _probe(script: str, argv: list[str], **env: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow  # fresh interpreters: seconds
 def test_program_runs_one_blas_thread_unless_the_user_chose():
     """loadid_cli.cli.run: the ``loadid`` program sets one BLAS thread before numpy loads (the
     libraries numpy and scipy loaded report one thread), and leaves a user's choice alone."""
@@ -119,6 +120,7 @@ def test_success_leaves_without_the_teardown(tmp_path, argv, code):
         assert "teardown ran" in out.stderr
 
 
+@pytest.mark.slow  # fresh interpreters: seconds
 def test_a_profiler_still_reports():
     """cli._leave: under ``python -m cProfile`` the program leaves the ordinary way, so the
     profiler prints its statistics after the command."""
