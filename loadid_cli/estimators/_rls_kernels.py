@@ -522,22 +522,25 @@ def _solve_lanes(ap, bp, qs, nl, perm, lw, out_theta, out_var, row):  # noqa: PL
     not positive definite to rounding.
     """
     w3, w2, th_l, var_l, a, b, u, xi, d, w = lw
-    q = qs[0]
-    same = q >= 2
+    whole = qs[0] >= 2
     for lane in range(nl):
-        same = same and qs[lane] == q
-    if same and _lanes_schur(ap, bp, q, 0, nl, w3, w2, th_l, var_l) == 0:
-        _from_lanes(th_l, var_l, perm, 0, nl, out_theta, out_var, row)
-        return 0
-    for lane in range(nl):
-        if qs[lane] >= 2 and _lanes_schur(ap, bp, qs[lane], lane, lane + 1, w3, w2, th_l,
-                                          var_l) == 0:
-            _from_lanes(th_l, var_l, perm, lane, lane + 1, out_theta, out_var, row)
+        whole = whole and qs[lane] == qs[0]
+    lane = 0
+    while lane < nl:
+        # one call of _lanes_schur in this function: numba's compiler inlines every call
+        # site, and each copy of its vectorised loops would cost seconds of compilation
+        lo, hi = (0, nl) if whole else (lane, lane + 1)
+        if qs[lo] >= 2 and _lanes_schur(ap, bp, qs[lo], lo, hi, w3, w2, th_l, var_l) == 0:
+            _from_lanes(th_l, var_l, perm, lo, hi, out_theta, out_var, row)
+        elif whole:
+            whole = False  # lane by lane
             continue
-        _from_lane(ap, bp, perm, lane, a, b)
-        if _cholesky_solve(a, b, perm, u, xi, d, w, out_theta[row + lane],
-                           out_var[row + lane]):
-            return 1
+        else:
+            _from_lane(ap, bp, perm, lane, a, b)
+            if _cholesky_solve(a, b, perm, u, xi, d, w, out_theta[row + lane],
+                               out_var[row + lane]):
+                return 1
+        lane = hi
     return 0
 
 
@@ -838,21 +841,19 @@ def recurse_blocks(s_blk, b_blk, logw_blk, first_block, every, perm,  # noqa: PL
           np.empty((p, p)), np.empty(p), np.empty(p))
     row = 0
     nl = 0
-    for blk in range(s_blk.shape[0]):
+    last = s_blk.shape[0] - 1
+    for blk in range(last + 1):
         _accumulate_block(s_blk[blk], b_blk[blk], logw_blk[blk], a, b, a0, b0)
         if (first_block + blk) % every == 0:
             qs[nl] = _diagonal_lead(a, perm)
             _to_lane(a, b, perm, ap, bp, nl)
             nl += 1
-            if nl == _LANES:
-                if _solve_lanes(ap, bp, qs, nl, perm, lw, out_theta, out_var, row):
-                    return -1
-                row += nl
-                nl = 0
-    if nl:
-        if _solve_lanes(ap, bp, qs, nl, perm, lw, out_theta, out_var, row):
-            return -1
-        row += nl
+        # one call site (see _solve_lanes): a full group, or what is left at the end
+        if nl == _LANES or (blk == last and nl):
+            if _solve_lanes(ap, bp, qs, nl, perm, lw, out_theta, out_var, row):
+                return -1
+            row += nl
+            nl = 0
     _fill_lower(a)
     return row
 
