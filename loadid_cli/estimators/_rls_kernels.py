@@ -173,6 +173,12 @@ def sri_update(state, phi, y, perm, lam, theta):
 
 
 @_jit
+def _upper_entry(a, i, j):
+    """``A[i, j]`` read on the upper triangle of ``a`` (the lower one is not kept)."""
+    return a[i, j] if i <= j else a[j, i]
+
+
+@_jit
 def _scaled_upper(a, perm, d, u):
     """``u = D Pᵀ A P D`` (upper triangle) with ``D = diag(Pᵀ A P)^{-1/2}``; 1 if not SPD."""
     n = a.shape[0]
@@ -185,7 +191,7 @@ def _scaled_upper(a, perm, d, u):
         pi = perm[i]
         for q in range(i, n):
             pq = perm[q]
-            v = a[pi, pq] if pi <= pq else a[pq, pi]  # the upper triangle of A only
+            v = _upper_entry(a, pi, pq)
             u[i, q] = v * d[i] * d[q]
     return 0
 
@@ -272,7 +278,7 @@ def _diagonal_lead(a, perm):
         pq = perm[q]
         for k in range(q):
             pk = perm[k]
-            if (a[pk, pq] if pk <= pq else a[pq, pk]) != 0.0:
+            if _upper_entry(a, pk, pq) != 0.0:
                 return q
     return n
 
@@ -300,7 +306,7 @@ def _to_lane(a, b, perm, ap, bp, lane):
         bp[i, lane] = b[pi]
         for j in range(i, n):
             pj = perm[j]
-            ap[i, j, lane] = a[pi, pj] if pi <= pj else a[pj, pi]
+            ap[i, j, lane] = _upper_entry(a, pi, pj)
 
 
 @_jit_lanes
