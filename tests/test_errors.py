@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ast
 import sys
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -48,16 +49,22 @@ ALLOWED: dict[str, str] = {
 }
 
 
-def _raises():
+def _raises() -> tuple:
     """(key, line, exception name) of every bare raise below the CLI, not caught on the spot."""
+    return _raises_in(PKG)
+
+
+@cache
+def _raises_in(pkg: Path) -> tuple:
+    """:func:`_raises` of the package at ``pkg``, walked once (two tests ask)."""
     out = []
-    for path in sorted(PKG.rglob("*.py")):
-        rel = path.relative_to(PKG)
+    for path in sorted(pkg.rglob("*.py")):
+        rel = path.relative_to(pkg)
         if rel.parts[0] == "cli":
             continue
         tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
         _walk(tree, rel.as_posix(), [], [], out)
-    return out
+    return tuple(out)
 
 
 def _name(exc: ast.expr | None) -> str | None:

@@ -61,19 +61,20 @@ def _sensor_wrenches(load, rot0, w, dw, acc_c, gravity, internal_scale, rng,
     moment = np.einsum("tij,tj->ti", big_i, dw) + np.cross(w, np.einsum("tij,tj->ti", big_i, w))
     r_world = np.stack([rot0.apply(load.sensor_positions[i]) for i in range(n)], axis=1)
     if distribution == "pinv":
-        forces = np.zeros((w.shape[0], n, 3))
-        moments = np.zeros_like(forces)
-        for k in range(w.shape[0]):
-            g = np.zeros((6, 6 * n))
-            for i in range(n):
-                rx = np.cross(np.eye(3), r_world[k, i])  # row j is e_j x r, so rx @ f == r x f
-                g[:3, 6 * i : 6 * i + 3] = np.eye(3)
-                g[3:, 6 * i : 6 * i + 3] = rx
-                g[3:, 6 * i + 3 : 6 * i + 6] = np.eye(3)
-            h = np.linalg.pinv(g) @ np.r_[force[k], moment[k]]
-            forces[k] = h.reshape(n, 6)[:, :3]
-            moments[k] = h.reshape(n, 6)[:, 3:]
-        return forces, moments, r_world
+        # the grasp matrix of every sample, (T, 6, 6N): f_i at r_i gives the moment r_i × f_i
+        t_count = w.shape[0]
+        g = np.zeros((t_count, 6, 6 * n))
+        for i in range(n):
+            r = r_world[:, i]
+            rx = np.zeros((t_count, 3, 3))  # rx @ f == r × f
+            rx[:, 0, 1], rx[:, 0, 2] = -r[:, 2], r[:, 1]
+            rx[:, 1, 0], rx[:, 1, 2] = r[:, 2], -r[:, 0]
+            rx[:, 2, 0], rx[:, 2, 1] = -r[:, 1], r[:, 0]
+            g[:, :3, 6 * i : 6 * i + 3] = np.eye(3)
+            g[:, 3:, 6 * i : 6 * i + 3] = rx
+            g[:, 3:, 6 * i + 3 : 6 * i + 6] = np.eye(3)
+        h = np.einsum("tij,tj->ti", np.linalg.pinv(g), np.c_[force, moment]).reshape(t_count, n, 6)
+        return h[:, :, :3], h[:, :, 3:], r_world
     forces = np.repeat(force[:, None, :] / n, n, axis=1)
     if internal_scale and n > 1:
         internal = rng.normal(scale=internal_scale, size=forces.shape)
@@ -148,20 +149,16 @@ def make_recording(
 def _left_products(steps: np.ndarray) -> np.ndarray:
     """Quaternions (x, y, z, w) of identity, q₁, q₂q₁, q₃q₂q₁, … for the rows q_j of ``steps``.
 
-    A sequential product (not a scan: rounding then accumulates as in a step-by-step
-    integration), in plain floats, since a Rotation object per substep costs ~100× more.
+    A prefix product by doubling (Hillis–Steele): after the pass with stride d, entry j holds
+    the product of steps j−2d+1 … j, so log₂(n) vectorised compositions instead of n Python
+    steps; rounding grows with log n rather than n.
     """
-    out = np.empty((steps.shape[0] + 1, 4))
-    x, y, z, w = 0.0, 0.0, 0.0, 1.0
-    out[0] = (x, y, z, w)
-    for j, (px, py, pz, pw) in enumerate(steps.tolist(), start=1):
-        # Hamilton product p ⊗ r of the step p and the rotation so far r
-        x, y, z, w = (pw * x + px * w + py * z - pz * y,
-                      pw * y - px * z + py * w + pz * x,
-                      pw * z + px * y - py * x + pz * w,
-                      pw * w - px * x - py * y - pz * z)
-        out[j] = (x, y, z, w)
-    return out
+    c = Rotation.from_quat(steps)
+    d = 1
+    while d < len(steps):
+        c = Rotation.concatenate([c[:d], c[d:] * c[:-d]])  # later segment ⊗ earlier one
+        d *= 2
+    return np.vstack([[0.0, 0.0, 0.0, 1.0], c.as_quat()])
 
 
 def smooth_motion(t: np.ndarray, amplitude=(1.0, 1.0, 1.0), periods=(5.0, 3.0, 2.0),

@@ -1,13 +1,15 @@
 """Helpers of the ingestion tests: recordings, and MCAP files written by independent writers.
 
-The MCAP files are written by the ``rosbags`` package (rosbag2 writer, MCAP storage) and the
-payloads by mcap-ros2-support's serializer, never by loadid's own writer, so that the reader
-is tested against the ecosystem's bytes.
+The MCAP files are written by the ``rosbags`` package (rosbag2 writer, MCAP storage) or by the
+``mcap`` package's writer, and the CDR payloads by rosbags' serializer (or, where asked,
+mcap-ros2-support's), never by loadid's own writer, so that the reader is tested against the
+ecosystem's bytes.
 """
 
 from __future__ import annotations
 
 import struct
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -97,6 +99,7 @@ def mcap_records(data: bytes, start: int = 8, end: int | None = None):
     return out
 
 
+@cache
 def _typestore():
     from rosbags.typesys import Stores, get_typestore
 
@@ -198,9 +201,14 @@ def to_dict(msg) -> object:
 
 def mcap_write(path: Path, messages: list[tuple[str, str, int, object]], *,
                compression: str = "zstd", chunked: bool = True, encoding: str = "cdr",
-               chunk_size: int = 4096) -> Path:
-    """Write messages with the ``mcap`` writer and mcap-ros2-support's CDR serializer (or as
-    JSON), with a choice of chunking and compression; CRCs are written."""
+               chunk_size: int = 4096, serializer: str = "rosbags") -> Path:
+    """Write messages with the ``mcap`` writer, with a choice of chunking and compression;
+    CRCs are written.
+
+    ``encoding="cdr"``: the payloads serialized by rosbags (``serializer="rosbags"``, its
+    generated code: a few times faster) or by mcap-ros2-support's dynamic serializer
+    (``"mcap_ros2"``); ``"json"``: the messages as JSON objects.
+    """
     import json
 
     from mcap.writer import CompressionType, Writer
@@ -224,8 +232,12 @@ def mcap_write(path: Path, messages: list[tuple[str, str, int, object]], *,
                     schemas[typ] = w.register_schema(typ, "jsonschema", b"{}")
             if topic not in chans:
                 chans[topic] = w.register_channel(topic, encoding, schemas[typ])
-            d = to_dict(msg)
-            data = bytes(encs[typ](d)) if encoding == "cdr" else json.dumps(d).encode()
+            if encoding != "cdr":
+                data = json.dumps(to_dict(msg)).encode()
+            elif serializer == "rosbags":
+                data = bytes(ts.serialize_cdr(msg, typ))
+            else:
+                data = bytes(encs[typ](to_dict(msg)))
             w.add_message(chans[topic], log_time=log, data=data, publish_time=log)
         w.finish()
     return path

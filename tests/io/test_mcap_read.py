@@ -52,7 +52,7 @@ def test_rosbag2_folder_is_read_through_load(recording, rosbag_mcap):
 
 @pytest.mark.parametrize("kw", [dict(compression="zstd"), dict(compression="lz4"),
                                 dict(compression="none"), dict(chunked=False),
-                                dict(encoding="json")])
+                                dict(encoding="json"), dict(serializer="mcap_ros2")])
 def test_every_container_variant_gives_the_same_arrays(tmp_path, rng, kw):
     rec = make_recording(rng, n_arms=2, n=200)
     p = mcap_write(tmp_path / "x.mcap", ros_messages(rec), **kw)

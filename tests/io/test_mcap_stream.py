@@ -310,7 +310,8 @@ def test_small_batches_decode_the_same_and_raise_the_same_error(tmp_path, rng, m
     import loadid_cli.io.mcap_container as container
 
     path = tmp_path / "log.mcap"
-    write_mcap(make_recording(rng, n_arms=2, n=3000), path, chunk_size=2048)
+    # 8000 messages in chunks of 2 kB: some 400 chunks, a batch every two chunks below
+    write_mcap(make_recording(rng, n_arms=2, n=1000), path, chunk_size=2048)
     whole = scan_mcap(path)
     bad = tmp_path / "bad.mcap"
     with open(bad, "wb") as fh:
