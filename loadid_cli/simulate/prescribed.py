@@ -12,6 +12,7 @@ regressor sees exactly the motion that was asked for.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +20,7 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError
-from ..frames import skew, wrench_transform
+from ..frames import wrench_transform
 from ..models import INERTIA_INDEX, inertia_about_origin
 from ..types import OFFSET_AXES, PARAMETER_NAMES, STANDARD_GRAVITY, Recording, SensorStream
 
@@ -213,19 +214,39 @@ class PrescribedResult:
     truth: PrescribedTruth
 
 
+def _scalar_terms(s: Sinusoids) -> tuple[tuple[float, float, float, float], ...]:
+    """``(bias, amplitude, 2π frequency, phase)`` of each axis, as floats."""
+    k = 2 * np.pi * s.frequency
+    return tuple(zip(s.bias.tolist(), s.amplitude.tolist(), k.tolist(), s.phase.tolist(),
+                     strict=True))
+
+
 def _integrate(motion: PrescribedMotion, t: np.ndarray) -> tuple[Rotation, np.ndarray]:
     """Orientation and position of {o} at the times ``t`` (t[0] is the initial time)."""
     world = motion.angular_axes == "world"
+    linear_body = motion.linear_axes == "body"
+    # the sinusoids' constants as floats: the right-hand side is called some 10⁴ times per
+    # log (DOP853 at a 1e-12 tolerance), and three-element numpy operations cost microseconds
+    # each, so it is written out in scalar arithmetic
+    ang = _scalar_terms(motion.angular)
+    lin = _scalar_terms(motion.linear)
 
     def rhs(time: float, state: np.ndarray) -> np.ndarray:
-        rot = state[:9].reshape(3, 3)
-        s_w = skew(motion.angular.value(time))
-        # Ṙ = S(ω_w) R (world axes) or Ṙ = R S(ω_b) (body axes)
-        d_rot = s_w @ rot if world else rot @ s_w
-        v = motion.linear.value(time)
-        if motion.linear_axes == "body":
-            v = rot @ v
-        return np.concatenate([d_rot.ravel(), v])
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = state[:9].tolist()
+        wx, wy, wz = (b + a * math.sin(k * time + p) for b, a, k, p in ang)
+        if world:  # Ṙ = S(ω_w) R
+            d_rot = (wy * r20 - wz * r10, wy * r21 - wz * r11, wy * r22 - wz * r12,
+                     wz * r00 - wx * r20, wz * r01 - wx * r21, wz * r02 - wx * r22,
+                     wx * r10 - wy * r00, wx * r11 - wy * r01, wx * r12 - wy * r02)
+        else:  # Ṙ = R S(ω_b)
+            d_rot = (r01 * wz - r02 * wy, r02 * wx - r00 * wz, r00 * wy - r01 * wx,
+                     r11 * wz - r12 * wy, r12 * wx - r10 * wz, r10 * wy - r11 * wx,
+                     r21 * wz - r22 * wy, r22 * wx - r20 * wz, r20 * wy - r21 * wx)
+        vx, vy, vz = (b + a * math.sin(k * time + p) for b, a, k, p in lin)
+        if linear_body:
+            vx, vy, vz = (r00 * vx + r01 * vy + r02 * vz, r10 * vx + r11 * vy + r12 * vz,
+                          r20 * vx + r21 * vy + r22 * vz)
+        return np.array((*d_rot, vx, vy, vz))
 
     y0 = np.concatenate([motion.initial_rotation.as_matrix().ravel(), motion.initial_position])
     if t.size == 1:
