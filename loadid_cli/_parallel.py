@@ -173,17 +173,39 @@ def one_blas_thread() -> Iterator[None]:
     -----
     loadid's products have a few dozen columns, where BLAS threads only cost
     synchronisation (several times the work on a loaded two-core machine). threadpoolctl
-    limits the BLAS that numpy and scipy loaded; finding those libraries costs it time in
-    every process (a walk over the loaded libraries, ``realpath`` of each), so when the
-    BLAS was started with one thread (:func:`note_one_blas_thread`) the block runs as it is.
+    limits the BLAS that numpy and scipy loaded; finding those libraries costs it a few
+    milliseconds (a walk over the loaded libraries, ``realpath`` of each), so when the BLAS
+    was started with one thread (:func:`note_one_blas_thread`) the block runs as it is, and
+    otherwise the libraries found are kept (:func:`_blas_controller`) until a module is
+    imported.
     """
     if _one_blas_thread:
         yield
         return
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _blas_controller().limit(limits=1, user_api="blas"):
         yield
+
+
+#: threadpoolctl's view of the loaded libraries, and ``len(sys.modules)`` when it was taken
+_controller: tuple[object, int] | None = None
+
+
+def _blas_controller():
+    """A ``threadpoolctl.ThreadpoolController`` of the libraries loaded now.
+
+    A BLAS is loaded by importing an extension module (numpy's, scipy's), so the controller
+    is made again only when ``sys.modules`` has grown since the last one.
+    """
+    global _controller
+    import sys
+
+    with _lock:
+        if _controller is None or _controller[1] != len(sys.modules):
+            from threadpoolctl import ThreadpoolController
+
+            controller = ThreadpoolController()
+            _controller = (controller, len(sys.modules))
+        return _controller[0]
 
 
 def _mallopt():

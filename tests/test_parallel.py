@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
 import threading
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -338,23 +340,17 @@ def test_a_forked_child_maps_on_threads_of_its_own():
 def test_one_blas_thread_limits_the_blas_unless_it_was_started_with_one(monkeypatch):
     """_parallel.one_blas_thread: threadpoolctl's limit of one BLAS thread, skipped when the
     program started the BLAS with one thread (note_one_blas_thread)."""
-    import threadpoolctl
-
     import loadid_cli._parallel as par
 
     calls = []
 
-    class Limit:
-        def __init__(self, **kwargs):
+    class Controller:
+        @contextlib.contextmanager
+        def limit(self, **kwargs):
             calls.append(kwargs)
+            yield
 
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            return False
-
-    monkeypatch.setattr(threadpoolctl, "threadpool_limits", Limit)
+    monkeypatch.setattr(par, "_blas_controller", Controller)
     monkeypatch.setattr(par, "_one_blas_thread", False)
     with par.one_blas_thread():
         pass
@@ -363,3 +359,28 @@ def test_one_blas_thread_limits_the_blas_unless_it_was_started_with_one(monkeypa
     with par.one_blas_thread():
         pass
     assert len(calls) == 1
+
+
+def test_the_blas_libraries_are_found_again_after_an_import(monkeypatch):
+    """_blas_controller keeps threadpoolctl's controller until sys.modules grows, and its
+    limit is threadpoolctl's own (the BLAS at one thread inside, as before after)."""
+    import threadpoolctl
+
+    import loadid_cli._parallel as par
+
+    monkeypatch.setattr(par, "_controller", None)
+    first = par._blas_controller()
+    assert isinstance(first, threadpoolctl.ThreadpoolController)
+    assert par._blas_controller() is first
+    monkeypatch.setitem(sys.modules, "loadid_test_fake_module", types.ModuleType("fake"))
+    again = par._blas_controller()
+    assert again is not first and par._blas_controller() is again
+    monkeypatch.setattr(par, "_one_blas_thread", False)
+    before = [i["num_threads"] for i in threadpoolctl.threadpool_info()
+              if i["user_api"] == "blas"]
+    with par.one_blas_thread():
+        inside = [i["num_threads"] for i in threadpoolctl.threadpool_info()
+                  if i["user_api"] == "blas"]
+    after = [i["num_threads"] for i in threadpoolctl.threadpool_info()
+             if i["user_api"] == "blas"]
+    assert inside == [1] * len(before) and after == before
