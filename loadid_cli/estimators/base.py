@@ -246,17 +246,21 @@ def inertial_quantities(theta10: np.ndarray) -> dict[str, np.ndarray]:
     return {"mass": np.array(m), "com": com, "inertia_origin": io, "inertia_com": ic}
 
 
-def _principal_moments(inertia_com: np.ndarray) -> np.ndarray:
-    """Eigenvalues of the inertia about the centre of mass, ascending (NaN when unknown)."""
-    if not np.all(np.isfinite(inertia_com)):
-        return np.full(3, np.nan)
-    return np.linalg.eigvalsh(0.5 * (inertia_com + inertia_com.T))
-
-
-def _flatten_quantities(q: dict[str, np.ndarray]) -> np.ndarray:
-    return np.concatenate([np.atleast_1d(q[k]).ravel() for k in
-                           ("mass", "com", "inertia_origin", "inertia_com")]
-                          + [_principal_moments(q["inertia_com"])])
+def _flatten_quantities(thetas: np.ndarray) -> np.ndarray:
+    """:func:`inertial_quantities` and the principal moments of every row of ``thetas``
+    (B, 10), flattened to (B, 25): mass, com, inertia_origin, inertia_com, moments."""
+    m = thetas[:, 0]
+    io = thetas[:, 4:10][:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(-1, 3, 3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        com = thetas[:, 1:4] / m[:, None]
+        ic = inertia_about_com(m, com, io)
+    moments = np.full((thetas.shape[0], 3), np.nan)
+    known = np.all(np.isfinite(ic), axis=(1, 2))
+    if known.any():
+        sym = ic[known]
+        moments[known] = np.linalg.eigvalsh(0.5 * (sym + sym.transpose(0, 2, 1)))
+    return np.concatenate([m[:, None], com, io.reshape(-1, 9), ic.reshape(-1, 9), moments],
+                          axis=1)
 
 
 def _quantity_std(theta10: np.ndarray, cov10: np.ndarray) -> dict[str, np.ndarray]:
@@ -266,18 +270,23 @@ def _quantity_std(theta10: np.ndarray, cov10: np.ndarray) -> dict[str, np.ndarra
     ascending): ``∂λ_k = v_kᵀ ∂I_c v_k`` for distinct moments. Where moments coincide (a
     sphere, a cube) the sorted eigenvalues are not differentiable and their error is only a
     first-order indication.
+
+    Notes
+    -----
+    The Jacobian by central differences in each known parameter, all the perturbed
+    parameter vectors evaluated as one batch.
     """
-    base = _flatten_quantities(inertial_quantities(theta10))
+    base = _flatten_quantities(theta10[None, :])[0]
     jac = np.zeros((base.size, 10))
-    finite = np.isfinite(theta10)
-    for j in np.flatnonzero(finite):
-        sd = np.sqrt(cov10[j, j]) if np.isfinite(cov10[j, j]) else 0.0
-        h = max(1e-6 * max(abs(theta10[j]), 1e-3), 1e-3 * sd)
-        tp, tm = theta10.copy(), theta10.copy()
-        tp[j] += h
-        tm[j] -= h
-        jac[:, j] = (_flatten_quantities(inertial_quantities(tp))
-                     - _flatten_quantities(inertial_quantities(tm))) / (2 * h)
+    cols = np.flatnonzero(np.isfinite(theta10))
+    if cols.size:
+        diag = np.diag(cov10)[cols]
+        sd = np.sqrt(np.where(np.isfinite(diag) & (diag > 0), diag, 0.0))
+        h = np.maximum(1e-6 * np.maximum(np.abs(theta10[cols]), 1e-3), 1e-3 * sd)
+        steps = np.zeros((cols.size, 10))
+        steps[np.arange(cols.size), cols] = h
+        out = _flatten_quantities(np.concatenate([theta10 + steps, theta10 - steps]))
+        jac[:, cols] = ((out[:cols.size] - out[cols.size:]) / (2 * h)[:, None]).T
     c = np.where(np.isfinite(cov10), cov10, 0.0)
     var = np.einsum("ij,jk,ik->i", jac, c, jac)
     std = np.sqrt(np.maximum(var, 0.0))
