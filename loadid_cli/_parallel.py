@@ -15,6 +15,7 @@ thread, which :func:`one_blas_thread` then need not ask threadpoolctl for.
 
 from __future__ import annotations
 
+import itertools
 import os
 import threading
 from collections import deque
@@ -36,6 +37,8 @@ MAX_THREADS = 4
 #: The environment variable that sets the number of worker threads.
 THREADS_VARIABLE = "LOADID_NUM_THREADS"
 
+#: the end of an iterator (:func:`ordered_map`)
+_END = object()
 _T = TypeVar("_T")
 _R = TypeVar("_R")
 
@@ -251,16 +254,25 @@ def ordered_map(fn: Callable[[_T], _R], items: Iterable[_T]) -> Iterator[_R]:
     Notes
     -----
     Called from one of the worker threads (an ``fn`` that maps in turn), it runs in that
-    thread: a worker waiting for work queued behind itself would wait for ever.
+    thread: a worker waiting for work queued behind itself would wait for ever. A single
+    item is computed in the calling thread.
     """
     workers = thread_count()
     if workers == 1 or threading.current_thread().name.startswith(_WORKER_PREFIX):
         yield from map(fn, items)
         return
+    items = iter(items)
+    first = next(items, _END)
+    if first is _END:
+        return
+    second = next(items, _END)
+    if second is _END:  # one item (a short log): a thread would only add its hand-off
+        yield fn(first)
+        return
     pool = _pool(workers)
     pending: deque[Future[_R]] = deque()
     try:
-        for item in items:
+        for item in itertools.chain((first, second), items):
             pending.append(pool.submit(fn, item))
             if len(pending) >= 2 * workers:
                 yield pending.popleft().result()

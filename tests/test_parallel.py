@@ -89,6 +89,15 @@ def test_one_thread_runs_in_the_caller(threads):
     assert names == {threading.current_thread().name}
 
 
+def test_one_item_runs_in_the_caller_and_two_on_the_workers(threads):
+    threads(2)
+    me = threading.current_thread().name
+    assert list(ordered_map(lambda _: threading.current_thread().name, [0])) == [me]
+    assert list(ordered_map(lambda _: 1, [])) == []
+    names = list(ordered_map(lambda _: threading.current_thread().name, range(2)))
+    assert me not in names
+
+
 def test_an_error_of_the_work_reaches_the_caller(threads):
     threads(2)
 
