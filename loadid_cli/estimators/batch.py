@@ -152,9 +152,11 @@ class _Data:
             b, q = self.model.basis_maps(len(self.model.grasp.names))
             self.maps["b"], self.maps["q"] = b, q
             # per-channel blocks: Σ Φ_jᵀΦ_j, Σ Φ_jᵀ y_j, Σ y_j² (unweighted, any σ)
-            self.maps["g"] = np.einsum("jpd,de,jqe->jpq", b, self.zz, b)
-            self.maps["r"] = np.einsum("jpd,de,je->jp", b, self.zz, q)
-            self.maps["yy"] = np.einsum("jd,de,je->j", q, self.zz, q)
+            # (a three-operand einsum sums naively over both inner indices: products first)
+            bz = b @ self.zz
+            self.maps["g"] = bz @ b.transpose(0, 2, 1)
+            self.maps["r"] = np.einsum("jpe,je->jp", bz, q)
+            self.maps["yy"] = np.einsum("je,je->j", q @ self.zz, q)
         return self.maps["b"], self.maps["q"]
 
     def channel_blocks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
