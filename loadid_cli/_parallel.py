@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import sys
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -200,8 +201,6 @@ def _blas_controller():
     is made again only when ``sys.modules`` has grown since the last one.
     """
     global _controller
-    import sys
-
     with _lock:
         if _controller is None or _controller[1] != len(sys.modules):
             from threadpoolctl import ThreadpoolController
