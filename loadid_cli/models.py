@@ -85,9 +85,12 @@ def inertia_about_com(mass: float, com: np.ndarray, inertia_origin: np.ndarray) 
 
 
 def inertia_matrix(six: np.ndarray) -> np.ndarray:
-    """The symmetric 3×3 inertia from ``(I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)`` (θ[4:10])."""
-    ixx, ixy, ixz, iyy, iyz, izz = np.asarray(six, dtype=float)
-    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    """The symmetric 3×3 inertia from ``(I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)`` (θ[4:10]).
+
+    A stack of them, shape (..., 6), gives a stack of matrices, shape (..., 3, 3).
+    """
+    six = np.asarray(six, dtype=float)
+    return six[..., [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(*six.shape[:-1], 3, 3)
 
 
 def inertia_vector(inertia: np.ndarray) -> np.ndarray:

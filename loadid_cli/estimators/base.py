@@ -224,43 +224,43 @@ def inertial_quantities(theta10: np.ndarray) -> dict[str, np.ndarray]:
 
     Parameters
     ----------
-    theta10 : ndarray, shape (10,)
+    theta10 : ndarray, shape (10,) or (..., 10)
         ``(m, m c, I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)`` about the reference origin; NaN
-        entries propagate to every quantity that depends on them.
+        entries propagate to every quantity that depends on them. A stack of parameter
+        vectors gives a stack of each quantity.
 
     Returns
     -------
     dict
-        ``mass``, ``com`` (3,), ``inertia_origin`` (3, 3), ``inertia_com`` (3, 3).
+        ``mass`` (...), ``com`` (..., 3), ``inertia_origin`` (..., 3, 3), ``inertia_com``
+        (..., 3, 3).
 
     Notes
     -----
     ``c = (m c)/m`` and, by the parallel-axis theorem (2.2),
     ``I_c = I_o − m (cᵀc I₃ − c cᵀ) = I_o − ((mc)ᵀ(mc) I₃ − (mc)(mc)ᵀ)/m``.
     """
-    m = theta10[0]
-    io = inertia_matrix(theta10[4:10])
+    theta10 = np.asarray(theta10, dtype=float)
+    m = np.asarray(theta10[..., 0])
+    io = inertia_matrix(theta10[..., 4:10])
     with np.errstate(divide="ignore", invalid="ignore"):
-        com = theta10[1:4] / m
+        com = theta10[..., 1:4] / m[..., None]
         ic = inertia_about_com(m, com, io)
-    return {"mass": np.array(m), "com": com, "inertia_origin": io, "inertia_com": ic}
+    return {"mass": m, "com": com, "inertia_origin": io, "inertia_com": ic}
 
 
 def _flatten_quantities(thetas: np.ndarray) -> np.ndarray:
     """:func:`inertial_quantities` and the principal moments of every row of ``thetas``
     (B, 10), flattened to (B, 25): mass, com, inertia_origin, inertia_com, moments."""
-    m = thetas[:, 0]
-    io = thetas[:, 4:10][:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(-1, 3, 3)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        com = thetas[:, 1:4] / m[:, None]
-        ic = inertia_about_com(m, com, io)
+    q = inertial_quantities(thetas)
+    ic = q["inertia_com"]
     moments = np.full((thetas.shape[0], 3), np.nan)
     known = np.all(np.isfinite(ic), axis=(1, 2))
     if known.any():
         sym = ic[known]
         moments[known] = np.linalg.eigvalsh(0.5 * (sym + sym.transpose(0, 2, 1)))
-    return np.concatenate([m[:, None], com, io.reshape(-1, 9), ic.reshape(-1, 9), moments],
-                          axis=1)
+    return np.concatenate([q["mass"][:, None], q["com"], q["inertia_origin"].reshape(-1, 9),
+                           ic.reshape(-1, 9), moments], axis=1)
 
 
 def _quantity_std(theta10: np.ndarray, cov10: np.ndarray) -> dict[str, np.ndarray]:

@@ -367,15 +367,10 @@ def inertia_com_jacobian(theta10: np.ndarray) -> np.ndarray:
     ``I_c = I_o − ((mc)ᵀ(mc) I₃ − (mc)(mc)ᵀ)/m``: an error of the first moments moves the
     inertia about the com by about ``2|c|`` times as much.
     """
-    jac = np.zeros((9, 10))
-    for j in range(10):
-        h = 1e-6 * max(abs(theta10[j]), 1e-3)
-        tp, tm = theta10.copy(), theta10.copy()
-        tp[j] += h
-        tm[j] -= h
-        jac[:, j] = (inertial_quantities(tp)["inertia_com"]
-                     - inertial_quantities(tm)["inertia_com"]).ravel() / (2 * h)
-    return jac
+    h = 1e-6 * np.maximum(np.abs(theta10), 1e-3)
+    steps = np.diag(h)  # the central differences of all ten parameters as one stack
+    ic = inertial_quantities(np.concatenate([theta10 + steps, theta10 - steps]))["inertia_com"]
+    return ((ic[:10] - ic[10:]).reshape(10, 9) / (2 * h)[:, None]).T
 
 
 def _inertia_com_std(theta10: np.ndarray, cov10: np.ndarray) -> np.ndarray:

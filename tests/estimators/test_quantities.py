@@ -26,3 +26,19 @@ def test_principal_moment_errors_are_nan_when_the_inertia_is_unknown():
     theta = np.array([2.0, 0.1, 0.0, 0.0, np.nan, 0, 0, 1, 0, 1])
     std = _quantity_std(theta, np.eye(10) * 1e-6)["principal_moments"]
     assert np.all(np.isnan(std))
+
+
+def test_a_stack_of_parameter_vectors_gives_each_vectors_quantities(rng):
+    """inertial_quantities of a (B, 10) stack equals B separate calls, bit for bit, NaN and
+    a zero mass included; the single-vector shapes are those of one row."""
+    thetas = rng.normal(size=(6, 10))
+    thetas[2, 5] = np.nan
+    thetas[4, 0] = 0.0
+    stacked = inertial_quantities(thetas)
+    for k, th in enumerate(thetas):
+        one = inertial_quantities(th)
+        for name, value in one.items():
+            assert value.shape == stacked[name].shape[1:], name
+            np.testing.assert_array_equal(stacked[name][k], value, err_msg=name)
+    io = stacked["inertia_origin"][0]
+    assert io[0, 1] == io[1, 0] == thetas[0, 5] and io[1, 2] == io[2, 1] == thetas[0, 8]
