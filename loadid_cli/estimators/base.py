@@ -26,6 +26,8 @@ __all__ = [
     "Estimator",
     "Estimate",
     "inertial_quantities",
+    "quantities_jacobian",
+    "QUANTITY_ROWS",
     "physical_consistency",
     "PhysicalConsistency",
     "ConsistencyChecks",
@@ -263,6 +265,50 @@ def _flatten_quantities(thetas: np.ndarray) -> np.ndarray:
                            ic.reshape(-1, 9), moments], axis=1)
 
 
+#: The rows of :func:`quantities_jacobian` (and of ``_flatten_quantities``) that hold each
+#: quantity, flattened row-major.
+QUANTITY_ROWS: dict[str, slice] = {
+    "mass": slice(0, 1),
+    "com": slice(1, 4),
+    "inertia_origin": slice(4, 13),
+    "inertia_com": slice(13, 22),
+    "principal_moments": slice(22, 25),
+}
+
+
+def quantities_jacobian(theta10: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Jacobian of the inertial quantities by central differences, shape (25, 10).
+
+    Parameters
+    ----------
+    theta10 : ndarray, shape (10,)
+        The ten inertial parameters (:func:`inertial_quantities`).
+    h : ndarray, shape (10,)
+        The step in each parameter.
+
+    Returns
+    -------
+    ndarray, shape (25, 10)
+        ``∂q / ∂θ_j`` for every finite ``θ_j`` (a zero column for the others); the rows of
+        each quantity are :data:`QUANTITY_ROWS` (mass, com, inertia about the origin and
+        about the centre of mass, principal moments ascending).
+
+    Notes
+    -----
+    ``(q(θ + h_j e_j) − q(θ − h_j e_j)) / (2 h_j)``, all the perturbed parameter vectors
+    evaluated as one stack.
+    """
+    jac = np.zeros((25, 10))
+    cols = np.flatnonzero(np.isfinite(theta10))
+    if cols.size:
+        hc = np.asarray(h, dtype=float)[cols]
+        steps = np.zeros((cols.size, 10))
+        steps[np.arange(cols.size), cols] = hc
+        out = _flatten_quantities(np.concatenate([theta10 + steps, theta10 - steps]))
+        jac[:, cols] = ((out[:cols.size] - out[cols.size:]) / (2 * hc)[:, None]).T
+    return jac
+
+
 def _quantity_std(theta10: np.ndarray, cov10: np.ndarray) -> dict[str, np.ndarray]:
     """First-order (delta method) standard errors of :func:`inertial_quantities`.
 
@@ -273,31 +319,23 @@ def _quantity_std(theta10: np.ndarray, cov10: np.ndarray) -> dict[str, np.ndarra
 
     Notes
     -----
-    The Jacobian by central differences in each known parameter, all the perturbed
-    parameter vectors evaluated as one batch.
+    The Jacobian by central differences (:func:`quantities_jacobian`), with steps of
+    ``1e-6`` of each parameter (at least ``1e-9``) or ``1e-3`` of its standard error.
     """
     base = _flatten_quantities(theta10[None, :])[0]
-    jac = np.zeros((base.size, 10))
-    cols = np.flatnonzero(np.isfinite(theta10))
-    if cols.size:
-        diag = np.diag(cov10)[cols]
-        sd = np.sqrt(np.where(np.isfinite(diag) & (diag > 0), diag, 0.0))
-        h = np.maximum(1e-6 * np.maximum(np.abs(theta10[cols]), 1e-3), 1e-3 * sd)
-        steps = np.zeros((cols.size, 10))
-        steps[np.arange(cols.size), cols] = h
-        out = _flatten_quantities(np.concatenate([theta10 + steps, theta10 - steps]))
-        jac[:, cols] = ((out[:cols.size] - out[cols.size:]) / (2 * h)[:, None]).T
+    diag = np.diag(cov10)
+    sd = np.sqrt(np.where(np.isfinite(diag) & (diag > 0), diag, 0.0))
+    h = np.maximum(1e-6 * np.maximum(np.abs(theta10), 1e-3), 1e-3 * sd)
+    jac = quantities_jacobian(theta10, h)
     c = np.where(np.isfinite(cov10), cov10, 0.0)
     var = np.einsum("ij,jk,ik->i", jac, c, jac)
     std = np.sqrt(np.maximum(var, 0.0))
     std[~np.isfinite(base)] = np.nan
-    return {
-        "mass": std[0],
-        "com": std[1:4],
-        "inertia_origin": std[4:13].reshape(3, 3),
-        "inertia_com": std[13:22].reshape(3, 3),
-        "principal_moments": std[22:25],
-    }
+    out = {name: std[rows] for name, rows in QUANTITY_ROWS.items()}
+    out["mass"] = std[0]
+    out["inertia_origin"] = out["inertia_origin"].reshape(3, 3)
+    out["inertia_com"] = out["inertia_com"].reshape(3, 3)
+    return out
 
 
 @dataclass(frozen=True)

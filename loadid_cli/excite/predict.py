@@ -15,7 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import LoadidError
-from ..estimators.base import inertial_quantities, make_problem
+from ..estimators.base import QUANTITY_ROWS, inertial_quantities, make_problem, quantities_jacobian
 from ..estimators.core import load_scales, parameter_scales
 from ..frames import GraspGeometry, ReferenceKinematics, wrench_transform
 from ..identifiability import DEFAULT_THRESHOLD, PARTICIPATION_TOLERANCE, judge_directions
@@ -368,9 +368,7 @@ def inertia_com_jacobian(theta10: np.ndarray) -> np.ndarray:
     inertia about the com by about ``2|c|`` times as much.
     """
     h = 1e-6 * np.maximum(np.abs(theta10), 1e-3)
-    steps = np.diag(h)  # the central differences of all ten parameters as one stack
-    ic = inertial_quantities(np.concatenate([theta10 + steps, theta10 - steps]))["inertia_com"]
-    return ((ic[:10] - ic[10:]).reshape(10, 9) / (2 * h)[:, None]).T
+    return quantities_jacobian(theta10, h)[QUANTITY_ROWS["inertia_com"]]
 
 
 def _inertia_com_std(theta10: np.ndarray, cov10: np.ndarray) -> np.ndarray:

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from loadid_cli.estimators.base import _quantity_std, inertial_quantities
+from loadid_cli.estimators.base import (
+    QUANTITY_ROWS,
+    _quantity_std,
+    inertial_quantities,
+    quantities_jacobian,
+)
 from loadid_cli.models import inertial_vector
 
 
@@ -42,3 +47,21 @@ def test_a_stack_of_parameter_vectors_gives_each_vectors_quantities(rng):
             np.testing.assert_array_equal(stacked[name][k], value, err_msg=name)
     io = stacked["inertia_origin"][0]
     assert io[0, 1] == io[1, 0] == thetas[0, 5] and io[1, 2] == io[2, 1] == thetas[0, 8]
+
+
+def test_the_jacobian_of_the_quantities_is_the_analytic_one(rng):
+    """∂c/∂(mc) = I₃/m, ∂c/∂m = −c/m, ∂I_o/∂θ[4:10] picks the six entries; a column of an
+    unknown parameter is zero."""
+    theta = np.r_[2.5, 0.1, -0.2, 0.3, rng.uniform(0.5, 1.0, size=6)]
+    m, c = theta[0], theta[1:4] / theta[0]
+    jac = quantities_jacobian(theta, 1e-6 * np.maximum(np.abs(theta), 1e-3))
+    com = jac[QUANTITY_ROWS["com"]]
+    np.testing.assert_allclose(com[:, 1:4], np.eye(3) / m, rtol=1e-8)
+    np.testing.assert_allclose(com[:, 0], -c / m, rtol=1e-7)
+    io = jac[QUANTITY_ROWS["inertia_origin"]][:, 4:10]
+    expected = np.zeros((9, 6))
+    for k, (i, j) in enumerate([(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]):
+        expected[3 * i + j, k] = expected[3 * j + i, k] = 1.0
+    np.testing.assert_allclose(io, expected, atol=1e-9)
+    theta[7] = np.nan
+    assert np.all(quantities_jacobian(theta, np.full(10, 1e-6))[:, 7] == 0.0)
