@@ -18,10 +18,14 @@ compare it with (``tests/estimators/test_recursive_fast.py``, to 1e-10 relative)
 
 The order of the floating-point operations differs from the references, so the results agree
 to rounding, not bit for bit. Loops are written so that the innermost one runs over contiguous
-memory. Of ``fastmath`` only ``contract`` is on: a multiply and an add may fuse into one FMA
-(one rounding instead of two), but no sum is reordered, so a single sum is not vectorised:
-the Gram tiles keep independent sums in registers instead, and the solves run side by side
-in lanes (the innermost loop over independent systems, which the compiler vectorises).
+memory, with an unsigned index where it does not start at zero: numba wraps a negative signed
+index around, a test at every access that keeps the compiler from vectorising the loop. Of
+``fastmath`` only ``contract`` is on: a multiply and an add may fuse into one FMA (one rounding
+instead of two), but no sum is reordered, so a single sum is not vectorised: the Gram tiles
+keep independent sums in registers instead, and the solves run side by side in lanes (the
+innermost loop over independent systems, which the compiler vectorises). The one exception is
+the Gram matrix of the columns that all rows share (:func:`_shared_dots`), whose dot products
+over a block's rows may be split into vector lanes (``reassoc``).
 
 This module imports numba; :mod:`.recursive` imports it only when a kernel is first needed,
 and runs the numpy reference when numba is not installed. Compiled kernels are cached on disk
@@ -54,20 +58,22 @@ def _jit_nogil(func):
 @_jit
 def _accumulate(mat, nrows, j, m, s):
     """``s[j+1:m] += Σ_i mat[i, j] · mat[i, j+1:m]`` over the rows with a nonzero in column j."""
+    q0, qm = np.uint64(j + 1), np.uint64(m)  # unsigned: see _lanes_schur
     for i in range(nrows):
         vi = mat[i, j]
         if vi != 0.0:
-            for q in range(j + 1, m):
+            for q in range(q0, qm):
                 s[q] += vi * mat[i, q]
 
 
 @_jit
 def _apply(mat, nrows, j, m, s):
     """``mat[i, j+1:m] += mat[i, j] · s[j+1:m]`` (the reflection on the rows it touches)."""
+    q0, qm = np.uint64(j + 1), np.uint64(m)
     for i in range(nrows):
         vi = mat[i, j]
         if vi != 0.0:
-            for q in range(j + 1, m):
+            for q in range(q0, qm):
                 mat[i, q] += vi * s[q]
 
 
@@ -98,11 +104,12 @@ def _reflect(j, rz, prior, n_prior, rows, s):
     v0 = x0 - alpha
     # v = x − α e₁ has vᵀv = −2 α v₀: the reflection is I + v vᵀ / (α v₀)
     beta = 1.0 / (alpha * v0)
-    for q in range(j + 1, m):  # s = vᵀ[columns j+1…], row by row (contiguous, vectorised)
+    q0, qm = np.uint64(j + 1), np.uint64(m)
+    for q in range(q0, qm):  # s = vᵀ[columns j+1…], row by row (contiguous, vectorised)
         s[q] = v0 * rz[j, q]
     _accumulate(prior, m_prior, j, m, s)
     _accumulate(rows, k, j, m, s)
-    for q in range(j + 1, m):
+    for q in range(q0, qm):
         s[q] *= beta
         rz[j, q] += v0 * s[q]
     _apply(prior, m_prior, j, m, s)
@@ -153,7 +160,7 @@ def sri_update(state, phi, y, perm, lam, theta):
         sl = np.sqrt(lam)
         f = np.sqrt(1.0 - lam)
         for i in range(n):
-            for q in range(i, n + 1):
+            for q in range(np.uint64(i), np.uint64(n + 1)):
                 rz[i, q] *= sl
                 prior[i, q] = f * rz0[i, q]
         n_prior = n
@@ -296,22 +303,44 @@ def _jit_lanes(func):
 _LANES = 32
 
 
-@_jit_lanes
-def _to_lane(a, b, perm, ap, bp, lane):
-    """Lane ``lane`` of ``ap``, ``bp``: ``A`` and ``b`` in the order ``perm`` (upper triangle;
-    ``A`` read on its upper triangle)."""
-    n = a.shape[0]
+@_jit
+def _lane_offsets(perm, lanes, src, dst):
+    """The flat indices of :func:`_to_lane_at`: entry ``e`` of the upper triangle in the order
+    ``perm`` is ``A.flat[src[e]]`` (read on A's upper triangle) and goes to
+    ``ap.flat[dst[e] + lane]``; ``src[n(n+1)/2 + i] = perm[i]`` and ``dst[…] = i L`` for ``b``.
+    Unsigned, so that the compiled indexing needs no test for negative indices."""
+    n = perm.size
+    e = 0
     for i in range(n):
         pi = perm[i]
-        bp[i, lane] = b[pi]
         for j in range(i, n):
             pj = perm[j]
-            ap[i, j, lane] = _upper_entry(a, pi, pj)
+            src[e] = np.uint64(min(pi, pj) * n + max(pi, pj))
+            dst[e] = np.uint64((i * n + j) * lanes)
+            e += 1
+    for i in range(n):
+        src[e + i] = np.uint64(perm[i])
+        dst[e + i] = np.uint64(i * lanes)
+
+
+@_jit
+def _to_lane_at(a, b, src, dst, ap, bp, lane):
+    """Lane ``lane`` of ``ap``, ``bp``: ``A`` and ``b`` in the order of :func:`_lane_offsets`'s
+    ``perm`` (upper triangle; ``A`` read on its upper triangle)."""
+    af = a.reshape(a.size)
+    apf = ap.reshape(ap.size)
+    bpf = bp.reshape(bp.size)
+    ul = np.uint64(lane)
+    nu = src.size - b.size
+    for e in range(nu):
+        apf[dst[e] + ul] = af[src[e]]
+    for e in range(nu, src.size):
+        bpf[dst[e] + ul] = b[src[e]]
 
 
 @_jit_lanes
 def _from_lane(ap, bp, perm, lane, a, b):
-    """The inverse of :func:`_to_lane`: ``a`` (both triangles) and ``b`` from lane ``lane``."""
+    """The inverse of :func:`_to_lane_at`: ``a`` (both triangles) and ``b`` from lane ``lane``."""
     n = a.shape[0]
     for i in range(n):
         pi = perm[i]
@@ -325,7 +354,8 @@ def _from_lane(ap, bp, perm, lane, a, b):
 @_jit_lanes
 def _lanes_positive(x, lo, hi):
     """Whether ``x[lo:hi]`` are all positive (False for NaN)."""
-    for lane in range(lo, hi):
+    ulo, uhi = np.uint64(lo), np.uint64(hi)
+    for lane in range(ulo, uhi):
         if not x[lane] > 0.0:
             return False
     return True
@@ -339,7 +369,7 @@ def _lanes_schur(ap, bp, q, lo, hi, w3, w2, theta, var):  # noqa: C901, PLR0912,
     Parameters
     ----------
     ap, bp : (p, p, L), (p, L)
-        One system per lane, in the order of the factorisation (:func:`_to_lane`; upper
+        One system per lane, in the order of the factorisation (:func:`_to_lane_at`; upper
         triangle).
     q : int
         The leading diagonal block's size, the same in every lane (:func:`_diagonal_lead`).
@@ -378,6 +408,10 @@ def _lanes_schur(ap, bp, q, lo, hi, w3, w2, theta, var):  # noqa: C901, PLR0912,
     """
     n = ap.shape[0]
     nr = n - q
+    # unsigned lane indices: numba wraps a negative signed index around (a test at every
+    # access), which keeps the compiler from vectorising a loop that starts at ``lo``; an
+    # unsigned one needs no test (2.7x faster on bench_rls's systems, the same bits)
+    ulo, uhi = np.uint64(lo), np.uint64(hi)
     cm, mm, u, z = w3[0], w3[1], w3[2], w3[3]  # C, M = C Δ⁻¹, D S D → U → Y, Yᵀ M
     dinv, vec, rhs, d, w, wq, wrow, scratch = (w2[0], w2[1], w2[2], w2[3], w2[4], w2[5],
                                                w2[6], w2[7])
@@ -386,16 +420,16 @@ def _lanes_schur(ap, bp, q, lo, hi, w3, w2, theta, var):  # noqa: C901, PLR0912,
         if not _lanes_positive(ap[k, k], lo, hi):
             return 1
         akk, dk, vk, bk = ap[k, k], dinv[k], vec[k], bp[k]
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             dk[lane] = 1.0 / akk[lane]
             vk[lane] = bk[lane] / akk[lane]
     for i in range(nr):  # C, M and the right-hand side b_r − C Δ⁻¹ b_o
         ri, bi = rhs[i], bp[q + i]
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             ri[lane] = bi[lane]
         for k in range(q):
             src, ck, mk, dk, vk = ap[k, q + i], cm[i, k], mm[i, k], dinv[k], vec[k]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 c = src[lane]
                 ck[lane] = c
                 mk[lane] = c * dk[lane]
@@ -403,115 +437,115 @@ def _lanes_schur(ap, bp, q, lo, hi, w3, w2, theta, var):  # noqa: C901, PLR0912,
     for i in range(nr):  # S = A[r, r] − C Mᵀ (upper)
         for j in range(i, nr):
             uij, src = u[i, j], ap[q + i, q + j]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 uij[lane] = src[lane]
             for k in range(q):
                 ci, mj = cm[i, k], mm[j, k]
-                for lane in range(lo, hi):
+                for lane in range(ulo, uhi):
                     uij[lane] -= ci[lane] * mj[lane]
     for i in range(nr):  # D = diag(S)^{-1/2}, u = D S D
         if not _lanes_positive(u[i, i], lo, hi):
             return 1
         di, uii = d[i], u[i, i]
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             di[lane] = 1.0 / np.sqrt(uii[lane])
     for i in range(nr):
         for j in range(i, nr):
             uij, di, dj = u[i, j], d[i], d[j]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 uij[lane] *= di[lane] * dj[lane]
     for k in range(nr):  # U with UᵀU = u (right-looking, upper)
         ukk = u[k, k]
         if not _lanes_positive(ukk, lo, hi):
             return 1
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             piv = np.sqrt(ukk[lane])
             ukk[lane] = piv
             inv[lane] = 1.0 / piv
         for c in range(k + 1, nr):
             ukc = u[k, c]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 ukc[lane] *= inv[lane]
         for i in range(k + 1, nr):
             f = u[k, i]
             for c in range(i, nr):
                 uic, ukc = u[i, c], u[k, c]
-                for lane in range(lo, hi):
+                for lane in range(ulo, uhi):
                     uic[lane] -= f[lane] * ukc[lane]
     for i in range(nr - 1, -1, -1):  # u ← U⁻¹ row by row from the bottom, then D U⁻¹
         uii = u[i, i]
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             inv[lane] = 1.0 / uii[lane]
         for c in range(i + 1, nr):
             wc, uic = wrow[c], u[i, c]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 wc[lane] = uic[lane]
                 uic[lane] = 0.0
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             uii[lane] = inv[lane]
         for k in range(i + 1, nr):
             wk = wrow[k]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 fk[lane] = wk[lane] * inv[lane]
             for c in range(k, nr):
                 uic, ukc = u[i, c], u[k, c]
-                for lane in range(lo, hi):
+                for lane in range(ulo, uhi):
                     uic[lane] -= fk[lane] * ukc[lane]
     for i in range(nr):
         di = d[i]
         for c in range(i, nr):
             uic = u[i, c]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 uic[lane] *= di[lane]
     for c in range(nr):  # θ_r = Y Yᵀ rhs and diag P_rr = ‖Y[i]‖²
         wc = w[c]
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             wc[lane] = 0.0
     for i in range(nr):
         ri = rhs[i]
         for c in range(i, nr):
             wc, yic = w[c], u[i, c]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 wc[lane] += yic[lane] * ri[lane]
     for i in range(nr):
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             acc[lane] = 0.0
             ss[lane] = 0.0
         for c in range(i, nr):
             yic, wc = u[i, c], w[c]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 acc[lane] += yic[lane] * wc[lane]
                 ss[lane] += yic[lane] * yic[lane]
         th, vv = theta[q + i], var[q + i]
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             th[lane] = acc[lane]
             vv[lane] = ss[lane]
     for c in range(nr):  # Z = Yᵀ M
         for k in range(q):
             zck = z[c, k]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 zck[lane] = 0.0
     for i in range(nr):
         for c in range(i, nr):
             f = u[i, c]
             for k in range(q):
                 zck, mik = z[c, k], mm[i, k]
-                for lane in range(lo, hi):
+                for lane in range(ulo, uhi):
                     zck[lane] += f[lane] * mik[lane]
     for k in range(q):  # θ_o = Δ⁻¹ b_o − Mᵀ θ_r;  diag P_oo = Δ⁻¹ + Σ_c Z[c, k]²
         wqk, dk = wq[k], dinv[k]
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             wqk[lane] = dk[lane]
     for i in range(nr):
         th = theta[q + i]
         for k in range(q):
             vk, mik, zik, wqk = vec[k], mm[i, k], z[i, k], wq[k]
-            for lane in range(lo, hi):
+            for lane in range(ulo, uhi):
                 vk[lane] -= mik[lane] * th[lane]
                 wqk[lane] += zik[lane] * zik[lane]
     for k in range(q):
         th, vv, vk, wqk = theta[k], var[k], vec[k], wq[k]
-        for lane in range(lo, hi):
+        for lane in range(ulo, uhi):
             th[lane] = vk[lane]
             vv[lane] = wqk[lane]
     return 0
@@ -704,32 +738,202 @@ def _block_sums(flat, y, ell, j0, n, cols, counts, off, pairs, s, bv, wts, g, xw
     return logw
 
 
-@_jit_nogil
-def block_sums(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: PLR0913
-    """The sums of every block of ``n`` samples (block ``k``: samples ``k n … (k+1) n − 1``).
+def _jit_dots(func):
+    # the dot products of the shared Gram matrix (_shared_dots): ``reassoc`` lets the compiler
+    # split each sum over the block's rows into vector lanes (partial sums added at the end),
+    # which is the only reordering of a sum in this module
+    return numba.njit(cache=True, fastmath={"contract", "reassoc"})(func)
 
-    Parameters
-    ----------
-    phi, y, ell : (T, r, p), (T, r), (T,)
-        Whitened rows, measurements and ``ln λ`` of every sample (``T`` a multiple of ``n``).
-    n : int
-        Samples per block.
-    cols, counts : (r, p), (r,) int
-        The support of every row (:func:`supports`), e.g. of the first samples.
-    s_out, b_out, logw_out : (K, p, p), (K, p), (K,)
-        ``S = Σ_j w_j Φ_jᵀΦ_j`` (upper triangle), ``Σ_j w_j Φ_jᵀy_j`` and ``Σ_j ln λ_j`` of
-        block ``k`` at index ``k``.
 
-    Returns
-    -------
-    int
-        0; −2 when a sample has a nonzero entry outside its row's support.
+#: a uint64 with every bit set: the mask of an entry that must be zero (_shared_layout)
+_ALL_BITS = np.uint64(0xFFFFFFFFFFFFFFFF)
 
-    Notes
-    -----
-    Each block's sums depend on its own samples alone, so batches of blocks run on worker
-    threads at once (without the GIL); :func:`recurse_blocks` then takes them in order.
+
+@_jit
+def _shared_layout(cols, counts, p, sh, pc, zbits):
+    """The shared columns ``sh[:ms]`` (ascending), each row's private column ``pc[i]`` (−1:
+    none) and the mask of the entries that must be zero; returns ``ms``.
+
+    A row's private column is the first column of its support that no other row uses (a
+    stacked-model row: its own offset); the shared columns are all the other columns of any
+    support. ``zbits[i, q]`` has every bit set where column ``q`` is outside row ``i``'s
+    support, none inside.
     """
+    nr = cols.shape[0]
+    use = np.zeros(p, dtype=np.int64)
+    for i in range(nr):
+        for a in range(counts[i]):
+            use[cols[i, a]] += 1
+    private = np.zeros(p, dtype=np.bool_)
+    for i in range(nr):
+        pc[i] = -1
+        for a in range(counts[i]):
+            q = cols[i, a]
+            if use[q] == 1:
+                pc[i] = q
+                private[q] = True
+                break
+        for q in range(p):
+            zbits[i, q] = _ALL_BITS
+        for a in range(counts[i]):
+            zbits[i, cols[i, a]] = np.uint64(0)
+    ms = 0
+    for q in range(p):
+        if use[q] > 0 and not private[q]:
+            sh[ms] = q
+            ms += 1
+    return ms
+
+
+@_jit
+def _gather_shared(phi, bits, y, j0, n, sh, ms, pc, zbits, xt):  # noqa: PLR0913
+    """Samples j0…j0+n−1 into ``xt`` (ms + 2, n r), one column per row ``k = jj r + i``: the
+    shared columns, the measurement (row ms) and the private column's entry (row ms + 1).
+    Returns True when an entry outside its row's support is nonzero (or NaN).
+
+    The test ORs the entries' bits (sign shifted out, so −0.0 passes) under ``zbits``: integer
+    operations that the compiler vectorises, where a sum of absolute values waits for each
+    addition in turn.
+    """
+    nr = phi.shape[1]
+    p = phi.shape[2]
+    one = np.uint64(1)
+    bad = np.uint64(0)
+    for jj in range(n):
+        for i in range(nr):
+            row = phi[j0 + jj, i]
+            rb = bits[j0 + jj, i]
+            m = zbits[i]
+            for q in range(p):
+                bad |= (rb[q] << one) & m[q]
+            k = jj * nr + i
+            for a in range(ms):
+                xt[a, k] = row[sh[a]]
+            xt[ms, k] = y[j0 + jj, i]
+            xt[ms + 1, k] = row[pc[i]] if pc[i] >= 0 else 0.0
+    return bad != 0
+
+
+@_jit_dots
+def _shared_dots(xw, x, nk, w, g):
+    """``g[a, c] = Σ_k xw[a, k] x[c, k]`` for ``a ≤ c < w`` in tiles of 2 × 2 (``xw`` and ``x``
+    have at least ``w + 1`` rows; the tiles' extra entries are not used)."""
+    for a in range(0, w, 2):
+        xa0 = xw[a]
+        xa1 = xw[a + 1]
+        for c in range(a, w, 2):
+            xc0 = x[c]
+            xc1 = x[c + 1]
+            s00 = 0.0
+            s01 = 0.0
+            s10 = 0.0
+            s11 = 0.0
+            for k in range(nk):
+                u0 = xa0[k]
+                u1 = xa1[k]
+                v0 = xc0[k]
+                v1 = xc1[k]
+                s00 += u0 * v0
+                s01 += u0 * v1
+                s10 += u1 * v0
+                s11 += u1 * v1
+            g[a, c] = s00
+            g[a, c + 1] = s01
+            g[a + 1, c] = s10
+            g[a + 1, c + 1] = s11
+
+
+@_jit
+def _shared_cross(xw, x, n, nr, w, po, cross):
+    """``cross[a, i] = Σ_jj xw[a, jj r + i] x[po, jj r + i]`` for ``a < w``: each row's
+    private entry times its shared entries, measurement and private entry (the innermost
+    loop runs over the rows ``i``, side by side in memory)."""
+    unr = np.uint64(nr)  # unsigned: see _lanes_schur
+    for a in range(w):
+        ca = cross[a]
+        for i in range(nr):
+            ca[i] = 0.0
+        xa = xw[a]
+        xp = x[po]
+        for jj in range(n):
+            k0 = np.uint64(jj * nr)
+            for i in range(unr):
+                ca[i] += xa[k0 + i] * xp[k0 + i]
+
+
+@_jit
+def _shared_put(g, cross, sh, ms, pc, s, bv):
+    """The block's ``S`` (upper triangle) and ``b`` from the shared Gram ``g`` and the private
+    products ``cross``."""
+    p = s.shape[0]
+    for i in range(p):
+        bv[i] = 0.0
+        for q in range(i, p):
+            s[i, q] = 0.0
+    for a in range(ms):
+        sa = sh[a]
+        bv[sa] = g[a, ms]
+        for c in range(a, ms):
+            s[sa, sh[c]] = g[a, c]
+    for i in range(pc.size):
+        q = pc[i]
+        if q < 0:
+            continue
+        s[q, q] = cross[ms + 1, i]
+        bv[q] = cross[ms, i]
+        for a in range(ms):
+            sa = sh[a]
+            if sa < q:
+                s[sa, q] = cross[a, i]
+            else:
+                s[q, sa] = cross[a, i]
+
+
+@_jit
+def _block_sums_shared(phi, y, ell, n, sh, ms, pc, zbits, s_out, b_out, logw_out):  # noqa: PLR0913
+    """:func:`block_sums` by the Gram matrix of the shared columns over all the block's rows."""
+    t, nr, _ = phi.shape
+    bits = phi.view(np.uint64)
+    nk = n * nr
+    w = ms + 2  # the shared columns, the measurement, the private entry
+    xt = np.zeros((w + 1, nk))  # one spare row for the 2 × 2 tiles
+    xw = np.zeros((w + 1, nk))
+    g = np.zeros((w + 1, w + 1))
+    cross = np.empty((w, nr))
+    wts = np.empty(n)
+    for blk in range(t // n):
+        j0 = blk * n
+        unweighted = True
+        for jj in range(n):
+            if ell[j0 + jj] != 0.0:
+                unweighted = False
+        logw = _block_weights(ell, j0, n, wts)
+        if _gather_shared(phi, bits, y, j0, n, sh, ms, pc, zbits, xt):
+            return -2
+        src = xt
+        if not unweighted:
+            for a in range(w):
+                xa, xwa = xt[a], xw[a]
+                for jj in range(n):
+                    wj = wts[jj]
+                    for i in range(nr):
+                        xwa[jj * nr + i] = wj * xa[jj * nr + i]
+            src = xw
+        _shared_dots(src, xt, nk, ms + 1, g)
+        _shared_cross(src, xt, n, nr, w, ms + 1, cross)
+        _shared_put(g, cross, sh, ms, pc, s_out[blk], b_out[blk])
+        logw_out[blk] = logw
+    return 0
+
+
+#: how many more multiply-adds the shared Gram may take than the rows' own Grams (see
+#: block_sums)
+_SHARED_FACTOR = 3
+
+
+@_jit
+def _block_sums_rows(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: PLR0913
+    """:func:`block_sums` on every row's own support."""
     t, nr, p = phi.shape
     flat = phi.reshape(t, nr * p)
     off = np.empty((nr, p), dtype=np.uint64)
@@ -746,6 +950,56 @@ def block_sums(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: P
             return -2
         logw_out[blk] = logw
     return 0
+
+
+@_jit_nogil
+def block_sums(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: PLR0913
+    """The sums of every block of ``n`` samples (block ``k``: samples ``k n … (k+1) n − 1``).
+
+    Parameters
+    ----------
+    phi, y, ell : (T, r, p), (T, r), (T,)
+        Whitened rows, measurements and ``ln λ`` of every sample (``T`` a multiple of ``n``;
+        ``phi`` C-contiguous).
+    n : int
+        Samples per block.
+    cols, counts : (r, p), (r,) int
+        The support of every row (:func:`supports`), e.g. of the first samples.
+    s_out, b_out, logw_out : (K, p, p), (K, p), (K,)
+        ``S = Σ_j w_j Φ_jᵀΦ_j`` (upper triangle), ``Σ_j w_j Φ_jᵀy_j`` and ``Σ_j ln λ_j`` of
+        block ``k`` at index ``k``.
+
+    Returns
+    -------
+    int
+        0; −2 when a sample has a nonzero entry outside its row's support.
+
+    Notes
+    -----
+    Two ways to the same sums, chosen from the supports by their multiply-adds per sample.
+    When the rows share most of their columns and each has at most one of its own (the
+    stacked and net models: the ten inertial parameters and the row's offset), the Gram
+    matrix of the shared columns is one matrix over all the block's rows,
+    ``G = Σ_k x_k x_kᵀ`` (``k`` over the n r rows, the measurement as one more column), each
+    entry a dot product over rows that lie side by side in memory (vectorised); the private
+    column adds its products with the row's own entries. Otherwise every row's Gram matrix
+    is taken on its own support (:func:`_gram_tiles`).
+
+    Each block's sums depend on its own samples alone, so batches of blocks run on worker
+    threads at once (without the GIL); :func:`recurse_blocks` then takes them in order.
+    """
+    t, nr, p = phi.shape
+    sh = np.empty(p, dtype=np.int64)
+    pc = np.empty(nr, dtype=np.int64)
+    zbits = np.empty((nr, p), dtype=np.uint64)
+    ms = _shared_layout(cols, counts, p, sh, pc, zbits)
+    per_row = 0
+    for i in range(nr):
+        per_row += (counts[i] + 1) * (counts[i] + 2) // 2
+    # the shared Gram's sums run about four times faster per multiply-add (vector lanes)
+    if (ms + 1) * (ms + 2) // 2 * nr <= _SHARED_FACTOR * per_row:
+        return _block_sums_shared(phi, y, ell, n, sh, ms, pc, zbits, s_out, b_out, logw_out)
+    return _block_sums_rows(phi, y, ell, n, cols, counts, s_out, b_out, logw_out)
 
 
 @_jit_nogil
@@ -845,6 +1099,9 @@ def recurse_blocks(s_blk, b_blk, logw_blk, first_block, every, perm,  # noqa: PL
     lw = (np.empty((4, p, p, _LANES)), np.empty((8, max(p, 4), _LANES)), np.empty((p, _LANES)),
           np.empty((p, _LANES)), np.empty((p, p)), np.empty(p), np.empty((p, p)),
           np.empty((p, p)), np.empty(p), np.empty(p))
+    src = np.empty(p * (p + 1) // 2 + p, dtype=np.uint64)
+    dst = np.empty_like(src)
+    _lane_offsets(perm, _LANES, src, dst)
     row = 0
     nl = 0
     last = s_blk.shape[0] - 1
@@ -852,7 +1109,7 @@ def recurse_blocks(s_blk, b_blk, logw_blk, first_block, every, perm,  # noqa: PL
         _accumulate_block(s_blk[blk], b_blk[blk], logw_blk[blk], a, b, a0, b0)
         if (first_block + blk) % every == 0:
             qs[nl] = _diagonal_lead(a, perm)
-            _to_lane(a, b, perm, ap, bp, nl)
+            _to_lane_at(a, b, src, dst, ap, bp, nl)
             nl += 1
         # one call site (see _solve_lanes): a full group, or what is left at the end
         if nl == _LANES or (blk == last and nl):
@@ -868,16 +1125,17 @@ def recurse_blocks(s_blk, b_blk, logw_blk, first_block, every, perm,  # noqa: PL
 def _accumulate_block(s, bv, logw, a, b, a0, b0):
     """``A ← W A + (1 − W) A₀ + S`` and ``b ← W b + (1 − W) b₀ + Σ w Φᵀy`` (upper triangle)."""
     p = a.shape[0]
+    up = np.uint64(p)  # unsigned: see _lanes_schur
     if logw == 0.0:
         for i in range(p):
             b[i] += bv[i]
-            for q in range(i, p):
+            for q in range(np.uint64(i), up):
                 a[i, q] += s[i, q]
     else:
         wb = np.exp(logw)
         for i in range(p):
             b[i] = wb * b[i] + (1.0 - wb) * b0[i] + bv[i]
-            for q in range(i, p):
+            for q in range(np.uint64(i), up):
                 a[i, q] = wb * a[i, q] + (1.0 - wb) * a0[i, q] + s[i, q]
 
 

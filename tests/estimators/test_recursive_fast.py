@@ -206,7 +206,10 @@ def _schur_one(kern, a, b, perm, q):
     NaN), in the parameters' order; None when the kernel refuses it."""
     p, lanes = a.shape[0], 5
     ap, bp = np.full((p, p, lanes), np.nan), np.full((p, lanes), np.nan)
-    kern._to_lane(a, b, perm, ap, bp, 3)
+    src = np.empty(p * (p + 1) // 2 + p, dtype=np.uint64)
+    dst = np.empty_like(src)
+    kern._lane_offsets(perm, lanes, src, dst)
+    kern._to_lane_at(a, b, src, dst, ap, bp, 3)
     th, var = np.full((p, lanes), np.nan), np.full((p, lanes), np.nan)
     if kern._lanes_schur(ap, bp, q, 3, 4, np.empty((4, p, p, lanes)),
                          np.empty((8, max(p, 4), lanes)), th, var):
@@ -307,6 +310,116 @@ def test_recurse_blocks_refuses_a_system_that_is_not_positive_definite(rng):
     out = np.empty((50, p)), np.empty((50, p))
     assert kern.recurse_blocks(s_blk, b_blk, np.zeros(50), 0, 1, perm, a0.copy(), b0.copy(),
                                a0, b0, *out) == -1
+
+
+def _block_sums_by_einsum(phi, y, ell, n):
+    """``S = Σ_j w_j Φ_jᵀΦ_j``, ``Σ_j w_j Φ_jᵀy_j`` and ``Σ_j ln λ_j`` of every block, by numpy
+    (``w_j = exp(Σ_{i>j} ln λ_i)`` over the block)."""
+    k = phi.shape[0] // n
+    lb = ell.reshape(k, n)
+    w = np.exp(np.cumsum(lb[:, ::-1], axis=1)[:, ::-1] - lb)  # Σ_{i>j} ℓ_i
+    pb, yb = phi.reshape(k, n, *phi.shape[1:]), y.reshape(k, n, -1)
+    s = np.einsum("kj,kjrp,kjrq->kpq", w, pb, pb)
+    b = np.einsum("kj,kjrp,kjr->kp", w, pb, yb)
+    return s, b, lb.sum(axis=1)
+
+
+def _random_supports(rng, t, r, p, shared, private):
+    """Rows on random supports: each row uses a random part of the ``shared`` first columns
+    and, with probability ``private``, a column of its own after them."""
+    phi = np.zeros((t, r, p))
+    own = shared
+    for i in range(r):
+        use = rng.random(shared) < 0.7
+        phi[:, i, :shared] = rng.normal(size=(t, shared)) * use
+        if rng.random() < private and own < p:
+            phi[:, i, own] = rng.uniform(0.5, 2.0) * (1.0 + 0.1 * rng.normal(size=t))
+            own += 1
+    return phi, rng.normal(size=(t, r))
+
+
+@pytest.mark.parametrize("case", ["stacked", "net", "no-private", "odd", "sparse", "random"])
+@pytest.mark.parametrize("forget", [False, True])
+def test_block_sums_equal_the_weighted_gram_matrices(rng, case, forget):
+    """``block_sums`` on its two ways (the shared columns' Gram matrix over all the block's
+    rows, or every row's own support), against numpy's ``einsum`` of the definition."""
+    from loadid_cli.estimators import _rls_kernels as kern
+
+    t, n = 400, 10
+    if case == "stacked":
+        phi, y = _stacked_like(rng, t)
+    elif case == "net":
+        phi, y = _stacked_like(rng, t, r=6)
+    elif case == "no-private":  # every column in several rows: shared only
+        phi, y = rng.normal(size=(t, 6, 9)), rng.normal(size=(t, 6))
+    elif case == "odd":  # an odd number of shared columns, a row without a column of its own
+        phi, y = _stacked_like(rng, t, r=5, q=7)
+        phi[:, 4, 7 + 4] = 0.0
+    elif case == "sparse":  # block-diagonal rows: every row's own support is far cheaper
+        phi = np.zeros((t, 4, 16))
+        for i in range(4):
+            phi[:, i, 4 * i : 4 * i + 4] = rng.normal(size=(t, 4))
+        y = rng.normal(size=(t, 4))
+    else:
+        phi, y = _random_supports(rng, t, 8, 16, 9, 0.6)
+    r, p = phi.shape[1:]
+    ell = -rng.uniform(0.0, 1e-2, size=t) if forget else np.zeros(t)
+    cols, counts = np.empty((r, p), dtype=np.int64), np.empty(r, dtype=np.int64)
+    kern.supports(phi, cols, counts)
+    want_s, want_b, want_w = _block_sums_by_einsum(phi, y, ell, n)
+    iu = np.triu_indices(p)
+    for fn in (kern.block_sums, kern._block_sums_rows):
+        k = t // n
+        got_s, got_b, got_w = np.full((k, p, p), np.nan), np.empty((k, p)), np.empty(k)
+        assert fn(phi, y, ell, n, cols, counts, got_s, got_b, got_w) == 0
+        np.testing.assert_allclose(got_s[:, iu[0], iu[1]], want_s[:, iu[0], iu[1]],
+                                   rtol=1e-12, atol=1e-13 * np.abs(want_s).max())
+        np.testing.assert_allclose(got_b, want_b, rtol=1e-12, atol=1e-13 * np.abs(want_b).max())
+        np.testing.assert_allclose(got_w, want_w, rtol=1e-14)
+
+
+def test_block_sums_shared_layout():
+    """The shared columns and each row's own: a column that one row alone uses is that row's;
+    the mask has every bit set where a row's entry must be zero."""
+    from loadid_cli.estimators import _rls_kernels as kern
+
+    phi = np.zeros((1, 3, 6))
+    phi[0, 0, [0, 1, 3]] = 1.0  # column 3: row 0's own
+    phi[0, 1, [0, 1, 4, 5]] = 1.0  # columns 4 and 5 are row 1's alone: the first is private
+    phi[0, 2, [1]] = 1.0  # no column of its own
+    cols, counts = np.empty((3, 6), dtype=np.int64), np.empty(3, dtype=np.int64)
+    kern.supports(phi, cols, counts)
+    sh, pc = np.empty(6, dtype=np.int64), np.empty(3, dtype=np.int64)
+    zbits = np.empty((3, 6), dtype=np.uint64)
+    ms = kern._shared_layout(cols, counts, 6, sh, pc, zbits)
+    assert sh[:ms].tolist() == [0, 1, 5]
+    assert pc.tolist() == [3, 4, -1]
+    assert ((zbits != 0) == (phi[0] == 0.0)).all()
+
+
+@pytest.mark.parametrize("value, outside", [(1e-300, True), (np.nan, True), (-np.inf, True),
+                                            (-0.0, False)])
+@pytest.mark.parametrize("case", ["stacked", "sparse"])
+def test_block_sums_find_an_entry_outside_the_supports(rng, value, outside, case):
+    """A later sample with a nonzero (or NaN) entry where the supports say zero: −2, on both
+    ways; a negative zero is a zero."""
+    from loadid_cli.estimators import _rls_kernels as kern
+
+    if case == "stacked":
+        phi, y = _stacked_like(rng, 200)
+    else:
+        phi = np.zeros((200, 4, 16))
+        for i in range(4):
+            phi[:, i, 4 * i : 4 * i + 4] = rng.normal(size=(200, 4))
+        y = rng.normal(size=(200, 4))
+    r, p = phi.shape[1:]
+    cols, counts = np.empty((r, p), dtype=np.int64), np.empty(r, dtype=np.int64)
+    kern.supports(phi, cols, counts)
+    phi[157, 2, int(cols[2, counts[2]])] = value  # a column outside row 2's support
+    out = np.empty((20, p, p)), np.empty((20, p)), np.empty(20)
+    for fn in (kern.block_sums, kern._block_sums_rows):
+        code = fn(phi, y, np.zeros(200), 10, cols, counts, *out)
+        assert code == (-2 if outside else 0)
 
 
 @pytest.mark.parametrize("kind, offsets", [("stacked", True), ("net", True),
