@@ -54,6 +54,7 @@ __all__ = [
     "newey_west_fit_correction",
     "kernel_truncation_factor",
     "load_scales",
+    "mean_net_force",
     "model_load_scales",
     "parameter_scales",
     "model_parameter_scales",
@@ -577,10 +578,16 @@ def load_scales(problem: Problem, theta: np.ndarray | None = None) -> np.ndarray
     (force offsets) and ``M g L`` (torque offsets). The floors keep a near-zero load from
     calling every direction observable.
     """
-    model = problem.model
+    return model_load_scales(problem.model, mean_net_force(problem), problem.recording.gravity,
+                             theta)
+
+
+def mean_net_force(problem: Problem) -> np.ndarray:
+    """The mean over the problem's samples of the sum of its model's sensors' forces, (3,)
+    (what :func:`load_scales` takes the weight from)."""
     rec = problem.recording
-    forces = [rec.sensor(n).force[problem.index] for n in model.sensors]
-    return model_load_scales(model, np.mean(sum(forces), axis=0), rec.gravity, theta)
+    forces = [rec.sensor(n).force[problem.index] for n in problem.model.sensors]
+    return np.mean(sum(forces), axis=0)
 
 
 def model_load_scales(model: LinearModel, mean_force: np.ndarray, gravity: np.ndarray,
@@ -967,13 +974,15 @@ def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
 def estimate_from_recursion(method: str, problem: Problem, state: RecursionState,  # noqa: PLR0913
                             sigma: np.ndarray, details: FitDetails, *, threshold: float,
                             chunk_size: int, measurements: np.ndarray | None = None,
-                            internal_wrench: InternalWrench | None = None) -> Estimate:
+                            internal_wrench: InternalWrench | None = None,
+                            mean_force: np.ndarray | None = None) -> Estimate:
     """An :class:`Estimate` from the final θ and information of a recursive estimator.
 
     ``measurements`` (T, n_outputs), when given, are ``model.measurements`` of the problem's
     samples, computed once by the caller; else they are read chunk by chunk.
     ``internal_wrench``, when given, is :func:`internal_wrench_check` of the problem (a
     stacked model's), computed by the caller (it depends on the log alone).
+    ``mean_force``, when given, is :func:`mean_net_force` of the problem (the caller's).
 
     Notes
     -----
@@ -1003,9 +1012,12 @@ def estimate_from_recursion(method: str, problem: Problem, state: RecursionState
     data_info = info - prior_info
     d = np.sqrt(np.maximum(np.diag(info), 1e-300))
     r_factor = gram_factor(data_info, d)  # Gram = data_info
-    ident = judge_directions(r_factor, load_scales(problem, theta), model.parameter_names,
+    if mean_force is None:
+        mean_force = mean_net_force(problem)
+    load = model_load_scales(model, mean_force, problem.recording.gravity, theta)
+    ident = judge_directions(r_factor, load, model.parameter_names,
                              noise=max(s_w, 1e-12), threshold=threshold,
-                             parameter_scales=parameter_scales(problem, theta))
+                             parameter_scales=model_parameter_scales(model, load, theta))
     obs = ident.observable
     covariance = s2 * state.covariance
     combos = evaluate_combinations(ident.combinations, model.parameter_names, theta, covariance)

@@ -42,7 +42,8 @@ from .core import (
     check_enough_data,
     estimate_from_recursion,
     internal_wrench_check,
-    load_scales,
+    mean_net_force,
+    model_load_scales,
     noise_weights,
     sample_period,
     theta0_vector,
@@ -1405,7 +1406,8 @@ class RecursiveLeastSquares:
         # the measurements once: the noise weights, the replay and the residual pass read them
         y_all = model.measurements(problem.recording, problem.index)
         sigma = noise_weights(y_all, self.weighting)
-        scales = load_scales(problem)
+        mean_force = mean_net_force(problem)  # once: the scales now and at the end
+        scales = model_load_scales(model, mean_force, problem.recording.gravity)
         p0 = self.p0 * scales**2
 
         fast = _use_fast(self.fast, problem.n_samples, _FAST_MIN_SAMPLES)
@@ -1455,5 +1457,6 @@ class RecursiveLeastSquares:
         est = estimate_from_recursion(
             "rls", problem, RecursionState(state.theta, state.a, state.cov, state.a0), sigma,
             details, threshold=self.threshold, chunk_size=self.chunk_size, measurements=y_all,
-            internal_wrench=None if internal is None else internal.result())
+            internal_wrench=None if internal is None else internal.result(),
+            mean_force=mean_force)
         return Replay(est, state.trajectory(names), resets)

@@ -55,6 +55,23 @@ def test_load_scales_follow_the_weight_and_the_rough_com():
     assert far[1] / far[0] == pytest.approx(5.0)
 
 
+def test_mean_net_force_is_the_mean_of_the_summed_forces_over_the_kept_samples():
+    """``mean_net_force``: the sensors of the model, the problem's samples only (a window);
+    ``load_scales`` takes its weight from it."""
+    rec, _ = _log(2, n=400, n_sensors=2)
+    prob = make_problem(rec, model="net", segment=(0.1, 0.3))
+    keep = prob.index
+    assert 0 < keep.size < rec.t.size
+    by_hand = np.mean(rec.sensors[0].force[keep] + rec.sensors[1].force[keep], axis=0)
+    np.testing.assert_allclose(core.mean_net_force(prob), by_hand, rtol=1e-12)
+    single = make_problem(rec, model="single")  # the reference sensor alone
+    np.testing.assert_allclose(core.mean_net_force(single), rec.sensors[0].force.mean(axis=0),
+                               rtol=1e-12)
+    np.testing.assert_array_equal(
+        load_scales(prob), core.model_load_scales(prob.model, core.mean_net_force(prob),
+                                                  rec.gravity))
+
+
 def test_long_run_variance_factor():
     assert long_run_variance_factor(np.ones(1)) == 1.0
     # ρ = (1, 0.5, 0.2): 1 + 2(0.5·2/3 + 0.2·1/3)
