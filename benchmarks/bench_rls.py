@@ -203,6 +203,54 @@ def online_update_times(log: _Log, repeats: int = 60, calls: int = 500):
     return {c: b * 1e6 for c, b in best.items()}
 
 
+def kern_factor() -> float:
+    from loadid_cli.estimators import _rls_kernels as kern
+
+    return kern._SHARED_FACTOR
+
+
+def block_sums_ways() -> list[str]:
+    """``block_sums``' two ways on the rows of every model (20 000 samples of thesis-sim):
+    the ratio of their multiply-adds, which decides between them, and their times."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from loadid_cli.estimators import _rls_kernels as kern
+    from tests.helpers.payload_change import thesis_sim
+
+    rec, _, _ = thesis_sim(20.0, rng=np.random.default_rng(3))
+    lines = []
+    for kind, offsets in (("stacked", True), ("net", True), ("single", True),
+                          ("single", False)):
+        prob = make_problem(rec, model=kind, offsets=offsets)
+        phi, y = prob.model.system(prob.recording, prob.kinematics, prob.index)
+        phi, y = np.ascontiguousarray(phi[:20_000]), np.ascontiguousarray(y[:20_000])
+        t, r, p = phi.shape
+        cols, counts = np.empty((r, p), dtype=np.int64), np.empty(r, dtype=np.int64)
+        kern.supports(phi, cols, counts)
+        sh, pc = np.empty(p, dtype=np.int64), np.empty(r, dtype=np.int64)
+        zbits = np.empty((r, p), dtype=np.uint64)
+        ms = kern._shared_layout(cols, counts, p, sh, pc, zbits)
+        ratio = (ms + 1) * (ms + 2) // 2 * r / sum((c + 1) * (c + 2) // 2 for c in counts)
+        n, ell = 10, np.zeros(t)
+        out = np.empty((t // n, p, p)), np.empty((t // n, p)), np.empty(t // n)
+        ways = {"shared": (kern._block_sums_shared, (phi, y, ell, n, sh, ms, pc, zbits, *out)),
+                "rows": (kern._block_sums_rows, (phi, y, ell, n, cols, counts, *out))}
+        best = dict.fromkeys(ways, np.inf)
+        for _ in range(7):  # the two take turns; the best of each
+            for name, (way, args) in ways.items():
+                t0 = time.perf_counter()
+                way(*args)
+                best[name] = min(best[name], time.perf_counter() - t0)
+        chosen = "shared" if ratio <= kern._SHARED_FACTOR else "rows"
+        lines.append(f"  {kind}{'' if offsets else ' (no offsets)'}: multiply-adds shared/rows "
+                     f"{ratio:.2f}, shared {best['shared'] * 1e3:.2f} ms, rows "
+                     f"{best['rows'] * 1e3:.2f} ms per 20000 samples; block_sums takes "
+                     f"{chosen}")
+    return lines
+
+
 def end_to_end(repeats: int) -> tuple[float, float, float, float]:
     """Best wall seconds and peak RSS (MiB): RLS end to end, and ``pandas.read_csv``."""
     import sys
@@ -403,6 +451,11 @@ def main() -> None:  # noqa: C901 - one report, section by section
     print(f"trajectory CSV text ({len(traj)} rows, {numbers} numbers): compiled "
           f"{t_csv[True]:.3f} s, Python's formatting {t_csv[False]:.3f} s "
           f"({t_csv[False] / t_csv[True]:.1f}x)")
+
+    print(f"block sums, the two ways (block_sums takes the shared Gram when its multiply-adds "
+          f"are at most {kern_factor()}x the rows' own):")
+    for line in block_sums_ways():
+        print(line)
 
     upd = online_update_times(log, repeats=10 if args.quick else 30)
     for lam in (1.0, 0.99):

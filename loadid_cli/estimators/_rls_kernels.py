@@ -410,7 +410,7 @@ def _lanes_schur(ap, bp, q, lo, hi, w3, w2, theta, var):  # noqa: C901, PLR0912,
     nr = n - q
     # unsigned lane indices: numba wraps a negative signed index around (a test at every
     # access), which keeps the compiler from vectorising a loop that starts at ``lo``; an
-    # unsigned one needs no test (2.7x faster on bench_rls's systems, the same bits)
+    # unsigned one needs no test (and gives the same bits)
     ulo, uhi = np.uint64(lo), np.uint64(hi)
     cm, mm, u, z = w3[0], w3[1], w3[2], w3[3]  # C, M = C Δ⁻¹, D S D → U → Y, Yᵀ M
     dinv, vec, rhs, d, w, wq, wrow, scratch = (w2[0], w2[1], w2[2], w2[3], w2[4], w2[5],
@@ -927,8 +927,10 @@ def _block_sums_shared(phi, y, ell, n, sh, ms, pc, zbits, s_out, b_out, logw_out
 
 
 #: how many more multiply-adds the shared Gram may take than the rows' own Grams (see
-#: block_sums)
-_SHARED_FACTOR = 3
+#: block_sums): its sums run in vector lanes. ``python benchmarks/bench_rls.py`` times both
+#: ways on the models' rows ("block sums, the two ways"): the shared Gram was the faster at
+#: a ratio of 1.7 (net, single with offsets) and the slower at 2.2 (single without)
+_SHARED_FACTOR = 2
 
 
 @_jit
@@ -996,7 +998,6 @@ def block_sums(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: P
     per_row = 0
     for i in range(nr):
         per_row += (counts[i] + 1) * (counts[i] + 2) // 2
-    # the shared Gram's sums run about four times faster per multiply-add (vector lanes)
     if (ms + 1) * (ms + 2) // 2 * nr <= _SHARED_FACTOR * per_row:
         return _block_sums_shared(phi, y, ell, n, sh, ms, pc, zbits, s_out, b_out, logw_out)
     return _block_sums_rows(phi, y, ell, n, cols, counts, s_out, b_out, logw_out)

@@ -445,15 +445,17 @@ def test_block_sums_from_the_basis_moments_equal_those_of_the_rows(rng, kind, of
         k = 600 // n
         cols, counts = np.empty((r, p), dtype=np.int64), np.empty(r, dtype=np.int64)
         kern.supports(phi, cols, counts)
-        want_s, want_b, want_w = np.empty((k, p, p)), np.empty((k, p)), np.empty(k)
+        # NaN where block_sums writes nothing (the lower triangle): read nowhere below
+        want_s, want_b, want_w = np.full((k, p, p), np.nan), np.empty((k, p)), np.empty(k)
         assert kern.block_sums(phi, y, ell, n, cols, counts, want_s, want_b, want_w) == 0
         stats, got_w = np.empty((k, basis.n_stats)), np.empty(k)
         kern.block_stats(u, y, ell, n, stats, got_w)
         got_s, got_b = np.full((k, p, p), np.nan), np.empty((k, p))
         basis.fill(stats, got_s, got_b)
         iu = np.triu_indices(p)
-        np.testing.assert_allclose(got_s[:, iu[0], iu[1]], want_s[:, iu[0], iu[1]],
-                                   rtol=1e-11, atol=1e-11 * np.abs(want_s).max())
+        upper = want_s[:, iu[0], iu[1]]
+        np.testing.assert_allclose(got_s[:, iu[0], iu[1]], upper,
+                                   rtol=1e-11, atol=1e-11 * np.abs(upper).max())
         np.testing.assert_allclose(got_b, want_b, rtol=1e-11, atol=1e-11 * np.abs(want_b).max())
         np.testing.assert_allclose(got_w, want_w, rtol=1e-14)
 
