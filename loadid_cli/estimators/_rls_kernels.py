@@ -1036,6 +1036,7 @@ def block_stats(u, y, ell, n, out, logw_out):  # noqa: C901 - one pass, written 
     osu = ov + nb * r
     osy = osu + nb
     osw = osy + r
+    unb, ur = np.uint64(nb), np.uint64(r)
     wts = np.empty(n)
     for blk in range(u.shape[0] // n):
         o = out[blk]
@@ -1050,11 +1051,14 @@ def block_stats(u, y, ell, n, out, logw_out):  # noqa: C901 - one pass, written 
             idx = 0
             for a in range(nb):
                 wa = w * uk[a]
-                for c in range(a, nb):
-                    o[idx] += wa * uk[c]
-                    idx += 1
-                for q in range(r):
-                    o[ov + a * r + q] += wa * yk[q]
+                # o[idx + c − a] for c = a … nb − 1, by unsigned indices (see _lanes_schur)
+                base = np.uint64(idx - a)
+                for c in range(np.uint64(a), unb):
+                    o[base + c] += wa * uk[c]
+                idx += nb - a
+                at = np.uint64(ov + a * r)
+                for q in range(ur):
+                    o[at + q] += wa * yk[q]
                 o[osu + a] += wa
             for q in range(r):
                 o[osy + q] += w * yk[q]
