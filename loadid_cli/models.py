@@ -477,10 +477,13 @@ class LinearModel:
         ``(I - G₁⁺ G₁) h`` is the internal (squeezing) wrench that no net wrench explains. The
         stacked model (2.11) is unbiased only if it is constant (then the offsets absorb it).
         """
+        return _wrenches(recording, self.sensors, index) @ self.internal_projection().T
+
+    def internal_projection(self) -> np.ndarray:
+        """``I − G₁⁺ G₁`` (6N, 6N): the map of the stacked wrenches to their internal part
+        (:meth:`internal_wrench`)."""
         g = self.grasp.grasp_matrix
-        h = _wrenches(recording, self.sensors, index)
-        proj = np.eye(g.shape[1]) - np.linalg.pinv(g) @ g
-        return h @ proj.T
+        return np.eye(g.shape[1]) - np.linalg.pinv(g) @ g
 
 
 def build_model(

@@ -103,6 +103,19 @@ def test_net_model_is_blind_to_internal_wrenches(rng):
     assert np.abs(stacked.internal_wrench(rec)).max() > 1.0
 
 
+def test_internal_projection_removes_what_the_net_wrench_explains(rng):
+    """``I − G₁⁺G₁``: the grasp matrix maps its image to zero (no net wrench), it is a
+    projection, and a wrench distributed by ``G₁⁺`` has no internal part."""
+    load = random_load(rng, 3)
+    t = np.arange(10) * 0.01
+    rec = make_recording(load, t, *random_states(rng, t))
+    model = build_model(rec, "stacked", offsets=False)
+    g, proj = model.grasp.grasp_matrix, model.internal_projection()
+    np.testing.assert_allclose(g @ proj, 0.0, atol=1e-12)
+    np.testing.assert_allclose(proj @ proj, proj, atol=1e-12)
+    np.testing.assert_allclose(proj @ (np.linalg.pinv(g) @ rng.normal(size=6)), 0.0, atol=1e-12)
+
+
 def test_parameter_names():
     from loadid_cli.types import PARAMETER_NAMES
 

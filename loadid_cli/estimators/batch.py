@@ -27,6 +27,7 @@ from .core import (
     channel_noise,
     check_enough_data,
     gram_factor,
+    index_as_slice,
     internal_wrench_summary,
     kernel_truncation_factor,
     misfit_warning,
@@ -164,13 +165,6 @@ class _Data:
         return self.maps["g"], self.maps["r"], self.maps["yy"]
 
 
-def _as_slice(index: np.ndarray) -> slice | np.ndarray:
-    """``index`` as a slice when it is a run of consecutive samples (no gather copy)."""
-    if index.size and int(index[-1]) - int(index[0]) + 1 == index.size:
-        return slice(int(index[0]), int(index[-1]) + 1)
-    return index
-
-
 def _z_block(acc, w, dw, g, wrenches: list[np.ndarray]) -> np.ndarray:
     """``z = [u, h, 1]`` of a block of samples (see :class:`_Data`)."""
     n = acc.shape[0]
@@ -219,7 +213,7 @@ def _problem_data(problem: Problem, chunk_size: int) -> _Data:
     complete = [False]
 
     def block(idx: np.ndarray) -> np.ndarray:
-        sl = _as_slice(idx)
+        sl = index_as_slice(idx)
         return _z_block(kin.acceleration[sl], kin.angular_velocity[sl],
                         kin.angular_acceleration[sl], kin.gravity[sl],
                         [x for s in sensors for x in (s.force[sl], s.torque[sl])])
@@ -240,7 +234,7 @@ def _problem_data(problem: Problem, chunk_size: int) -> _Data:
     def scales(model: LinearModel, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # load_scales and parameter_scales of the problem, with the mean force taken once
         if model.sensors not in mean_force:
-            sl = _as_slice(problem.index)
+            sl = index_as_slice(problem.index)
             mean_force[model.sensors] = np.mean(sum(rec.sensor(n).force[sl]
                                                     for n in model.sensors), axis=0)
         load = model_load_scales(model, mean_force[model.sensors], rec.gravity, theta)

@@ -72,6 +72,7 @@ __all__ = [
     "theta0_vector",
     "InternalWrench",
     "internal_wrench_check",
+    "index_as_slice",
     "internal_wrench_summary",
     "RecursionState",
     "estimate_from_recursion",
@@ -586,7 +587,8 @@ def mean_net_force(problem: Problem) -> np.ndarray:
     """The mean over the problem's samples of the sum of its model's sensors' forces, (3,)
     (what :func:`load_scales` takes the weight from)."""
     rec = problem.recording
-    forces = [rec.sensor(n).force[problem.index] for n in problem.model.sensors]
+    sl = index_as_slice(problem.index)
+    forces = [rec.sensor(n).force[sl] for n in problem.model.sensors]
     return np.mean(sum(forces), axis=0)
 
 
@@ -879,10 +881,29 @@ class InternalWrench:
 _INTERNAL_WRENCH_FACTOR = 2.0
 
 
-def internal_wrench_check(problem: Problem) -> InternalWrench:
-    """Warn when the stacked model's assumption of no internal wrench fails (2.11)."""
-    return internal_wrench_summary(problem.model.internal_wrench(problem.recording,
-                                                                 problem.index))
+def internal_wrench_check(problem: Problem, wrenches: np.ndarray | None = None
+                          ) -> InternalWrench:
+    """Warn when the stacked model's assumption of no internal wrench fails (2.11).
+
+    ``wrenches``, when given, are the stacked sensor wrenches of the problem's samples (the
+    measurements of its stacked model, (T, 6N)), which the caller has already; else they are
+    read from the recording.
+    """
+    model = problem.model
+    if wrenches is None:
+        return internal_wrench_summary(model.internal_wrench(problem.recording,
+                                                             index_as_slice(problem.index)))
+    # a channel per row, so that the per-channel noise and RMS read contiguous memory
+    return internal_wrench_summary((model.internal_projection() @ wrenches.T).T)
+
+
+def index_as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """A problem's sample index (sorted, no repeats: :attr:`~.base.Problem.index` or a chunk
+    of it) as a slice when it is a run of consecutive samples, so that reading the
+    recording's arrays gives views instead of gathered copies; else the index itself."""
+    if index.size and int(index[-1]) - int(index[0]) + 1 == index.size:
+        return slice(int(index[0]), int(index[-1]) + 1)
+    return index
 
 
 def internal_wrench_summary(hint: np.ndarray) -> InternalWrench:
@@ -953,9 +974,10 @@ def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
 
     def residuals(item: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray]:
         chunk, at = item  # at: the chunk's first row in measurements
-        y = (model.measurements(problem.recording, chunk) if measurements is None
+        sl = index_as_slice(chunk)
+        y = (model.measurements(problem.recording, sl) if measurements is None
              else measurements[at : at + chunk.size])
-        e = y - model.predict(problem.kinematics, theta, chunk)
+        e = y - model.predict(problem.kinematics, theta, sl)
         return np.sum(e**2, axis=0), e
 
     ss = np.zeros(model.n_outputs)

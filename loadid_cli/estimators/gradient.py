@@ -14,6 +14,7 @@ from .core import (
     RecursionState,
     check_enough_data,
     estimate_from_recursion,
+    index_as_slice,
     internal_wrench_check,
     load_scales,
     noise_weights,
@@ -96,12 +97,12 @@ class GradientEstimator:
         dt = sample_period(problem)
         every = max(1, int(round(self.every / dt)))
         theta = theta0_vector(self.theta0, names).copy()
-        # the options are good: the internal-wrench check depends on the log alone, a worker
-        # thread computes it meanwhile
-        internal = (background(internal_wrench_check, problem) if model.kind == "stacked"
-                    else None)
-        sigma = noise_weights(model.measurements(problem.recording, problem.index),
-                              self.weighting)
+        y_all = model.measurements(problem.recording, index_as_slice(problem.index))
+        # the options are good: the internal-wrench check depends on the log alone (a stacked
+        # model's measurements are the sensors' wrenches), a worker thread computes it meanwhile
+        internal = (background(internal_wrench_check, problem, y_all)
+                    if model.kind == "stacked" else None)
+        sigma = noise_weights(y_all, self.weighting)
         gamma = load_scales(problem) ** 2
         info = np.zeros((p, p))
         info_y = np.zeros(p)

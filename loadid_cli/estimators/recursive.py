@@ -41,6 +41,7 @@ from .core import (
     RecursionState,
     check_enough_data,
     estimate_from_recursion,
+    index_as_slice,
     internal_wrench_check,
     mean_net_force,
     model_load_scales,
@@ -1398,13 +1399,15 @@ class RecursiveLeastSquares:
                     f"reset bound {policy} is not below its value right after a reset "
                     f"({at_reset:g} for p0={self.p0:g}); it would reset at every block"
                 )
+        # the measurements once: the noise weights, the replay, the residual pass and the
+        # internal-wrench check (a stacked model's measurements are the sensors' wrenches) read
+        # them
+        y_all = model.measurements(problem.recording, index_as_slice(problem.index))
         # the options are good: the internal-wrench check of the final estimate, which depends
         # on the log alone, runs on a worker thread while this one prepares the replay (numpy
         # releases the GIL in its loops, so the two share the cores)
-        internal = (background(internal_wrench_check, problem) if model.kind == "stacked"
-                    else None)
-        # the measurements once: the noise weights, the replay and the residual pass read them
-        y_all = model.measurements(problem.recording, problem.index)
+        internal = (background(internal_wrench_check, problem, y_all)
+                    if model.kind == "stacked" else None)
         sigma = noise_weights(y_all, self.weighting)
         mean_force = mean_net_force(problem)  # once: the scales now and at the end
         scales = model_load_scales(model, mean_force, problem.recording.gravity)
@@ -1421,10 +1424,11 @@ class RecursiveLeastSquares:
 
         def rows(item: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             chunk, at = item  # at: where the chunk starts in y_all
-            phi = (model.regressor_rows(problem.kinematics, chunk, sigma=sigma)
-                   if basis is None else model.basis_functions(problem.kinematics, chunk))
+            sl = index_as_slice(chunk)
+            phi = (model.regressor_rows(problem.kinematics, sl, sigma=sigma)
+                   if basis is None else model.basis_functions(problem.kinematics, sl))
             y = y_all[at : at + chunk.size]
-            return problem.recording.t[chunk], phi, _whiten(y, sigma[None, :])
+            return problem.recording.t[sl], phi, _whiten(y, sigma[None, :])
 
         # the worker threads build the next chunks' rows while the recursion (the compiled
         # kernel runs without the GIL) takes this one; at most two chunks a thread ahead

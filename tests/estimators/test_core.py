@@ -72,6 +72,35 @@ def test_mean_net_force_is_the_mean_of_the_summed_forces_over_the_kept_samples()
                                                   rec.gravity))
 
 
+def test_index_as_slice_only_for_a_run_of_samples():
+    np.testing.assert_equal(core.index_as_slice(np.arange(3, 9)), slice(3, 9))
+    gaps = np.array([0, 1, 3, 4])
+    assert core.index_as_slice(gaps) is gaps
+    empty = np.zeros(0, dtype=int)
+    assert core.index_as_slice(empty) is empty
+    x = np.arange(20.0)
+    np.testing.assert_array_equal(x[core.index_as_slice(np.arange(5, 12))], x[5:12])
+
+
+@pytest.mark.parametrize("segment", [None, (0.05, 0.25)])
+@pytest.mark.parametrize("squeeze", [0.0, 20.0])
+def test_internal_wrench_check_from_the_callers_wrenches_is_the_same(segment, squeeze):
+    """``internal_wrench_check`` given the stacked measurements (channels then contiguous)
+    equals the check that reads the recording, on all samples and on a segment, with and
+    without internal wrenches."""
+    rng = np.random.default_rng(4)
+    load = random_load(rng, 2)
+    t = np.arange(400) * 0.001
+    rec = make_recording(load, t, *random_states(rng, t), noise_std=0.01, rng=rng,
+                         internal_scale=squeeze)
+    prob = make_problem(rec, model="stacked", segment=segment)
+    h = prob.model.measurements(prob.recording, prob.index)
+    a, b = core.internal_wrench_check(prob), core.internal_wrench_check(prob, h)
+    assert a.rms == pytest.approx(b.rms, rel=1e-12, abs=1e-15)
+    assert a.noise == pytest.approx(b.noise, rel=1e-12, abs=1e-15)
+    assert a.warnings == b.warnings
+
+
 def test_long_run_variance_factor():
     assert long_run_variance_factor(np.ones(1)) == 1.0
     # ρ = (1, 0.5, 0.2): 1 + 2(0.5·2/3 + 0.2·1/3)
