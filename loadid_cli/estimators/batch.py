@@ -1035,7 +1035,7 @@ class BatchLeastSquares:
                            else None),
         )
         est = _masked_estimate(data, sol.theta, full_cov, ident, details,
-                               residual_rms=np.sqrt(np.mean(res.whitened**2, axis=1)) * sigma,
+                               residual_rms=np.sqrt(_row_mean_squares(res.whitened)) * sigma,
                                noise_std=(sigma if self.weighting == "noise"
                                           else channel_noise(y_all)))
         return replace(est, information=observable_information(scales, vk, cov.cov_z))
@@ -1083,6 +1083,13 @@ class BatchLeastSquares:
                 "--model net"
             ]
         return float(z[worst]), []
+
+
+def _row_mean_squares(x: np.ndarray) -> np.ndarray:
+    """``np.mean(x**2, axis=1)`` of a C-contiguous (r, n) array, a row at a time: the same
+    numbers (the same pairwise sums), without the temporary of the whole array (57 MB for
+    twelve channels of ten minutes at 1 kHz, whose pages cost more than the sums)."""
+    return np.array([np.add.reduce(row * row) for row in x]) / x.shape[1]
 
 
 def _masked_estimate(data: _Data, th_full: np.ndarray, full_cov: np.ndarray,

@@ -207,3 +207,14 @@ def test_stacked_is_checked_against_net_on_the_bundled_logs():
     ok = BatchLeastSquares().fit(make_problem(sim, model="stacked"))
     assert ok.details.stacked_vs_net_max_z < 4
     assert not any("stacked and net estimates" in w for w in ok.warnings)
+
+
+def test_row_mean_squares_are_numpys_mean_bit_for_bit():
+    """The residual RMS a channel at a time: the same bits as ``np.mean(x**2, axis=1)``,
+    with a NaN and an infinity among the rows."""
+    from loadid_cli.estimators.batch import _row_mean_squares
+
+    x = np.random.default_rng(7).normal(size=(5, 100_003)) * np.array([[1e-6, 1, 3, 1e6, 1]]).T
+    x[3, 17] = np.nan
+    x[4, 5] = np.inf
+    np.testing.assert_array_equal(_row_mean_squares(x), np.mean(x**2, axis=1))
