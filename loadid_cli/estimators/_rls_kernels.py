@@ -676,6 +676,16 @@ def _block_weights(ell, j0, n, wts):
 
 
 @_jit
+def _block_weighting(ell, j0, n, wts):
+    """:func:`_block_weights` and whether every weight is 1 (no forgetting in the block)."""
+    unweighted = True
+    for jj in range(n):
+        if ell[j0 + jj] != 0.0:
+            unweighted = False
+    return _block_weights(ell, j0, n, wts), unweighted
+
+
+@_jit
 def _gather_block(flat, y, j0, n, counts, off, unweighted, wts, xw, x):  # noqa: PLR0913
     """Row ``i`` of samples j0…j0+n−1 on its support into ``x[i]`` (n × m, the measurement as
     column m) and ``xw[i] = w x[i]``, in one pass over each sample's numbers. Returns True
@@ -719,11 +729,7 @@ def _block_sums(flat, y, ell, j0, n, cols, counts, off, pairs, s, bv, wts, g, xw
         bv[i] = 0.0
         for q in range(i, p):
             s[i, q] = 0.0
-    unweighted = True
-    for jj in range(n):
-        if ell[j0 + jj] != 0.0:
-            unweighted = False
-    logw = _block_weights(ell, j0, n, wts)
+    logw, unweighted = _block_weighting(ell, j0, n, wts)
     if _gather_block(flat, y, j0, n, counts, off, unweighted, wts, xw, x):
         return np.nan
     for i in range(nr):
@@ -903,11 +909,7 @@ def _block_sums_shared(phi, y, ell, n, sh, ms, pc, zbits, s_out, b_out, logw_out
     wts = np.empty(n)
     for blk in range(t // n):
         j0 = blk * n
-        unweighted = True
-        for jj in range(n):
-            if ell[j0 + jj] != 0.0:
-                unweighted = False
-        logw = _block_weights(ell, j0, n, wts)
+        logw, unweighted = _block_weighting(ell, j0, n, wts)
         if _gather_shared(phi, bits, y, j0, n, sh, ms, pc, zbits, xt):
             return -2
         src = xt
