@@ -338,7 +338,8 @@ def _random_supports(rng, t, r, p, shared, private):
     return phi, rng.normal(size=(t, r))
 
 
-@pytest.mark.parametrize("case", ["stacked", "net", "no-private", "odd", "sparse", "random"])
+@pytest.mark.parametrize("case", ["stacked", "net", "no-private", "odd", "sparse", "random",
+                                  "diagonal", "empty-row"])
 @pytest.mark.parametrize("forget", [False, True])
 def test_block_sums_equal_the_weighted_gram_matrices(rng, case, forget):
     """``block_sums`` on its two ways (the shared columns' Gram matrix over all the block's
@@ -360,6 +361,14 @@ def test_block_sums_equal_the_weighted_gram_matrices(rng, case, forget):
         for i in range(4):
             phi[:, i, 4 * i : 4 * i + 4] = rng.normal(size=(t, 4))
         y = rng.normal(size=(t, 4))
+    elif case == "diagonal":  # every row its own column alone: nothing shared
+        phi = np.zeros((t, 4, 4))
+        for i in range(4):
+            phi[:, i, i] = rng.normal(size=t)
+        y = rng.normal(size=(t, 4))
+    elif case == "empty-row":  # a row that is zero in every sample
+        phi, y = rng.normal(size=(t, 3, 5)), rng.normal(size=(t, 3))
+        phi[:, 1] = 0.0
     else:
         phi, y = _random_supports(rng, t, 8, 16, 9, 0.6)
     r, p = phi.shape[1:]
