@@ -13,12 +13,13 @@ out of the rates.
 
 - **Baseline:** the textbook covariance form of (2.14), one ``numpy.linalg.solve`` per sample
   (:func:`loadid_cli.estimators.recursive.textbook_rls`), carried across the chunks.
-- **loadid:** :func:`loadid_cli.estimators.recursive.replay_arrays`, the same recursion
+- **loadid:** :func:`loadid_cli.estimators.recursive.replay_arrays` (the best of
+  :data:`REPLAYS` runs), the same recursion
   evaluated exactly at the end of blocks of ``--every`` seconds, compiled with numba (one
   Gram matrix per block on the rows' nonzero columns; θ and ``diag P`` at every row, the
-  offsets' diagonal block eliminated first, 32 rows' systems at once in vector lanes; both on
-  the worker threads), the same in the calling thread alone (``LOADID_NUM_THREADS=1``: what
-  the worker threads add on the machine), and its numpy
+  offsets' diagonal block eliminated first, 32 rows' systems at once in vector lanes; the sums
+  in the calling thread, the solves on a worker thread), the same in the calling thread alone
+  (``LOADID_NUM_THREADS=1``: what the worker threads add on the machine), and its numpy
   reference path (``fast=False``). It is given the rows, as a caller of ``replay_arrays``
   is; the replay of a log from the command line sums the blocks from the rows' basis
   functions instead (the end-to-end run below).
@@ -62,6 +63,11 @@ from loadid_cli.types import Recording, SensorStream
 
 RATE = 1000.0
 NOISE = np.sqrt(0.005)
+#: runs of each timed replay, the best kept: a replay takes a fifth of a second, which the
+#: shared two-core machine's slow spells can double (the best of two runs was 0.180 s in one
+#: bench_all run and 0.279 s in the next, at commits with the same kernels), while the
+#: textbook loop, 40 times longer, averages them out
+REPLAYS = 5
 
 
 def _chunk_recording(t: np.ndarray, rng: np.random.Generator) -> Recording:
@@ -387,13 +393,13 @@ def main() -> None:  # noqa: C901 - one report, section by section
     _run_loadid(_Log(2 * args.chunk, args.chunk), p0, args.every[0])  # warm (cached kernels)
     runs = []
     for every in args.every:
-        best = min((_run_loadid(log, p0, every) for _ in range(2)), key=lambda r: r[1])
+        best = min((_run_loadid(log, p0, every) for _ in range(REPLAYS)), key=lambda r: r[1])
         runs.append((every, *best[:2]))
     # the same replay in the calling thread alone: what the worker threads add on this machine
     threads = os.environ.get("LOADID_NUM_THREADS")
     os.environ["LOADID_NUM_THREADS"] = "1"
     try:
-        t_one = min(_run_loadid(log, p0, args.every[0])[1] for _ in range(2))
+        t_one = min(_run_loadid(log, p0, args.every[0])[1] for _ in range(REPLAYS))
     finally:
         if threads is None:
             del os.environ["LOADID_NUM_THREADS"]

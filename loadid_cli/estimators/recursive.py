@@ -1061,8 +1061,11 @@ class _BlockReplay:
                 yield lo, k, buf, a_start, b_start, row
 
         for attempt in range(2):
-            batches = ordered_map(sums, [(lo, min(nb, lo + _SUM_BLOCKS), cols, counts)
-                                         for lo in todo])
+            # the sums in this thread, the solves on the workers: a worker that has waited
+            # (the caller reading or building the next chunk) starts slow on this machine
+            # class, and the sums, twice the solves' work, then set the pace (bench_rls)
+            batches = (sums(item) for item in [(lo, min(nb, lo + _SUM_BLOCKS), cols, counts)
+                                               for lo in todo])
             solved = ordered_map(solves, accumulated(batches))
             try:
                 for got, buf in solved:
