@@ -9,7 +9,7 @@ compare it with (``tests/estimators/test_recursive_fast.py``, to 1e-10 relative)
   preallocated arrays (no allocation per call).
 * :func:`block_sums`, :func:`accumulate_blocks` and :func:`recurse_blocks` — a run of whole
   blocks of ``_BlockReplay`` with ``reset='none'``: the weighted Gram matrix of every block (the
-  rows' zero entries skipped; batches of blocks at once on the worker threads), the
+  rows' zero entries skipped; a batch of blocks at a time, without the GIL), the
   block-to-block recursion (additions only, in order), and θ with ``diag P`` at the trajectory
   rows (a batch at a time on the worker threads, from the state before it) by eliminating the
   offsets' diagonal block first (:func:`_lanes_schur`, 32 systems at once) or a
@@ -989,8 +989,9 @@ def block_sums(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: P
     column adds its products with the row's own entries. Otherwise every row's Gram matrix
     is taken on its own support (:func:`_gram_tiles`).
 
-    Each block's sums depend on its own samples alone, so batches of blocks run on worker
-    threads at once (without the GIL); :func:`recurse_blocks` then takes them in order.
+    Each block's sums depend on its own samples alone, so any batch of blocks can be summed
+    apart (without the GIL: the replay sums a batch while a worker thread solves the one
+    before); :func:`recurse_blocks` then takes them in order.
     """
     t, nr, p = phi.shape
     sh = np.empty(p, dtype=np.int64)
