@@ -75,8 +75,8 @@ def _kernels():
     return _KERNELS or None
 
 
-#: Blocks whose sums a worker of the compiled replay computes at a time (0.5 MB for 22
-#: parameters; at most two batches a thread ahead of the recursion)
+#: Blocks whose sums the compiled replay computes at a time (0.5 MB for 22 parameters; at
+#: most two batches a worker thread ahead of the solves)
 _SUM_BLOCKS = 128
 #: Below these sizes a ``fast=None`` job runs the numpy path unless numba is already loaded:
 #: importing numba and loading the cached kernels (about 0.4 s) would cost more than it saves.
@@ -1097,8 +1097,9 @@ class _BlockReplay:
         return True
 
     def _batch_sums(self, kern, phi, y, ell, n, size, free):  # noqa: PLR0913
-        """The function that sums a batch of blocks on a worker thread, into a buffer of
-        ``free`` (one whose solves are done) or a new one."""
+        """The function that sums a batch of blocks (in the calling thread, see
+        :meth:`_process_fast`), into a buffer of ``free`` (one whose solves are done) or a new
+        one."""
         p, basis = self.p, self.basis
 
         def sums(item):
@@ -1113,7 +1114,7 @@ class _BlockReplay:
             if basis is None:
                 code = kern.block_sums(phi[sl], y[sl], ell[sl], n, cols, counts, s_blk, b_blk,
                                        logw)
-            else:  # from the moments of the basis functions (BLAS products release the GIL)
+            else:  # from the moments of the basis functions
                 code = kern.block_stats(phi[sl], y[sl], ell[sl], n, stats, logw)
                 basis.fill(stats[: hi - lo], s_blk[: hi - lo], b_blk[: hi - lo])
             return code, lo, hi - lo, buf
@@ -1214,9 +1215,9 @@ def replay_arrays(  # noqa: PLR0913 - keyword-only, the settings of RecursiveLea
         Physical scales for the ``trace``/``eig`` bounds (default ones).
     fast : bool, optional
         With ``reset='none'``, run the blocks compiled with numba
-        (:func:`._rls_kernels.block_sums` on the worker threads,
-        :func:`._rls_kernels.recurse_blocks`); default: when numba is installed. The other
-        reset policies run the numpy reference.
+        (:func:`._rls_kernels.block_sums` in the calling thread,
+        :func:`._rls_kernels.recurse_blocks` on the worker threads); default: when numba is
+        installed. The other reset policies run the numpy reference.
 
     Returns
     -------
