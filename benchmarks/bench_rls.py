@@ -209,15 +209,10 @@ def online_update_times(log: _Log, repeats: int = 60, calls: int = 500):
     return {c: b * 1e6 for c, b in best.items()}
 
 
-def kern_factor() -> float:
-    from loadid_cli.estimators import _rls_kernels as kern
-
-    return kern._SHARED_FACTOR
-
-
 def block_sums_ways() -> list[str]:
     """``block_sums``' two ways on the rows of every model (20 000 samples of thesis-sim):
-    the ratio of their multiply-adds, which decides between them, and their times."""
+    the ratio of their multiply-adds, which decides between them, and their times (a
+    heading line first)."""
     import sys
     from pathlib import Path
 
@@ -226,7 +221,8 @@ def block_sums_ways() -> list[str]:
     from tests.helpers.payload_change import thesis_sim
 
     rec, _, _ = thesis_sim(20.0, rng=np.random.default_rng(3))
-    lines = []
+    lines = [f"block sums, the two ways (block_sums takes the shared Gram when its multiply-adds "
+             f"are at most {kern._SHARED_FACTOR}x the rows' own):"]
     for kind, offsets in (("stacked", True), ("net", True), ("single", True),
                           ("single", False)):
         prob = make_problem(rec, model=kind, offsets=offsets)
@@ -458,8 +454,6 @@ def main() -> None:  # noqa: C901 - one report, section by section
           f"{t_csv[True]:.3f} s, Python's formatting {t_csv[False]:.3f} s "
           f"({t_csv[False] / t_csv[True]:.1f}x)")
 
-    print(f"block sums, the two ways (block_sums takes the shared Gram when its multiply-adds "
-          f"are at most {kern_factor()}x the rows' own):")
     for line in block_sums_ways():
         print(line)
 

@@ -30,6 +30,7 @@ from .core import (
     index_as_slice,
     internal_wrench_summary,
     kernel_truncation_factor,
+    mean_net_force,
     misfit_warning,
     model_load_scales,
     model_parameter_scales,
@@ -234,9 +235,7 @@ def _problem_data(problem: Problem, chunk_size: int) -> _Data:
     def scales(model: LinearModel, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # load_scales and parameter_scales of the problem, with the mean force taken once
         if model.sensors not in mean_force:
-            sl = index_as_slice(problem.index)
-            mean_force[model.sensors] = np.mean(sum(rec.sensor(n).force[sl]
-                                                    for n in model.sensors), axis=0)
+            mean_force[model.sensors] = mean_net_force(problem, model.sensors)
         load = model_load_scales(model, mean_force[model.sensors], rec.gravity, theta)
         return load, model_parameter_scales(model, load, theta)
 

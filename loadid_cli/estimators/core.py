@@ -583,12 +583,12 @@ def load_scales(problem: Problem, theta: np.ndarray | None = None) -> np.ndarray
                              theta)
 
 
-def mean_net_force(problem: Problem) -> np.ndarray:
-    """The mean over the problem's samples of the sum of its model's sensors' forces, (3,)
-    (what :func:`load_scales` takes the weight from)."""
+def mean_net_force(problem: Problem, sensors: tuple[str, ...] | None = None) -> np.ndarray:
+    """The mean over the problem's samples of the sum of the forces of ``sensors`` (default:
+    its model's), (3,): what :func:`load_scales` takes the weight from."""
     rec = problem.recording
     sl = index_as_slice(problem.index)
-    forces = [rec.sensor(n).force[sl] for n in problem.model.sensors]
+    forces = [rec.sensor(n).force[sl] for n in (sensors or problem.model.sensors)]
     return np.mean(sum(forces), axis=0)
 
 

@@ -16,7 +16,8 @@ from .core import (
     estimate_from_recursion,
     index_as_slice,
     internal_wrench_check,
-    load_scales,
+    mean_net_force,
+    model_load_scales,
     noise_weights,
     sample_period,
     theta0_vector,
@@ -103,7 +104,8 @@ class GradientEstimator:
         internal = (background(internal_wrench_check, problem, y_all)
                     if model.kind == "stacked" else None)
         sigma = noise_weights(y_all, self.weighting)
-        gamma = load_scales(problem) ** 2
+        mean_force = mean_net_force(problem)  # once: the gains now and the scales at the end
+        gamma = model_load_scales(model, mean_force, problem.recording.gravity) ** 2
         info = np.zeros((p, p))
         info_y = np.zeros(p)
         yy = 0.0
@@ -144,7 +146,8 @@ class GradientEstimator:
         est = estimate_from_recursion(
             "gradient", problem, RecursionState(theta, info, np.full((p, p), np.nan)), sigma,
             details, threshold=self.threshold, chunk_size=self.chunk_size,
-            internal_wrench=None if internal is None else internal.result())
+            internal_wrench=None if internal is None else internal.result(),
+            mean_force=mean_force)
         ratio = _residual_ratio(info, info_y, yy, theta)
         if ratio > CONVERGENCE_RATIO:
             est = replace(est, warnings=(*est.warnings, (

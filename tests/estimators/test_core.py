@@ -64,6 +64,9 @@ def test_mean_net_force_is_the_mean_of_the_summed_forces_over_the_kept_samples()
     assert 0 < keep.size < rec.t.size
     by_hand = np.mean(rec.sensors[0].force[keep] + rec.sensors[1].force[keep], axis=0)
     np.testing.assert_allclose(core.mean_net_force(prob), by_hand, rtol=1e-12)
+    second = rec.sensors[1].name  # the sensors asked for, not the model's
+    np.testing.assert_allclose(core.mean_net_force(prob, (second,)),
+                               np.mean(rec.sensors[1].force[keep], axis=0), rtol=1e-12)
     single = make_problem(rec, model="single")  # the reference sensor alone
     np.testing.assert_allclose(core.mean_net_force(single), rec.sensors[0].force.mean(axis=0),
                                rtol=1e-12)
