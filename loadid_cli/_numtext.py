@@ -11,11 +11,13 @@ This module imports numba: import it only where numba is wanted.
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
-__all__ = ["fallbacks", "fallback_bytes", "put_int", "put_g10", "put_f6", "rows_text",
-           "write_rows"]
+__all__ = ["fallbacks", "fallback_bytes", "put_int", "put_g10", "put_f6", "rows_pieces",
+           "rows_text", "write_rows"]
 
 #: rows of a piece of :func:`rows_text` (below this, a table is written as one piece)
 PIECE_ROWS = 4096
@@ -40,6 +42,10 @@ def _jit_nogil(func):
 
 _POW10 = np.array([10.0**k for k in range(23)])
 _AMBIGUOUS = 1e-5
+_LOG10_2 = 0.30102999566398120
+#: "00", "01", … "99": two digits of a mantissa at a time
+_PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode("ascii"),
+                       dtype=np.uint8).copy()
 
 
 @_jit
@@ -58,7 +64,13 @@ def _g10_parts(v):
     ax = abs(v)
     if not (ax > 0.0 and ax < np.inf):
         return 0, 0, ax == 0.0
-    e = int(np.floor(np.log10(ax)))
+    # the decimal exponent from the binary one, at most one below floor(log10 |v|) (a
+    # logarithm costs more); the loop raises it. Never above: from above, a mantissa within
+    # 5e-10 of 10¹⁰ would be taken one decade too high. Below 1e-13 the estimate could be
+    # one decade past the exact powers of ten: there, the logarithm, as before.
+    e = int(np.floor((math.frexp(ax)[1] - 1) * _LOG10_2))
+    if e < -13:
+        e = int(np.floor(np.log10(ax)))
     for _ in range(3):  # log10 can be off by one next to a power of ten
         mf = _scaled(ax, 9 - e)
         if mf < 0.0:
@@ -66,6 +78,10 @@ def _g10_parts(v):
         if mf < 999999999.5:
             e -= 1
         elif mf >= 9999999999.5:
+            if mf - 9999999999.5 < _AMBIGUOUS:
+                # the rounded product decides the decade here: a mantissa of 9999999999.49…
+                # would be written one decade up, as 1 (9.9999999995e-13 as 1e-12)
+                return 0, 0, False
             e += 1
         else:
             frac = mf - np.floor(mf)
@@ -175,9 +191,17 @@ def put_g10(buf, at, v, digits):
     if m == 0:
         buf[at] = 48
         return at + 1
-    for q in range(9, -1, -1):
-        digits[q] = 48 + m % 10
-        m //= 10
+    # two digits at a time, in unsigned arithmetic (no sign corrections of // and %)
+    u = np.uint64(m)
+    hundred = np.uint64(100)
+    one = np.uint64(1)
+    for q in range(8, 0, -2):
+        r = u % hundred
+        u = u // hundred
+        digits[q] = _PAIRS[2 * r]
+        digits[q + 1] = _PAIRS[2 * r + one]
+    digits[0] = _PAIRS[2 * u]
+    digits[1] = _PAIRS[2 * u + one]
     nd = 10
     while nd > 1 and digits[nd - 1] == 48:
         nd -= 1
@@ -268,8 +292,8 @@ def fallback_bytes(values: np.ndarray, first_f6: bool) -> tuple[np.ndarray, np.n
     return mask, data, offsets
 
 
-def rows_text(values: np.ndarray, first_f6: bool, nan_empty: bool, counts: np.ndarray,  # noqa: PLR0913
-              newline: bytes, pieces: int = 1, map_fn=map, head: bytes = b"") -> bytes:
+def rows_pieces(values: np.ndarray, first_f6: bool, nan_empty: bool, counts: np.ndarray,  # noqa: PLR0913
+                newline: bytes, pieces: int = 1, map_fn=map) -> list[np.ndarray]:
     """The CSV rows of ``values`` (and ``counts``) by :func:`write_rows`, in pieces of rows.
 
     Parameters
@@ -281,24 +305,23 @@ def rows_text(values: np.ndarray, first_f6: bool, nan_empty: bool, counts: np.nd
         The end of every row.
     pieces : int
         Pieces to write apart (at most one per :data:`PIECE_ROWS` rows), each into its own
-        buffer; their texts are joined in order.
+        buffer.
     map_fn : callable
         ``map`` or an order-keeping parallel map (:func:`loadid_cli._parallel.ordered_map`):
         the pieces are independent and :func:`write_rows` runs without the GIL.
-    head : bytes
-        Written before the rows (a header), without another copy of the text.
 
     Returns
     -------
-    bytes
-        The same bytes for any ``pieces``.
+    list of ndarray
+        The pieces' texts in order, as uint8 arrays (buffers that a binary file writes
+        without a copy); joined, the same bytes for any ``pieces``.
     """
     rows = values.shape[0]
     pieces = max(1, min(int(pieces), rows // PIECE_ROWS))
     bounds = np.linspace(0, rows, pieces + 1).astype(np.int64)
     end = np.frombuffer(newline, dtype=np.uint8)
 
-    def piece(k: int) -> bytes:
+    def piece(k: int) -> np.ndarray:
         lo, hi = int(bounds[k]), int(bounds[k + 1])
         block = np.ascontiguousarray(values[lo:hi], dtype=float)
         mask, fb_bytes, fb_offsets = fallback_bytes(block, first_f6)
@@ -306,6 +329,13 @@ def rows_text(values: np.ndarray, first_f6: bool, nan_empty: bool, counts: np.nd
         buf = np.empty(block.size * 24 + (hi - lo) * (24 + end.size) + 16, dtype=np.uint8)
         n = write_rows(block, mask, fb_bytes, fb_offsets, first_f6, nan_empty,
                        counts[lo:hi] if counts.size else counts, end, buf)
-        return buf[:n].tobytes()
+        return buf[:n]
 
-    return b"".join([head, *map_fn(piece, range(pieces))])
+    return list(map_fn(piece, range(pieces)))
+
+
+def rows_text(values: np.ndarray, first_f6: bool, nan_empty: bool, counts: np.ndarray,  # noqa: PLR0913
+              newline: bytes, pieces: int = 1, map_fn=map, head: bytes = b"") -> bytes:
+    """:func:`rows_pieces` joined, after ``head`` (a header): the table's text as bytes."""
+    return b"".join([head, *rows_pieces(values, first_f6, nan_empty, counts, newline,
+                                         pieces=pieces, map_fn=map_fn)])
