@@ -79,15 +79,17 @@ def _header(path: Path, src: str) -> list[str]:
 def _parse(path: Path) -> pd.DataFrame:
     """The file parsed by pandas' C reader, fast when every column is numeric.
 
-    The first read uses pandas' defaults: its chunked tokenizer yields one consolidated
+    The first read uses pandas' defaults but for the search for missing-value markers
+    (``na_filter=False``, 5–8 % of the read): its chunked tokenizer yields one consolidated
     float64 block (columns are then views, not copies), and its number parser skips spaces
     around a number by itself. When a column is not numeric (a text column, a quoted
-    number after a space, a bad value), the file is read again with ``skipinitialspace`` in
-    one piece, so that every value and message is that of the careful read.
+    number after a space, a bad value, and now also an empty field or a ``NaN`` marker,
+    which this read keeps as text), the file is read again with ``skipinitialspace`` and
+    the markers in one piece, so that every value and message is that of the careful read.
     """
     with _warnings.catch_warnings():
         _warnings.simplefilter("ignore", pd.errors.DtypeWarning)
-        df = pd.read_csv(path)
+        df = pd.read_csv(path, na_filter=False)
     if all(pd.api.types.is_numeric_dtype(d) for d in df.dtypes):
         return df
     return pd.read_csv(path, skipinitialspace=True, low_memory=False)

@@ -214,3 +214,25 @@ def test_sensor_conventions_on_read_only_columns(two_arm):
     np.testing.assert_array_equal(got.linear_velocity, want.linear_velocity)
     np.testing.assert_array_equal(got.angular_velocity, want.angular_velocity)
     np.testing.assert_array_equal(got.force, -raw.force)
+
+
+def test_missing_value_markers_read_as_before(tmp_path, frame):
+    """The first, fast read takes no missing-value markers: a file with an empty field or a
+    ``NaN``/``NA`` marker is read again with them, giving the values and messages of the
+    careful read (and a file of plain numbers the same numbers)."""
+    path = _write(tmp_path, frame, "plain.csv")
+    plain = read_csv(path)
+    text = path.read_text().splitlines()
+    head = text[0].split(",")
+    j = head.index("arm2.wx")
+    for marker in ("", "NaN", "nan", "NA"):
+        rows = [r.split(",") for r in text[1:]]
+        rows[3][j] = marker
+        p = tmp_path / f"marker{marker or 'empty'}.csv"
+        p.write_text("\n".join([text[0], *(",".join(r) for r in rows)]) + "\n")
+        with pytest.raises(DataFormatError, match=r"arm2.wx.*row 5.*--drop-nan"):
+            read_csv(p)
+        rec = read_csv(p, drop_nan=True)
+        assert rec.n_samples == plain.n_samples - 1
+        keep = np.arange(plain.n_samples) != 3
+        np.testing.assert_array_equal(rec.sensor("arm1").force, plain.sensor("arm1").force[keep])
