@@ -768,18 +768,23 @@ class BatchLeastSquares:
         block is ``Σ_k A_kᵀ ẽ_k = Σ_j B_j (Σ_k z_k ẽ_kj / σ_j)``: the block sums of
         ``z_k ẽ_kᵀ`` (d × r) times a constant map into the observable scaled coordinates,
         so the regressor is never formed.
+
+        Only the functions of ``z`` that enter the rows (``B``'s nonzero columns: the
+        kinematic basis and the constant, not the wrenches, which enter ``y`` alone) enter
+        the scores and ``Aᵀe``: their sums run over those columns (13 of 25 for two arms).
         """
         model = data.model
         n, nout = data.n_samples, model.n_outputs
         ident, theta = sol.ident, sol.theta
         k = ident.rank
         b, q = data.basis_maps()
-        d = b.shape[2]
         c = (q - np.einsum("jpd,p->jd", b, theta)).T / sigma[None, :]  # (d, r): whitened e
-        bs = b / sigma[:, None, None]  # whitened rows A_j = B_j / σ_j
-        # (d·r, k): block sums of z ẽᵀ to scores in observable scaled coordinates
+        used = np.flatnonzero(np.any(b != 0.0, axis=(0, 1)))  # the columns in the rows
+        du = used.size
+        bs = b[:, :, used] / sigma[:, None, None]  # whitened rows A_j = B_j / σ_j
+        # (du·r, k): block sums of z ẽᵀ to scores in observable scaled coordinates
         to_scores = np.einsum("jpd,p,pk->djk", bs, ident.scales,
-                              ident.right_vectors[:, :k]).reshape(d * nout, k)
+                              ident.right_vectors[:, :k]).reshape(du * nout, k)
         resid = np.empty((nout, n))  # a row per channel, as the correlation sums read it
 
         def chunk(item: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -787,18 +792,19 @@ class BatchLeastSquares:
             ew = z @ c
             rows = z.shape[0]
             resid[:, pos : pos + rows] = ew.T  # each chunk its own columns
-            zte = z.T @ ew
             nb = -(-rows // _MICRO)
+            zu = np.zeros((nb * _MICRO, du))  # the rows' columns, zero padded to micro blocks
+            zu[:rows] = z[:, used]
+            zte = zu[:rows].T @ ew
             pad = nb * _MICRO - rows
             if pad:
-                z = np.vstack([z, np.zeros((pad, d))])
                 ew = np.vstack([ew, np.zeros((pad, nout))])
-            blocks = np.matmul(z.reshape(nb, _MICRO, d).transpose(0, 2, 1),
+            blocks = np.matmul(zu.reshape(nb, _MICRO, du).transpose(0, 2, 1),
                                ew.reshape(nb, _MICRO, nout))
-            return zte, blocks.reshape(nb, d * nout) @ to_scores
+            return zte, blocks.reshape(nb, du * nout) @ to_scores
 
         micro = []
-        zte = np.zeros((d, nout))
+        zte = np.zeros((du, nout))
         for zte_chunk, scores_chunk in ordered_map(chunk, with_offsets(data.chunks())):
             zte += zte_chunk  # in the chunks' order
             micro.append(scores_chunk)
