@@ -23,6 +23,7 @@ from .errors import OutputError
 __all__ = [
     "atomic_path",
     "write_text_atomic",
+    "write_bytes_atomic",
     "ensure_not_input",
     "ensure_distinct",
     "check_output",
@@ -235,3 +236,12 @@ def write_text_atomic(path: PathLike, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`atomic_path`)."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def write_bytes_atomic(path: PathLike, parts: Iterable) -> None:
+    """Write the bytes-like ``parts`` (bytes, memoryviews, uint8 arrays), one after the other,
+    to ``path`` atomically (see :func:`atomic_path`): a long table's pieces without joining
+    them into one more copy."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        for part in parts:
+            fh.write(part)

@@ -248,11 +248,18 @@ def basis_coefficients() -> np.ndarray:
     return _BASIS.copy()
 
 
-def _wrenches(recording: Recording, names: tuple[str, ...], index: slice | np.ndarray
-              ) -> np.ndarray:
-    """``[f₁ τ₁ f₂ τ₂ …]`` of the sensors ``names`` at ``index``, (T, 6N), written once."""
+def _wrenches(recording: Recording, names: tuple[str, ...], index: slice | np.ndarray,
+              channel_major: bool = False) -> np.ndarray:
+    """``[f₁ τ₁ f₂ τ₂ …]`` of the sensors ``names`` at ``index``, (T, 6N), written once;
+    with ``channel_major`` the transpose of a C-ordered (6N, T) array (the same numbers)."""
     sensors = [recording.sensor(n) for n in names]
     first = sensors[0].force[index]
+    if channel_major:
+        ht = np.empty((6 * len(sensors), first.shape[0]))
+        for i, s in enumerate(sensors):
+            ht[6 * i : 6 * i + 3] = (first if i == 0 else s.force[index]).T
+            ht[6 * i + 3 : 6 * i + 6] = s.torque[index].T
+        return ht.T
     h = np.empty((first.shape[0], 6 * len(sensors)))
     for i, s in enumerate(sensors):
         h[:, 6 * i : 6 * i + 3] = first if i == 0 else s.force[index]
@@ -311,9 +318,15 @@ class LinearModel:
             return ()
         return ("lumped",) if self.kind == "net" else self.sensors
 
-    def measurements(self, recording: Recording, index: slice | np.ndarray = slice(None)):
-        """The measurement vectors ``y``, shape (T, n_outputs)."""
-        h = _wrenches(recording, self.sensors, index)
+    def measurements(self, recording: Recording, index: slice | np.ndarray = slice(None),
+                     *, channel_major: bool = False):
+        """The measurement vectors ``y``, shape (T, n_outputs).
+
+        With ``channel_major`` the single and stacked models' ``y`` is Fortran-ordered (each
+        channel contiguous: what the noise estimate and the internal-wrench check read, where
+        a channel of a C-ordered array is a strided walk over all of it); the same numbers.
+        """
+        h = _wrenches(recording, self.sensors, index, channel_major)
         if self.kind != "net":  # single: the reference's wrench; stacked: all of them
             return h
         xs = self.grasp.transforms

@@ -166,3 +166,22 @@ def test_predict_and_whitened_rows_agree_with_the_regressor(rng, kind):
     sigma = rng.uniform(0.5, 2.0, size=model.n_outputs)
     np.testing.assert_allclose(model.regressor_rows(kin, slice(2, 9), sigma=sigma),
                                phi[2:9] / sigma[None, :, None], rtol=1e-14, atol=1e-15)
+
+
+@pytest.mark.parametrize("n_sensors", [1, 2, 3])
+def test_channel_major_measurements_are_the_same_numbers(rng, n_sensors):
+    """``channel_major``: each channel contiguous (what the noise estimate reads), the same
+    numbers for every model, on a slice and on a gathered index."""
+    load = random_load(rng, n_sensors)
+    t = np.arange(25) * 0.01
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc, offsets=rng.normal(size=(n_sensors, 6)))
+    kinds = ["single"] if n_sensors == 1 else ["stacked", "net"]
+    for kind in kinds:
+        model = build_model(rec, kind, offsets=True)
+        for index in (slice(None), slice(3, 17), np.array([0, 4, 5, 20])):
+            rows = model.measurements(rec, index)
+            cols = model.measurements(rec, index, channel_major=True)
+            np.testing.assert_array_equal(cols, rows)
+            if kind != "net":
+                assert cols.flags.f_contiguous and cols.shape == rows.shape

@@ -14,7 +14,7 @@ from typing import Any
 import click
 import numpy as np
 
-from .._atomic import check_output, check_outputs, write_text_atomic
+from .._atomic import check_output, check_outputs, write_bytes_atomic, write_text_atomic
 from .._json import dumps, to_jsonable
 from ..errors import DataFormatError, LoadidError
 from ..frames import DerivativeSettings
@@ -47,6 +47,7 @@ __all__ = [
     "load_options",
     "derivative_options",
     "derivative_settings",
+    "write_bytes_atomic",
     "write_text_atomic",
     "emit",
     "to_jsonable",

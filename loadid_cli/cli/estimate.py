@@ -31,7 +31,7 @@ from ._common import (
     read_truth,
     run_guarded,
     segment_option,
-    write_text_atomic,
+    write_bytes_atomic,
 )
 from ._consistent import consistent_options, consistent_result, consistent_text, prior_input
 from ._format import format_estimate, format_value
@@ -354,6 +354,11 @@ def estimate(  # noqa: PLR0913 - click passes one parameter per option
         emit(dumps(result) if as_json else format_estimate(result, str(log)), output)
         echo_warnings(result["warnings"])
         return
+    if method == "rls" and detect_format(log) == "csv":
+        # numba's import and set-up beside the reading of the CSV (parsed without the GIL)
+        from ..estimators.recursive import preload_kernels
+
+        preload_kernels()
     rec = load(log, m, reference=reference, gravity=gravity, drop_nan=drop_nan)
     problem = make_problem(rec, model=model, offsets=offsets, segment=segment, poses=poses,
                            derivative=settings)
@@ -391,9 +396,9 @@ def estimate(  # noqa: PLR0913 - click passes one parameter per option
         result["holdout"] = holdout_validation(problem, main_result.estimate, held,
                                                fraction=holdout, derivative=settings).to_dict()
     if trajectory and main_result.trajectory is not None:
-        write_text_atomic(trajectory, main_result.trajectory.to_csv())
+        write_bytes_atomic(trajectory, main_result.trajectory.csv_parts())
         for n, r in seq_results.items():
-            write_text_atomic(_sequence_path(trajectory, n), r.trajectory.to_csv())
+            write_bytes_atomic(_sequence_path(trajectory, n), r.trajectory.csv_parts())
 
     if as_json:
         text = dumps(result)

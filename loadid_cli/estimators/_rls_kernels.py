@@ -38,10 +38,11 @@ import numba
 import numpy as np
 
 # the trajectory's CSV text (Trajectory.to_csv) is written by these, re-exported here
-from .._numtext import fallback_bytes, fallbacks, rows_text, write_rows
+from .._numtext import fallback_bytes, fallbacks, rows_pieces, rows_text, write_rows
 
 __all__ = ["sri_update", "block_sums", "block_stats", "recurse_blocks", "accumulate_blocks",
-           "supports", "rows_text", "write_rows", "fallbacks", "fallback_bytes"]
+           "supports", "rows_pieces", "rows_text", "write_rows", "fallbacks", "fallback_bytes",
+           "warm_up"]
 
 
 def _jit(func):
@@ -1168,3 +1169,14 @@ def accumulate_blocks(s_blk, b_blk, logw_blk, a, b, a0, b0):
         _accumulate_block(s_blk[blk], b_blk[blk], logw_blk[blk], a, b, a0, b0)
     _fill_lower(a)
 
+
+def warm_up() -> None:
+    """Load one cached kernel (with the replay's argument types) on tiny arrays.
+
+    The first kernel that a process loads sets up numba's compiler target, about 0.2 s of
+    Python (its registries of implementations); :func:`~.recursive.preload_kernels` has it
+    done beside the reading of a log.
+    """
+    p = 2
+    accumulate_blocks(np.zeros((1, p, p)), np.zeros((1, p)), np.zeros(1), np.eye(p),
+                      np.zeros(p), np.eye(p), np.zeros(p))

@@ -975,8 +975,10 @@ def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
     def residuals(item: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray]:
         chunk, at = item  # at: the chunk's first row in measurements
         sl = index_as_slice(chunk)
+        # a row per sample (the sums of squares below run down the rows, in any layout of
+        # the measurements given)
         y = (model.measurements(problem.recording, sl) if measurements is None
-             else measurements[at : at + chunk.size])
+             else np.ascontiguousarray(measurements[at : at + chunk.size]))
         e = y - model.predict(problem.kinematics, theta, sl)
         return np.sum(e**2, axis=0), e
 

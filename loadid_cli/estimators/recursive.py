@@ -26,6 +26,7 @@ For λ = 1 the extra terms vanish and this is (2.14) exactly; for λ < 1 the ter
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import partial
 from typing import Protocol, runtime_checkable
@@ -75,6 +76,31 @@ def _kernels():
     return _KERNELS or None
 
 
+def preload_kernels() -> threading.Thread | None:
+    """Start importing numba and loading a kernel on a thread of its own (None: not started).
+
+    For a command that will replay a long log and reads it first: importing numba and
+    setting up its compiler target (:func:`._rls_kernels.warm_up`) is about 0.45 s of Python,
+    which the reading of a CSV log (pandas parses it without the GIL) hides. It does not set
+    what :func:`_kernels` returns, so that which path a replay takes (:func:`_use_fast`) never
+    depends on how far the thread got. Not started with one worker thread
+    (``LOADID_NUM_THREADS=1``), or when the kernels are loaded already.
+    """
+    if _KERNELS is not None or thread_count() == 1:
+        return None
+
+    def load() -> None:
+        try:
+            from . import _rls_kernels
+            _rls_kernels.warm_up()
+        except Exception:  # noqa: BLE001, S110 - a head start only: the replay loads them itself
+            pass
+
+    thread = threading.Thread(target=load, name="loadid-preload", daemon=False)
+    thread.start()
+    return thread
+
+
 #: Blocks whose sums the compiled replay computes at a time (0.5 MB for 22 parameters; at
 #: most two batches a worker thread ahead of the solves)
 _SUM_BLOCKS = 128
@@ -107,6 +133,7 @@ __all__ = [
     "Replay",
     "RecursiveLeastSquares",
     "RecursiveEstimator",
+    "preload_kernels",
 ]
 
 
@@ -666,6 +693,15 @@ class Trajectory:
         Python's formatting is the reference. Default: when numba is installed, for 500 000
         numbers or more (or when the kernels are loaded already).
         """
+        return b"".join(self.csv_parts(fast)).decode("utf-8")
+
+    def csv_parts(self, fast: bool | None = None) -> list:
+        """:meth:`to_csv`'s text as UTF-8 pieces (bytes-like, in order), for a binary file.
+
+        The compiled path's pieces are the kernels' own buffers: a file writes them without
+        the decoded string and the joined copy (80 MB of copies for a 10-minute log at 10 ms
+        rows).
+        """
         header = ",".join(["t", *self.names, *(f"{n}_std" for n in self.names), "resets"])
         values = np.column_stack([self.t, self.theta, self.std]).astype(float)
         counts = np.asarray(self.resets, dtype=np.int64)
@@ -674,12 +710,11 @@ class Trajectory:
             lines = [header] + [fmt % (*row, c) for row, c in zip(values.tolist(),
                                                                    counts.tolist(),
                                                                    strict=True)]
-            return "\n".join(lines) + "\n"
+            return [("\n".join(lines) + "\n").encode("utf-8")]
         # pieces of rows on the worker threads (the kernel runs without the GIL)
-        text = _kernels().rows_text(values, True, False, counts, b"\n",
-                                    pieces=2 * thread_count(), map_fn=ordered_map,
-                                    head=(header + "\n").encode("utf-8"))
-        return text.decode("utf-8")
+        return [(header + "\n").encode("utf-8"),
+                *_kernels().rows_pieces(values, True, False, counts, b"\n",
+                                        pieces=2 * thread_count(), map_fn=ordered_map)]
 
 
 def _lower_inverse(low: np.ndarray) -> np.ndarray:
@@ -1406,7 +1441,8 @@ class RecursiveLeastSquares:
         # the measurements once: the noise weights, the replay, the residual pass and the
         # internal-wrench check (a stacked model's measurements are the sensors' wrenches) read
         # them
-        y_all = model.measurements(problem.recording, index_as_slice(problem.index))
+        y_all = model.measurements(problem.recording, index_as_slice(problem.index),
+                                   channel_major=True)
         # the options are good: the internal-wrench check of the final estimate, which depends
         # on the log alone, runs on a worker thread while this one prepares the replay (numpy
         # releases the GIL in its loops, so the two share the cores)
@@ -1431,7 +1467,8 @@ class RecursiveLeastSquares:
             sl = index_as_slice(chunk)
             phi = (model.regressor_rows(problem.kinematics, sl, sigma=sigma)
                    if basis is None else model.basis_functions(problem.kinematics, sl))
-            y = y_all[at : at + chunk.size]
+            # a row per sample, as the replay reads it (a copy a chunk of the channel-major y)
+            y = np.ascontiguousarray(y_all[at : at + chunk.size])
             return problem.recording.t[sl], phi, _whiten(y, sigma[None, :])
 
         # the worker threads build the next chunks' rows while the recursion (the compiled

@@ -10,7 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from loadid_cli._atomic import check_output, ensure_not_input, write_text_atomic
+from loadid_cli._atomic import (
+    check_output,
+    ensure_not_input,
+    write_bytes_atomic,
+    write_text_atomic,
+)
 from loadid_cli.errors import OutputError
 from tests.cli.conftest import digest, invoke
 
@@ -142,6 +147,52 @@ def test_disk_full_while_writing(run_csv, tmp_path, monkeypatch):
     _refused(r, str(out), "no space left on the device")
     assert not out.exists()
     assert not list(tmp_path.glob(".*.tmp"))  # the temporary file is removed
+
+
+def test_bytes_written_in_parts_or_not_at_all(tmp_path, monkeypatch):
+    """The trajectory's pieces are written one after the other into the temporary file; a
+    failure part way leaves neither a partial file nor the temporary one."""
+    import numpy as np
+
+    out = tmp_path / "traj.csv"
+    parts = [b"t,m\n", np.frombuffer(b"0.0,1\n", dtype=np.uint8), memoryview(b"0.1,2\n")]
+    write_bytes_atomic(out, parts)
+    assert out.read_bytes() == b"t,m\n0.0,1\n0.1,2\n"
+
+    def failing():
+        yield b"t,m\n"
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    with pytest.raises(OutputError, match="no space left"):
+        write_bytes_atomic(out, failing())
+    assert out.read_bytes() == b"t,m\n0.0,1\n0.1,2\n"  # the old file stays whole
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_trajectory_disk_full(run_csv, tmp_path, monkeypatch):
+    import loadid_cli._atomic as atomic
+
+    class _Full:
+        """A file on a full disk: writing fails."""
+
+        def __init__(self, path, mode):
+            self._fh = open(path, mode)  # noqa: SIM115 - closed by __exit__
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self._fh.close()
+
+        def write(self, data):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(atomic, "open", _Full, raising=False)
+    out = tmp_path / "traj.csv"
+    r = invoke("estimate", run_csv, "--method", "rls", "--trajectory", out)
+    _refused(r, str(out), "no space left on the device")
+    assert not out.exists()
+    assert not list(tmp_path.glob(".*.tmp"))
 
 
 def test_permission_denied(run_csv, tmp_path, monkeypatch):

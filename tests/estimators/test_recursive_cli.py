@@ -144,3 +144,20 @@ def test_help_explains_memory():
     r = run("estimate", "--help")
     assert r.exit_code == 0
     assert "--memory" in r.output and "0.1 s" in r.output and "--sequence" in r.output
+
+
+def test_numba_is_loaded_beside_the_reading_of_a_csv_for_rls_only(log, monkeypatch):
+    """``--method rls`` on a CSV starts the kernels' preload before the log is read; a batch
+    fit does not, and the estimate is the same with and without it."""
+    import loadid_cli.estimators.recursive as recursive
+
+    calls = []
+    real = recursive.preload_kernels
+    monkeypatch.setattr(recursive, "preload_kernels", lambda: calls.append(1) or real())
+    with_preload = run("estimate", log[0], "--method", "rls", "--json")
+    assert with_preload.exit_code == 0 and calls == [1]
+    run("estimate", log[0], "--json")
+    assert calls == [1]
+    monkeypatch.setattr(recursive, "preload_kernels", lambda: None)
+    without = run("estimate", log[0], "--method", "rls", "--json")
+    assert json.loads(without.stdout)["theta"] == json.loads(with_preload.stdout)["theta"]

@@ -558,3 +558,47 @@ def test_online_state_written_from_outside_is_taken_up(rng):
         out_f = fast.update(phi[k], y[k])
         out_r = ref.update(phi[k], y[k])
     assert _rel(out_f, out_r, 1e-6) < 1e-10
+
+
+def test_trajectory_csv_parts_are_its_text(rng):
+    """The pieces a binary file is written from are the text, on both paths."""
+    k, p = 9000, 3
+    tr = _trajectory(np.arange(k) * 0.01, rng.normal(size=(k, p)),
+                     np.abs(rng.normal(size=(k, p))), rng.integers(0, 3, size=k))
+    for fast in (True, False):
+        parts = tr.csv_parts(fast=fast)
+        assert b"".join(parts).decode("utf-8") == tr.to_csv(fast=fast) == tr.to_csv(fast=False)
+    assert len(tr.csv_parts(fast=True)) > 2  # the header, then the kernel's pieces
+
+
+_PRELOAD = """
+import sys, threading
+import loadid_cli.estimators.recursive as rec
+assert "numba" not in sys.modules
+thread = rec.preload_kernels()
+assert thread is not None and rec.preload_kernels() is not None
+thread.join()
+assert "numba" in sys.modules and "loadid_cli.estimators._rls_kernels" in sys.modules
+# the head start does not decide the path of a short replay: that waits for _kernels()
+assert rec._KERNELS is None and rec._use_fast(None, 10, rec._FAST_MIN_SAMPLES) is False
+assert rec._kernels() is not None and rec.preload_kernels() is None
+print("ok")
+"""
+
+
+def test_preload_loads_numba_but_decides_nothing():
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "LOADID_NUM_THREADS"}
+    env["LOADID_NUM_THREADS"] = "2"
+    out = subprocess.run([sys.executable, "-c", _PRELOAD], capture_output=True, text=True,
+                         env=env, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+    env["LOADID_NUM_THREADS"] = "1"
+    one = subprocess.run([sys.executable, "-c", "import loadid_cli.estimators.recursive as r; "
+                          "print(r.preload_kernels())"], capture_output=True, text=True,
+                         env=env, timeout=120)
+    assert one.stdout.strip() == "None", one.stderr
