@@ -105,10 +105,11 @@ class _Solution:
 class _Residuals:
     """The residual pass: whitened residuals, block scores, and ``Aᵀe`` for the refinement."""
 
-    whitened: np.ndarray  # (r, n), float64: one row per channel
+    whitened: np.ndarray  # (r, n), float64: one row per channel (spent by the correlation)
     scores: np.ndarray  # (n / _MICRO, k) score sums in observable scaled coordinates
     atr: np.ndarray  # (p,)
     sigma: np.ndarray | None = None  # (r,) the weights of the pass (for the micro Grams)
+    sum_squares: float = float("nan")  # Σ ẽ², taken before the correlation (no squared copy)
 
 
 @dataclass(frozen=True)
@@ -240,17 +241,14 @@ def _problem_data(problem: Problem, chunk_size: int) -> _Data:
         return load, model_parameter_scales(model, load, theta)
 
     t = problem.t
+    maps = _Maps(chunks, problem.n_samples, len(sensors))
     return _Data(
         model=problem.model, n_samples=problem.n_samples,
         t_span=(float(t[0]), float(t[-1])) if t.size else (np.nan, np.nan),
         warnings=tuple(problem.warnings), derived=kin.derived,
         zz=_moments(chunks(), d), chunks=chunks,
-        measurements=lambda model: _z_map(chunks(), model.basis_maps(len(sensors))[1].T,
-                                          problem.n_samples),
-        scales=scales,
-        internal_wrench=lambda model: internal_wrench_summary(
-            _z_map(chunks(), _internal_map(model, len(sensors)), problem.n_samples)),
-        source=rec.source,
+        measurements=maps.measurements, scales=scales,
+        internal_wrench=maps.internal_wrench, source=rec.source,
     )
 
 
@@ -258,15 +256,66 @@ def _z_map(chunks: Iterable[np.ndarray], m: np.ndarray, n: int) -> np.ndarray:
     """``z m`` over all the ``n`` samples, chunk after chunk (measurements, internal wrench).
 
     Returned in Fortran order: each channel is contiguous, as the noise estimate wants it.
+    The products run over the functions of ``z`` that the map reads (a run of them: the
+    wrenches of the sensors, for the measurements and the internal wrench), the others
+    adding exact zeros.
     """
     out = np.empty((m.shape[1], n))
+    nz = np.flatnonzero(np.any(m != 0.0, axis=1))
+    cols = (slice(int(nz[0]), int(nz[-1]) + 1) if nz.size and nz[-1] - nz[0] + 1 == nz.size
+            else slice(None))
+    mt = np.ascontiguousarray(m[cols].T)
 
     def chunk(item: tuple[np.ndarray, int]) -> None:  # each chunk its own columns
         z, pos = item
-        out[:, pos : pos + z.shape[0]] = m.T @ z.T
+        out[:, pos : pos + z.shape[0]] = mt @ z[:, cols].T
 
     for_each(chunk, with_offsets(chunks))
     return out.T
+
+
+class _Maps:
+    """The measurements and internal wrenches of :class:`_Data`, linear maps of ``z``.
+
+    A stacked fit reads three maps of the same samples: its measurements, then those of the
+    net model it is compared with and the internal wrench (:meth:`BatchLeastSquares.
+    _stacked_checks`). The first request of a stacked model's measurements takes all three
+    in one pass over the chunks (one read of them instead of three); the other two are
+    kept until asked for, and handed over once (then freed with their user).
+    """
+
+    def __init__(self, chunks: Callable[[], Iterator[np.ndarray]], n: int,
+                 n_sensors: int) -> None:
+        self._chunks, self._n, self._n_sensors = chunks, n, n_sensors
+        self._kept: list[tuple[np.ndarray, np.ndarray]] = []  # (map, z map)
+
+    def _take(self, m: np.ndarray) -> np.ndarray | None:
+        for i, (mm, out) in enumerate(self._kept):
+            if mm.shape == m.shape and np.array_equal(mm, m):
+                del self._kept[i]
+                return out
+        return None
+
+    def measurements(self, model: LinearModel) -> np.ndarray:
+        m = model.basis_maps(self._n_sensors)[1].T
+        out = self._take(m)
+        if out is not None:
+            return out
+        maps = [m]
+        if model.kind == "stacked":
+            maps += [model.with_kind("net").basis_maps(self._n_sensors)[1].T,
+                     _internal_map(model, self._n_sensors)]
+        both = _z_map(self._chunks(), np.hstack(maps), self._n).T  # (channels, n), C order
+        at = np.cumsum([0] + [x.shape[1] for x in maps])
+        outs = [both[a:b].T for a, b in zip(at[:-1], at[1:], strict=True)]
+        self._kept.extend(zip(maps[1:], outs[1:], strict=True))
+        return outs[0]
+
+    def internal_wrench(self, model: LinearModel):
+        m = _internal_map(model, self._n_sensors)
+        out = self._take(m)
+        return internal_wrench_summary(out if out is not None
+                                       else _z_map(self._chunks(), m, self._n))
 
 
 def _internal_map(model: LinearModel, n_sensors: int) -> np.ndarray:
@@ -506,15 +555,11 @@ class StreamedLog:
         warns = list(self.warnings)
         if model.kind != "single":
             warns.extend(self.grasp.slips())
+        maps = _Maps(self._blocks, self.n_samples, n_s)
         return _Data(model=model, n_samples=self.n_samples, t_span=self.t_span,
                      warnings=tuple(warns), derived=self.derived, zz=self.zz,
-                     chunks=self._blocks,
-                     measurements=lambda m: _z_map(self._blocks(), m.basis_maps(n_s)[1].T,
-                                                   self.n_samples),
-                     scales=scales,
-                     internal_wrench=lambda m: internal_wrench_summary(
-                         _z_map(self._blocks(), _internal_map(m, n_s), self.n_samples)),
-                     source=self.source)
+                     chunks=self._blocks, measurements=maps.measurements, scales=scales,
+                     internal_wrench=maps.internal_wrench, source=self.source)
 
 
 class _Differentiator:
@@ -840,7 +885,7 @@ class BatchLeastSquares:
             cz_k = (inv_s[:, None] ** 2) * meat * (inv_s[None, :] ** 2)
             return _Covariance(0.5 * (cz_k + cz_k.T), "batch-means sandwich",
                                blocks=int(gb.shape[0]), block_samples=int(block * _MICRO))
-        s2 = float(np.vdot(res.whitened, res.whitened)) / rank_dof  # no squared copy
+        s2 = res.sum_squares / rank_dof
         if self.robust_covariance and lag > 1 and scores.shape[0] > 1:
             # too few blocks for batch means: the Newey–West sandwich of the micro-block
             # scores, bandwidth _NW_BANDWIDTH times the residuals' correlation length
@@ -1020,7 +1065,11 @@ class BatchLeastSquares:
             delta = observable_pinv_apply(sol.ident, res.atr)
             sol = replace(sol, theta=sol.theta + delta)
             refinement = float(np.max(np.abs(delta / scales)))
-        lag, rho = residual_correlation_length(res.whitened, channels_first=True)
+        # the residuals' sums first: the correlation then centres and scales them in place
+        mean_squares = _row_mean_squares(res.whitened)
+        res = replace(res, sum_squares=float(np.vdot(res.whitened, res.whitened)))
+        lag, rho = residual_correlation_length(res.whitened, channels_first=True,
+                                               overwrite=True)
         cov = self._covariance(data, sol.ident, res, lag, rho)
         sol, cov, eff_noise = self._rejudge(data, sol, cov, res.atr, both)
         # the parameters and combinations are judged on the covariance actually reported
@@ -1040,7 +1089,7 @@ class BatchLeastSquares:
                            else None),
         )
         est = _masked_estimate(data, sol.theta, full_cov, ident, details,
-                               residual_rms=np.sqrt(_row_mean_squares(res.whitened)) * sigma,
+                               residual_rms=np.sqrt(mean_squares) * sigma,
                                noise_std=(sigma if self.weighting == "noise"
                                           else channel_noise(y_all)))
         return replace(est, information=observable_information(scales, vk, cov.cov_z))

@@ -269,7 +269,8 @@ def misfit_warning(residual_rms: np.ndarray, noise: np.ndarray,
 
 
 def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL, *,
-                                channels_first: bool = False) -> tuple[int, np.ndarray]:
+                                channels_first: bool = False,
+                                overwrite: bool = False) -> tuple[int, np.ndarray]:
     """First lag at which the mean autocorrelation of the residual columns falls below ``level``.
 
     Parameters
@@ -279,6 +280,9 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
     level : float
     channels_first : bool
         ``e`` holds one channel per row (the layout the sums run on; no transposed copy).
+    overwrite : bool
+        With ``channels_first`` and a C-ordered float64 ``e``: centre and scale its rows in
+        place (the same numbers, without a copy of the residuals; ``e`` is then spent).
 
     Returns
     -------
@@ -300,10 +304,14 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
     rows = e if channels_first else e.T
     direct = min(max_lag, _DIRECT_LAGS)
 
+    in_place = (overwrite and channels_first and e.dtype == np.float64
+                and e.flags.c_contiguous and e.flags.writeable)
+
     def normalised(j: int) -> tuple[np.ndarray | None, list[float]]:
-        # a channel per worker thread: centred and scaled to unit norm in a contiguous copy
-        # (the (1, n) views keep every sum that of the whole (r, n) array, row by row)
-        x = np.array(rows[j], dtype=float)[None, :]
+        # a channel per worker thread: centred and scaled to unit norm in a contiguous copy,
+        # or in its own row (the (1, n) views keep every sum that of the whole (r, n) array,
+        # row by row)
+        x = rows[j : j + 1] if in_place else np.array(rows[j], dtype=float)[None, :]
         x -= x.mean(axis=1)[:, None]
         denom = np.einsum("ij,ij->i", x, x)
         if not denom[0] > 0:
