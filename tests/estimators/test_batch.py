@@ -218,3 +218,47 @@ def test_row_mean_squares_are_numpys_mean_bit_for_bit():
     x[3, 17] = np.nan
     x[4, 5] = np.inf
     np.testing.assert_array_equal(_row_mean_squares(x), np.mean(x**2, axis=1))
+
+
+def test_stacked_maps_in_one_pass_are_those_of_each_model(rng):
+    """A stacked model's measurements, the net model's and the internal wrench, taken in one
+    pass (``_Maps``), are the numbers of one pass each and of the models themselves; the
+    two kept maps are handed over once."""
+    from loadid_cli.estimators import batch as batch_mod
+
+    load = random_load(rng, 2)
+    t = np.arange(400) * 0.002
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc, offsets=rng.normal(size=(2, 6)),
+                         internal_scale=3.0)
+    prob = make_problem(rec, model="stacked")
+    data = batch_mod._problem_data(prob, chunk_size=64)  # several chunks
+    model, net = data.model, data.model.with_kind("net")
+    n_s = len(model.grasp.names)
+    y = data.measurements(model)
+    assert y.flags.f_contiguous
+    np.testing.assert_array_equal(y, batch_mod._z_map(data.chunks(), model.basis_maps(n_s)[1].T,
+                                                      prob.n_samples))
+    np.testing.assert_allclose(y, model.measurements(rec), rtol=0, atol=1e-12)
+    kept = data.measurements(net)
+    np.testing.assert_array_equal(kept, batch_mod._z_map(data.chunks(),
+                                                         net.basis_maps(n_s)[1].T,
+                                                         prob.n_samples))
+    np.testing.assert_allclose(kept, net.measurements(rec), rtol=1e-12, atol=1e-10)
+    again = data.measurements(net)  # handed over: computed anew, the same numbers
+    assert again is not kept and np.array_equal(again, kept)
+    iw = data.internal_wrench(model)
+    direct = batch_mod.internal_wrench_summary(
+        batch_mod._z_map(data.chunks(), batch_mod._internal_map(model, n_s), prob.n_samples))
+    assert (iw.rms, iw.noise, iw.warnings) == (direct.rms, direct.noise, direct.warnings)
+
+
+def test_z_map_over_the_columns_it_reads_is_the_full_product(rng):
+    from loadid_cli.estimators import batch as batch_mod
+
+    chunks = [rng.normal(size=(50, 9)), rng.normal(size=(31, 9))]
+    for rows in ([3, 4, 5], [0, 4, 8], list(range(9)), []):
+        m = np.zeros((9, 4))
+        m[rows] = rng.normal(size=(len(rows), 4))
+        got = batch_mod._z_map(iter(chunks), m, 81)
+        np.testing.assert_allclose(got, np.vstack(chunks) @ m, rtol=1e-14, atol=1e-14)

@@ -340,3 +340,21 @@ def test_correlation_length_takes_either_layout(rng):
     assert lag == lag_t > core._DIRECT_LAGS  # the spectrum path is taken
     np.testing.assert_allclose(rho_t, rho, rtol=0, atol=1e-14)
     np.testing.assert_array_equal(e, keep)
+
+
+@pytest.mark.parametrize("smooth", [0.0, 0.01])
+def test_correlation_length_in_place_is_the_copy(rng, smooth):
+    """``overwrite``: the same lag and autocorrelation, bit for bit, with the rows centred
+    and scaled in place; without it (or for a layout it cannot overwrite) the input stays."""
+    e = np.cumsum(rng.normal(size=(3, 6000)), axis=1) * smooth + rng.normal(size=(3, 6000))
+    e[1] *= 40.0  # channels of different scales
+    keep = e.copy()
+    lag, rho = core.residual_correlation_length(e, channels_first=True)
+    np.testing.assert_array_equal(e, keep)
+    lag_in, rho_in = core.residual_correlation_length(e, channels_first=True, overwrite=True)
+    assert lag_in == lag and np.array_equal(rho_in, rho)
+    np.testing.assert_allclose(e.mean(axis=1), 0.0, atol=1e-15)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", e, e), 1.0, rtol=1e-12)
+    f = np.asfortranarray(keep)  # not C-ordered: read, not written
+    assert core.residual_correlation_length(f, channels_first=True, overwrite=True)[0] == lag
+    np.testing.assert_array_equal(f, keep)
