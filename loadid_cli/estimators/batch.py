@@ -832,20 +832,26 @@ class BatchLeastSquares:
                               ident.right_vectors[:, :k]).reshape(du * nout, k)
         resid = np.empty((nout, n))  # a row per channel, as the correlation sums read it
 
+        ct = np.ascontiguousarray(c.T)
+
         def chunk(item: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray]:
             z, pos = item
-            ew = z @ c
             rows = z.shape[0]
-            resid[:, pos : pos + rows] = ew.T  # each chunk its own columns
-            nb = -(-rows // _MICRO)
-            zu = np.zeros((nb * _MICRO, du))  # the rows' columns, zero padded to micro blocks
-            zu[:rows] = z[:, used]
-            zte = zu[:rows].T @ ew
-            pad = nb * _MICRO - rows
-            if pad:
-                ew = np.vstack([ew, np.zeros((pad, nout))])
-            blocks = np.matmul(zu.reshape(nb, _MICRO, du).transpose(0, 2, 1),
-                               ew.reshape(nb, _MICRO, nout))
+            # ẽᵀ = cᵀ zᵀ written by the product straight into the chunk's columns of resid
+            et = resid[:, pos : pos + rows]
+            np.matmul(ct, z.T, out=et)
+            nb, pad = -(-rows // _MICRO), -rows % _MICRO
+            zu = np.empty((nb * _MICRO, du))  # the rows' columns, zero padded to micro blocks
+            np.take(z, used, axis=1, out=zu[:rows])
+            zu[rows:] = 0.0
+            zte = zu[:rows].T @ et.T
+            full = rows - rows % _MICRO  # whole micro blocks read ẽ in place; a last one
+            e_blocks = et[:, :full].reshape(nout, full // _MICRO, _MICRO).transpose(1, 2, 0)
+            if pad:  # that is padded, from a copy
+                tail = np.zeros((1, _MICRO, nout))
+                tail[0, : rows - full] = et[:, full:].T
+                e_blocks = np.concatenate([e_blocks, tail])
+            blocks = np.matmul(zu.reshape(nb, _MICRO, du).transpose(0, 2, 1), e_blocks)
             return zte, blocks.reshape(nb, du * nout) @ to_scores
 
         micro = []

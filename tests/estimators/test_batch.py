@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -262,3 +264,41 @@ def test_z_map_over_the_columns_it_reads_is_the_full_product(rng):
         m[rows] = rng.normal(size=(len(rows), 4))
         got = batch_mod._z_map(iter(chunks), m, 81)
         np.testing.assert_allclose(got, np.vstack(chunks) @ m, rtol=1e-14, atol=1e-14)
+
+
+@pytest.mark.parametrize("chunk_size", [64, 37, 8, 5])
+def test_residual_pass_is_the_definition_in_any_chunking(rng, chunk_size):
+    """The residual pass (residuals written in place by the product, the scores over the
+    columns the rows read, micro blocks read in place and a padded last one) against the
+    definition: ẽ = (y − Φθ)/σ, and per micro block of a chunk Σ_k Σ_j ẽ_kj A_kj in the
+    observable scaled coordinates, A = Φ/σ."""
+    from loadid_cli.estimators import batch as batch_mod
+
+    load = random_load(rng, 2)
+    t = np.arange(301) * 0.002
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc, offsets=rng.normal(size=(2, 6)))
+    prob = make_problem(rec, model="stacked")
+    data = batch_mod._problem_data(prob, chunk_size=chunk_size)
+    est = BatchLeastSquares(chunk_size=chunk_size)
+    sigma = rng.uniform(0.5, 2.0, size=data.model.n_outputs)
+    normal = est._accumulate(data, sigma, "gram")
+    rough = batch_mod.rough_solution(normal)
+    scales = batch_mod._Scales(*data.scales(data.model, rough))
+    sol = est._solve(data, sigma, normal, scales, rough)
+    sol = replace(sol, theta=sol.theta + rng.normal(size=sol.theta.size) * 1e-3)
+    res = est._residual_pass(data, sigma, sol)
+
+    phi, y = data.model.system(rec, prob.kinematics)
+    a = phi / sigma[None, :, None]
+    e = (y - phi @ sol.theta) / sigma[None, :]
+    np.testing.assert_allclose(res.whitened, e.T, rtol=0, atol=1e-11)
+    k = sol.ident.rank
+    to_v = sol.ident.scales[:, None] * sol.ident.right_vectors[:, :k]
+    per_sample = np.einsum("nj,njp->np", e, a) @ to_v
+    want = []
+    for lo in range(0, prob.n_samples, chunk_size):
+        part = per_sample[lo : lo + chunk_size]
+        want += [part[i : i + 8].sum(axis=0) for i in range(0, part.shape[0], 8)]
+    np.testing.assert_allclose(res.scores, np.array(want), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(res.atr, np.einsum("nj,njp->p", e, a), rtol=1e-9, atol=1e-9)
