@@ -996,11 +996,12 @@ def _replay_residuals(problem: Problem, theta: np.ndarray, sigma: np.ndarray,
     # the chunks' residuals on the worker threads, summed here in the chunks' order
     for ss_chunk, e in ordered_map(residuals, with_offsets(problem.chunks(chunk_size))):
         ss += ss_chunk
-        tail.append(e / sigma[None, :])
+        tail.append(e)
         kept += e.shape[0]
         while tail and kept - tail[0].shape[0] >= _CORRELATION_SAMPLES:
             kept -= tail.pop(0).shape[0]
-    return ss, np.vstack(tail)[-_CORRELATION_SAMPLES:]
+    # whitened once they are known to be kept (the same numbers as chunk by chunk)
+    return ss, np.vstack([e / sigma[None, :] for e in tail])[-_CORRELATION_SAMPLES:]
 
 
 def estimate_from_recursion(method: str, problem: Problem, state: RecursionState,  # noqa: PLR0913
