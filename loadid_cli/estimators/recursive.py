@@ -80,8 +80,9 @@ def preload_kernels() -> threading.Thread | None:
     """Start importing numba and loading a kernel on a thread of its own (None: not started).
 
     For a command that will replay a long log and reads it first: importing numba and
-    setting up its compiler target (:func:`._rls_kernels.warm_up`) is about 0.45 s of Python,
-    which the reading of a CSV log (pandas parses it without the GIL) hides. It does not set
+    setting up its compiler target (:func:`._rls_kernels.warm_up`; the first calls "from the
+    cache" that ``benchmarks/bench_rls.py`` prints) is Python that holds the GIL, which the
+    reading of a CSV log (pandas parses it without the GIL) hides. It does not set
     what :func:`_kernels` returns, so that which path a replay takes (:func:`_use_fast`) never
     depends on how far the thread got. Not started with one worker thread
     (``LOADID_NUM_THREADS=1``), or when the kernels are loaded already.
@@ -695,12 +696,12 @@ class Trajectory:
         """
         return b"".join(self.csv_parts(fast)).decode("utf-8")
 
-    def csv_parts(self, fast: bool | None = None) -> list:
+    def csv_parts(self, fast: bool | None = None) -> list[bytes | np.ndarray]:
         """:meth:`to_csv`'s text as UTF-8 pieces (bytes-like, in order), for a binary file.
 
-        The compiled path's pieces are the kernels' own buffers: a file writes them without
-        the decoded string and the joined copy (80 MB of copies for a 10-minute log at 10 ms
-        rows).
+        The compiled path's pieces are the kernels' own buffers (uint8 arrays): a file writes
+        them without the decoded string and the joined copy, two copies of the text (40 MB
+        for a 10-minute log at 10 ms rows).
         """
         header = ",".join(["t", *self.names, *(f"{n}_std" for n in self.names), "resets"])
         values = np.column_stack([self.t, self.theta, self.std]).astype(float)
