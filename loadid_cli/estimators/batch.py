@@ -268,7 +268,7 @@ def _z_map(chunks: Iterable[np.ndarray], m: np.ndarray, n: int) -> np.ndarray:
 
     def chunk(item: tuple[np.ndarray, int]) -> None:  # each chunk its own columns
         z, pos = item
-        out[:, pos : pos + z.shape[0]] = mt @ z[:, cols].T
+        np.matmul(mt, z[:, cols].T, out=out[:, pos : pos + z.shape[0]])  # no temporary
 
     for_each(chunk, with_offsets(chunks))
     return out.T
