@@ -234,7 +234,8 @@ def block_sums_ways() -> list[str]:
         sh, pc = np.empty(p, dtype=np.int64), np.empty(r, dtype=np.int64)
         zbits = np.empty((r, p), dtype=np.uint64)
         ms = kern._shared_layout(cols, counts, p, sh, pc, zbits)
-        ratio = (ms + 1) * (ms + 2) // 2 * r / sum((c + 1) * (c + 2) // 2 for c in counts)
+        shared, own = kern._multiply_adds(ms, counts)
+        ratio = shared / own
         n, ell = 10, np.zeros(t)
         out = np.empty((t // n, p, p)), np.empty((t // n, p)), np.empty(t // n)
         ways = {"shared": (kern._block_sums_shared, (phi, y, ell, n, sh, ms, pc, zbits, *out)),
@@ -245,7 +246,7 @@ def block_sums_ways() -> list[str]:
                 t0 = time.perf_counter()
                 way(*args)
                 best[name] = min(best[name], time.perf_counter() - t0)
-        chosen = "shared" if ratio <= kern._SHARED_FACTOR else "rows"
+        chosen = "shared" if shared <= kern._SHARED_FACTOR * own else "rows"
         lines.append(f"  {kind}{'' if offsets else ' (no offsets)'}: multiply-adds shared/rows "
                      f"{ratio:.2f}, shared {best['shared'] * 1e3:.2f} ms, rows "
                      f"{best['rows'] * 1e3:.2f} ms per 20000 samples; block_sums takes "

@@ -254,13 +254,8 @@ def _wrenches(recording: Recording, names: tuple[str, ...], index: slice | np.nd
     with ``channel_major`` the transpose of a C-ordered (6N, T) array (the same numbers)."""
     sensors = [recording.sensor(n) for n in names]
     first = sensors[0].force[index]
-    if channel_major:
-        ht = np.empty((6 * len(sensors), first.shape[0]))
-        for i, s in enumerate(sensors):
-            ht[6 * i : 6 * i + 3] = (first if i == 0 else s.force[index]).T
-            ht[6 * i + 3 : 6 * i + 6] = s.torque[index].T
-        return ht.T
-    h = np.empty((first.shape[0], 6 * len(sensors)))
+    shape = (first.shape[0], 6 * len(sensors))
+    h = np.empty(shape[::-1]).T if channel_major else np.empty(shape)
     for i, s in enumerate(sensors):
         h[:, 6 * i : 6 * i + 3] = first if i == 0 else s.force[index]
         h[:, 6 * i + 3 : 6 * i + 6] = s.torque[index]

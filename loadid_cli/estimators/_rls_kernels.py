@@ -37,12 +37,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-# the trajectory's CSV text (Trajectory.to_csv) is written by these, re-exported here
-from .._numtext import fallback_bytes, fallbacks, rows_pieces, rows_text, write_rows
+# the trajectory's CSV text (Trajectory.csv_parts) is written by this, re-exported here
+from .._numtext import rows_pieces
 
 __all__ = ["sri_update", "block_sums", "block_stats", "recurse_blocks", "accumulate_blocks",
-           "supports", "rows_pieces", "rows_text", "write_rows", "fallbacks", "fallback_bytes",
-           "warm_up"]
+           "supports", "rows_pieces", "warm_up"]
 
 
 def _jit(func):
@@ -957,6 +956,17 @@ def _block_sums_rows(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # n
     return 0
 
 
+@_jit
+def _multiply_adds(ms, counts):
+    """The multiply-adds per sample of :func:`block_sums`' two ways: the Gram of the ``ms``
+    shared columns (and the measurement) over all the rows, and every row's own Gram on its
+    support of ``counts[i]`` columns."""
+    own = 0
+    for i in range(counts.size):
+        own += (counts[i] + 1) * (counts[i] + 2) // 2
+    return (ms + 1) * (ms + 2) // 2 * counts.size, own
+
+
 @_jit_nogil
 def block_sums(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: PLR0913
     """The sums of every block of ``n`` samples (block ``k``: samples ``k n … (k+1) n − 1``).
@@ -999,10 +1009,8 @@ def block_sums(phi, y, ell, n, cols, counts, s_out, b_out, logw_out):  # noqa: P
     pc = np.empty(nr, dtype=np.int64)
     zbits = np.empty((nr, p), dtype=np.uint64)
     ms = _shared_layout(cols, counts, p, sh, pc, zbits)
-    per_row = 0
-    for i in range(nr):
-        per_row += (counts[i] + 1) * (counts[i] + 2) // 2
-    if (ms + 1) * (ms + 2) // 2 * nr <= _SHARED_FACTOR * per_row:
+    shared, own = _multiply_adds(ms, counts)
+    if shared <= _SHARED_FACTOR * own:
         return _block_sums_shared(phi, y, ell, n, sh, ms, pc, zbits, s_out, b_out, logw_out)
     return _block_sums_rows(phi, y, ell, n, cols, counts, s_out, b_out, logw_out)
 

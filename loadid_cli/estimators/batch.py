@@ -320,9 +320,9 @@ class _Maps:
 
 def _internal_map(model: LinearModel, n_sensors: int) -> np.ndarray:
     """The map ``z ↦ (I − G₁⁺G₁) h`` of :meth:`~loadid_cli.models.LinearModel.internal_wrench`."""
-    g = model.grasp.grasp_matrix
-    m = np.zeros((BASIS_SIZE + 6 * n_sensors + 1, g.shape[1]))
-    m[BASIS_SIZE : BASIS_SIZE + g.shape[1]] = (np.eye(g.shape[1]) - np.linalg.pinv(g) @ g).T
+    proj = model.internal_projection()
+    m = np.zeros((BASIS_SIZE + 6 * n_sensors + 1, proj.shape[0]))
+    m[BASIS_SIZE : BASIS_SIZE + proj.shape[0]] = proj.T
     return m
 
 
