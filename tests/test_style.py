@@ -63,7 +63,7 @@ def test_library_never_prints_or_exits():
 #: types/_json/_fmt/_atomic/_numtext/_parallel → errors. io and models share a layer, so neither
 #: imports the other.
 LAYERS: dict[str, int] = {
-    "errors": 0, "_version": 0,
+    "errors": 0, "_version": 0, "_deferred": 0,
     "types": 1, "_json": 1, "_fmt": 1, "_atomic": 1, "_numtext": 1, "_parallel": 1,
     "<root>": 2, "frames": 2,
     "models": 3, "io": 3, "identifiability": 3,
