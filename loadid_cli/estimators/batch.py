@@ -803,8 +803,12 @@ class BatchLeastSquares:
             ident = self._judge(data, normal, scales, s_iid)
         return _Solution(normal, ident, solve_observable(normal, ident), s_iid)
 
-    def _residual_pass(self, data: _Data, sigma: np.ndarray, sol: _Solution) -> _Residuals:
+    def _residual_pass(self, data: _Data, sigma: np.ndarray, sol: _Solution, *,
+                       out: np.ndarray | None = None) -> _Residuals:
         """Whitened residuals, per-sample scores summed over micro blocks, and ``Aᵀe``.
+
+        ``out``: a C-ordered float64 array of shape (channels, samples) that receives the
+        residuals (and is returned in :class:`_Residuals`), else a new one.
 
         Notes
         -----
@@ -830,7 +834,8 @@ class BatchLeastSquares:
         # (du·r, k): block sums of z ẽᵀ to scores in observable scaled coordinates
         to_scores = np.einsum("jpd,p,pk->djk", bs, ident.scales,
                               ident.right_vectors[:, :k]).reshape(du * nout, k)
-        resid = np.empty((nout, n))  # a row per channel, as the correlation sums read it
+        # a row per channel, as the correlation sums read it
+        resid = np.empty((nout, n)) if out is None else out
 
         ct = np.ascontiguousarray(c.T)
 
@@ -1018,8 +1023,8 @@ class BatchLeastSquares:
                 break
             sigma, est = new, None
             passes += 1
-        if est is None:
-            est = self._fit_weighted(data, y_all, sigma)
+        if est is None:  # the last fit: its residuals may take the measurements' memory
+            est = self._fit_weighted(data, y_all, sigma, spend=True)
         if passes:
             est = replace(est, details=replace(est.details, weighting="noise, from residuals",
                                                reweighted=passes))
@@ -1054,18 +1059,31 @@ class BatchLeastSquares:
             return None
         return np.sqrt(rss / data.n_samples), sol.ident.rank
 
-    def _fit_weighted(self, data: _Data, y_all: np.ndarray, sigma: np.ndarray) -> Estimate:
+    def _fit_weighted(self, data: _Data, y_all: np.ndarray, sigma: np.ndarray, *,
+                      spend: bool = False) -> Estimate:
         """The weighted fit: the whitened normal equations (from the accumulated moments),
         physical scales, judgement and solve (:meth:`_solve`), the residual pass with one step
         of iterative refinement, the covariance (:meth:`_covariance`), and the re-judgement
-        against the inflated noise (:meth:`_rejudge`)."""
+        against the inflated noise (:meth:`_rejudge`).
+
+        With ``spend``, the caller reads ``y_all`` no more: the residuals are written into its
+        memory when its transpose has their layout (one channel per row), instead of into
+        new pages (58 MB for twelve channels of ten minutes at 1 kHz, whose first touch costs
+        more than the pass writes in them)."""
         model = data.model
+        noise_std = sigma if self.weighting == "noise" else channel_noise(y_all)
+        out = y_all.T if spend else None
+        if out is not None and not (out.shape == (model.n_outputs, data.n_samples)
+                                    and out.dtype == np.float64 and out.flags.c_contiguous
+                                    and out.flags.writeable):
+            out = None
         normal = self._accumulate(data, sigma, self.solver)
         rough = rough_solution(normal)
         both = _Scales(*data.scales(model, rough))
         scales = both.solve
         sol = self._solve(data, sigma, normal, both, rough)
-        res = self._residual_pass(data, sigma, sol)
+        res = self._residual_pass(data, sigma, sol, out=out)
+        del y_all, out  # spent
         refinement = None
         if sol.normal.qty is None:
             delta = observable_pinv_apply(sol.ident, res.atr)
@@ -1096,8 +1114,7 @@ class BatchLeastSquares:
         )
         est = _masked_estimate(data, sol.theta, full_cov, ident, details,
                                residual_rms=np.sqrt(mean_squares) * sigma,
-                               noise_std=(sigma if self.weighting == "noise"
-                                          else channel_noise(y_all)))
+                               noise_std=noise_std)
         return replace(est, information=observable_information(scales, vk, cov.cov_z))
 
     def _stacked_checks(self, data: _Data, est: Estimate) -> Estimate:

@@ -302,3 +302,41 @@ def test_residual_pass_is_the_definition_in_any_chunking(rng, chunk_size):
         want += [part[i : i + 8].sum(axis=0) for i in range(0, part.shape[0], 8)]
     np.testing.assert_allclose(res.scores, np.array(want), rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(res.atr, np.einsum("nj,njp->p", e, a), rtol=1e-9, atol=1e-9)
+
+    # into a given array (the measurements' memory of the last fit): the same numbers there
+    buf = np.full((data.model.n_outputs, prob.n_samples), np.nan)
+    into = est._residual_pass(data, sigma, sol, out=buf)
+    assert into.whitened is buf
+    np.testing.assert_array_equal(buf, res.whitened)
+    np.testing.assert_array_equal(into.scores, res.scores)
+    np.testing.assert_array_equal(into.atr, res.atr)
+
+
+@pytest.mark.parametrize("weighting", ["noise", "none"])
+def test_last_fit_in_the_measurements_memory_is_the_same_fit(rng, monkeypatch, weighting):
+    """The last weighted fit writes its residuals into the measurements it was given (their
+    transpose is one channel per row); the estimate is that of a fit into new memory, bit for
+    bit, and a layout that does not fit (C-ordered y) is left alone."""
+    from loadid_cli.estimators import batch as batch_mod
+
+    load = random_load(rng, 2)
+    t = np.arange(600) * 0.002
+    rot0, w, dw, acc = random_states(rng, t)
+    rec = make_recording(load, t, rot0, w, dw, acc, offsets=rng.normal(size=(2, 6)))
+    prob = make_problem(rec, model="stacked")
+    est = BatchLeastSquares(chunk_size=64, weighting=weighting)
+    data = batch_mod._problem_data(prob, chunk_size=64)
+    y = data.measurements(data.model)
+    sigma = batch_mod.noise_weights(y, weighting)
+    fresh = est._fit_weighted(data, y.copy(order="F"), sigma)
+    spent_y = y.copy(order="F")
+    spent = est._fit_weighted(data, spent_y, sigma, spend=True)
+    assert not np.array_equal(spent_y, y)  # the residuals took its memory
+    kept_y = np.ascontiguousarray(y)
+    est._fit_weighted(data, kept_y, sigma, spend=True)
+    np.testing.assert_array_equal(kept_y, y)  # not the residuals' layout: left alone
+    np.testing.assert_array_equal(spent.theta, fresh.theta)
+    np.testing.assert_array_equal(spent.covariance, fresh.covariance)
+    np.testing.assert_array_equal(spent.residual_rms, fresh.residual_rms)
+    np.testing.assert_array_equal(spent.noise_std, fresh.noise_std)
+    assert spent.details == fresh.details
