@@ -143,7 +143,7 @@ class _Data:
     chunks: Callable[[], Iterator[np.ndarray]]  # z, chunk after chunk
     measurements: Callable[[LinearModel], np.ndarray]  # y (n, r) of a model
     scales: Callable[[LinearModel, np.ndarray], tuple[np.ndarray, np.ndarray]]
-    internal_wrench: Callable[[LinearModel], object]
+    internal_wrench: Callable[..., object]  # (model, scratch=None) -> InternalWrench
     source: str = ""
     maps: dict = field(default_factory=dict, compare=False)
 
@@ -252,15 +252,18 @@ def _problem_data(problem: Problem, chunk_size: int) -> _Data:
     )
 
 
-def _z_map(chunks: Iterable[np.ndarray], m: np.ndarray, n: int) -> np.ndarray:
+def _z_map(chunks: Iterable[np.ndarray], m: np.ndarray, n: int,
+           out: np.ndarray | None = None) -> np.ndarray:
     """``z m`` over all the ``n`` samples, chunk after chunk (measurements, internal wrench).
 
-    Returned in Fortran order: each channel is contiguous, as the noise estimate wants it.
-    The products run over the functions of ``z`` that the map reads (a run of them: the
-    wrenches of the sensors, for the measurements and the internal wrench), the others
+    Returned in Fortran order: each channel is contiguous, as the noise estimate wants it
+    (the transpose of ``out``, a C-ordered float64 array of shape (channels, n), when it is
+    given). The products run over the functions of ``z`` that the map reads (a run of them:
+    the wrenches of the sensors, for the measurements and the internal wrench), the others
     adding exact zeros.
     """
-    out = np.empty((m.shape[1], n))
+    if out is None:
+        out = np.empty((m.shape[1], n))
     nz = np.flatnonzero(np.any(m != 0.0, axis=1))
     cols = (slice(int(nz[0]), int(nz[-1]) + 1) if nz.size and nz[-1] - nz[0] + 1 == nz.size
             else slice(None))
@@ -279,9 +282,12 @@ class _Maps:
 
     A stacked fit reads three maps of the same samples: its measurements, then those of the
     net model it is compared with and the internal wrench (:meth:`BatchLeastSquares.
-    _stacked_checks`). The first request of a stacked model's measurements takes all three
-    in one pass over the chunks (one read of them instead of three); the other two are
-    kept until asked for, and handed over once (then freed with their user).
+    _stacked_checks`). The first request of a stacked model's measurements takes the first
+    two in one pass over the chunks (one read of them instead of two); the net model's is
+    kept until asked for, and handed over once (then freed with its user). The internal
+    wrench, asked for once the stacked fit is done, is written into memory that the caller
+    hands back (``scratch``: the stacked measurements, spent by then, of its shape), instead
+    of into new pages, whose first touch costs more than the product.
     """
 
     def __init__(self, chunks: Callable[[], Iterator[np.ndarray]], n: int,
@@ -303,19 +309,22 @@ class _Maps:
             return out
         maps = [m]
         if model.kind == "stacked":
-            maps += [model.with_kind("net").basis_maps(self._n_sensors)[1].T,
-                     _internal_map(model, self._n_sensors)]
+            maps.append(model.with_kind("net").basis_maps(self._n_sensors)[1].T)
         both = _z_map(self._chunks(), np.hstack(maps), self._n).T  # (channels, n), C order
         at = np.cumsum([0] + [x.shape[1] for x in maps])
         outs = [both[a:b].T for a, b in zip(at[:-1], at[1:], strict=True)]
         self._kept.extend(zip(maps[1:], outs[1:], strict=True))
         return outs[0]
 
-    def internal_wrench(self, model: LinearModel):
+    def internal_wrench(self, model: LinearModel, scratch: np.ndarray | None = None):
         m = _internal_map(model, self._n_sensors)
         out = self._take(m)
-        return internal_wrench_summary(out if out is not None
-                                       else _z_map(self._chunks(), m, self._n))
+        if out is None:
+            fits = (scratch is not None and scratch.shape == (m.shape[1], self._n)
+                    and scratch.dtype == np.float64 and scratch.flags.c_contiguous
+                    and scratch.flags.writeable)
+            out = _z_map(self._chunks(), m, self._n, out=scratch if fits else None)
+        return internal_wrench_summary(out)
 
 
 def _internal_map(model: LinearModel, n_sensors: int) -> np.ndarray:
@@ -1031,8 +1040,8 @@ class BatchLeastSquares:
         misfit = misfit_warning(est.residual_rms, data_noise, model.output_names)
         if misfit:
             est = replace(est, warnings=(*est.warnings, misfit))
-        if model.kind == "stacked":
-            est = self._stacked_checks(data, est)
+        if model.kind == "stacked":  # y_all is read no more: the internal wrench may take it
+            est = self._stacked_checks(data, est, scratch=y_all.T)
         return est
 
     def _light_fit(self, data: _Data, sigma: np.ndarray) -> tuple[np.ndarray, int] | None:
@@ -1117,9 +1126,14 @@ class BatchLeastSquares:
                                noise_std=noise_std)
         return replace(est, information=observable_information(scales, vk, cov.cov_z))
 
-    def _stacked_checks(self, data: _Data, est: Estimate) -> Estimate:
-        """The internal-wrench check and the comparison with the net model (2.11)."""
-        iw = data.internal_wrench(data.model)
+    def _stacked_checks(self, data: _Data, est: Estimate,
+                        scratch: np.ndarray | None = None) -> Estimate:
+        """The internal-wrench check and the comparison with the net model (2.11).
+
+        ``scratch``: memory of the shape (channels, samples) that the internal wrench may be
+        written into (:class:`_Maps`).
+        """
+        iw = data.internal_wrench(data.model, scratch=scratch)
         warnings = list(est.warnings) + list(iw.warnings)
         z, against = self._against_net(data, est)
         details = replace(est.details, internal_wrench_rms=iw.rms,

@@ -250,9 +250,19 @@ def test_stacked_maps_in_one_pass_are_those_of_each_model(rng):
     again = data.measurements(net)  # handed over: computed anew, the same numbers
     assert again is not kept and np.array_equal(again, kept)
     iw = data.internal_wrench(model)
-    direct = batch_mod.internal_wrench_summary(
-        batch_mod._z_map(data.chunks(), batch_mod._internal_map(model, n_s), prob.n_samples))
+    wrench = batch_mod._z_map(data.chunks(), batch_mod._internal_map(model, n_s),
+                              prob.n_samples)
+    np.testing.assert_allclose(wrench, model.internal_wrench(rec), rtol=0, atol=1e-10)
+    direct = batch_mod.internal_wrench_summary(wrench)
     assert (iw.rms, iw.noise, iw.warnings) == (direct.rms, direct.noise, direct.warnings)
+    # into the memory handed back (the spent stacked measurements): the same numbers there
+    scratch = np.full((model.n_outputs, prob.n_samples), np.nan)
+    into = data.internal_wrench(model, scratch=scratch)
+    assert (into.rms, into.noise, into.warnings) == (iw.rms, iw.noise, iw.warnings)
+    np.testing.assert_array_equal(scratch.T, wrench)
+    wrong = np.full((model.n_outputs, prob.n_samples + 1), np.nan)  # not its shape: unused
+    data.internal_wrench(model, scratch=wrong)
+    assert np.isnan(wrong).all()
 
 
 def test_z_map_over_the_columns_it_reads_is_the_full_product(rng):
