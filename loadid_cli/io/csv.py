@@ -193,19 +193,20 @@ def _finite_rows(data: dict[str, np.ndarray], used: list[str], src: str, drop_na
                  warnings: list[str]) -> np.ndarray | None:
     """The rows to keep (None: all), rejecting NaN/inf unless ``drop_nan``, and huge values.
 
-    A column whose minimum and maximum are finite and within
-    :data:`~loadid_cli.io.common.MAX_ABS_VALUE` is sound (two vectorised reductions, no copy);
-    only the other columns are examined row by row, in column order, so the messages are
-    those of a full check.
+    A column whose sum of squares is finite, and at most
+    :data:`~loadid_cli.io.common.MAX_ABS_VALUE` squared (then so is every value's square), is
+    sound: one pass (a dot product), no copy. Only the other columns (NaN and inf propagate
+    into the sum, a huge value makes it large) are examined row by row, in column order, so
+    the messages are those of a full check.
     """
     suspect = []
     for c in used:
         v = data[c]
         if v.size == 0:
             continue
-        lo, hi = float(np.min(v)), float(np.max(v))  # NaN propagates into both
-        if not (np.isfinite(lo) and np.isfinite(hi)) or (
-                c != "t" and max(-lo, hi) > MAX_ABS_VALUE):
+        with np.errstate(over="ignore", invalid="ignore"):  # a huge value: inf, suspect
+            squares = float(np.dot(v, v))
+        if not np.isfinite(squares) or (c != "t" and squares > MAX_ABS_VALUE**2):
             suspect.append(c)
     for c in suspect:
         if c != "t":
