@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.linalg import eigh
 
 from .errors import ConfigError
 from .types import STANDARD_GRAVITY
@@ -369,6 +368,8 @@ def _determined_combinations(ident: Identifiability, cov_z: np.ndarray, hidden: 
     d2 = np.diag((ps[j_idx] / s[j_idx]) ** 2)
     m = q.T @ cov_z[np.ix_(j_idx, j_idx)] @ q
     n = q.T @ d2 @ q
+    from scipy.linalg import eigh  # imported where used: io.csv loads scipy beside the parse
+
     w, y = eigh(0.5 * (m + m.T), 0.5 * (n + n.T))
     keep = w <= ident.threshold**2
     if not np.any(keep):

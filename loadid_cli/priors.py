@@ -29,7 +29,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .errors import PriorError
 from .models import inertial_vector
@@ -290,6 +289,9 @@ def read_urdf(path: str | Path, raw: bytes | None = None) -> InertialPrior:
     origin = el.find("origin")
     xyz = _floats(p, "<origin xyz>", None if origin is None else origin.get("xyz"), 3, 0.0)
     rpy = _floats(p, "<origin rpy>", None if origin is None else origin.get("rpy"), 3, 0.0)
+    # imported where used: io.csv loads scipy beside the parse
+    from scipy.spatial.transform import Rotation
+
     # URDF: the inertia is expressed in the axes rotated by rpy (fixed axes x, y, z)
     rot = Rotation.from_euler("xyz", rpy).as_matrix()
     ic = rot @ ic @ rot.T

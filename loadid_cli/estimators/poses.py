@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import EstimationError
 from ..types import Recording, SensorStream
@@ -123,6 +122,9 @@ def find_poses(recording: Recording, *, force: bool = False) -> PoseSet | None:
 
 
 def _mean_stream(s: SensorStream, poses: PoseSet) -> SensorStream:
+    # imported where used: io.csv loads scipy beside the parse
+    from scipy.spatial.transform import Rotation
+
     idx = poses.index
     zeros = np.zeros((len(idx), 3))
     return SensorStream(

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import EstimationError, OptionError
 from ..models import inertia_about_origin, inertia_vector
 from .base import Estimate, Estimator, Problem
-from .recursive import RecursiveEstimator, Trajectory
+
+if TYPE_CHECKING:  # the recursion's modules (scipy.linalg) load where a replay is asked for
+    from .recursive import RecursiveEstimator, Trajectory
 
 __all__ = [
     "Sequence",
@@ -344,6 +346,8 @@ def identify(
         Name of the truth file, for messages.
     tolerances : Tolerances, optional
     """
+    from .recursive import RecursiveEstimator
+
     tol = tolerances or Tolerances()
     traj, resets, conv = None, (), None
     if isinstance(estimator, RecursiveEstimator):

@@ -12,9 +12,12 @@ would invent data. Every drop is reported in the warnings.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+if TYPE_CHECKING:  # imported where used: io.csv loads scipy beside the parse
+    from scipy.spatial.transform import Rotation
 
 __all__ = [
     "DEFAULT_GAP_PERIODS",
@@ -173,6 +176,8 @@ def slerp(t_src: np.ndarray, rotation: Rotation, t_query: np.ndarray) -> Rotatio
     ----------
     .. [1] K. Shoemake, "Animating rotation with quaternion curves", SIGGRAPH 1985.
     """
+    from scipy.spatial.transform import Rotation
+
     t_src = np.asarray(t_src, dtype=float)
     t_query = np.asarray(t_query, dtype=float)
     if t_query.size and (np.any(t_query < t_src[0]) or np.any(t_query > t_src[-1])):

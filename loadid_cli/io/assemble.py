@@ -18,10 +18,9 @@ looked for. A ``[topics]`` table names the arms itself, which also maps other pr
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .._parallel import ordered_map
 from ..errors import DataFormatError, MappingError, SyncError
@@ -45,6 +44,9 @@ from .common import (
 )
 from .mapping import Mapping, check_keys
 from .messages import REQUIRED_ROLES, ROLES
+
+if TYPE_CHECKING:  # imported where used: io.csv loads scipy beside the parse
+    from scipy.spatial.transform import Rotation
 
 __all__ = [
     "WALL_CLOCK_NS",

@@ -8,13 +8,17 @@ message that names the file and the column or topic.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import DataFormatError
 from ..frames import rotate
 from ..types import SensorStream
 from .mapping import SensorConventions
+
+if TYPE_CHECKING:  # imported where used: io.csv loads scipy beside the parse
+    from scipy.spatial.transform import Rotation
 
 __all__ = [
     "QUATERNION_NORM_TOLERANCE",
@@ -188,6 +192,8 @@ def quaternion_rotation(
             f"{source}: {what} is not a unit quaternion at {describe_rows(bad + row_offset)} "
             f"(norm {norm[bad[0]]:.4g}; expected 1 ± {QUATERNION_NORM_TOLERANCE:g})"
         )
+    from scipy.spatial.transform import Rotation
+
     return Rotation.from_quat(xyzw)  # which normalises them
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .._parallel import ordered_map
+from .._parallel import background, ordered_map
 from ..errors import DataFormatError, MappingError
 from ..types import STANDARD_GRAVITY, Recording, SensorStream
 from .assemble import check_mapping_names
@@ -95,8 +95,23 @@ def _parse(path: Path) -> pd.DataFrame:
     return pd.read_csv(path, skipinitialspace=True, low_memory=False)
 
 
+def _import_rotations() -> None:
+    """Import scipy's rotations, which the streams are built with after the parse."""
+    import scipy.spatial.transform  # noqa: F401
+
+
 def _read_frame(path: Path) -> pd.DataFrame:
+    """The parsed file, with scipy imported beside the parse.
+
+    pandas' C reader parses without the GIL, while importing scipy (``scipy.spatial``, with
+    ``scipy.linalg``: a quarter of a second) is Python's work: on a worker thread the import
+    takes little of the parse's time (``python benchmarks/bench_batch.py``). Nothing above
+    this reader imports scipy at module level for that reason (``tests/io/test_layout.py``).
+    """
     src = str(path)
+    # started first: the checks and the parse below never wait for it, and what follows
+    # the read (quaternion_rotation) finds scipy loaded
+    scipy_loaded = background(_import_rotations)
     try:
         if path.stat().st_size == 0:
             raise DataFormatError(f"{src}: empty file; expected a CSV log with a header row")
@@ -112,6 +127,7 @@ def _read_frame(path: Path) -> pd.DataFrame:
         raise DataFormatError(f"{src}: empty file; expected a CSV log with a header row") from err
     except (pd.errors.ParserError, UnicodeDecodeError, _csv.Error, OverflowError) as err:
         raise DataFormatError(f"{src}: not a readable CSV file ({one_line(err)})") from err
+    scipy_loaded.result()
     if df.shape[1] < 2:
         raise DataFormatError(
             f"{src}: found {df.shape[1]} column; expected a comma-separated header with t and "

@@ -19,7 +19,6 @@ import numpy as np
 from ..errors import DataFormatError
 from ..types import Recording
 from .mapping import Mapping, load_mapping
-from .mcap import read_mcap, recording_from_scan, wanted_channel
 from .mcap_container import MAGIC
 from .rosbag import ROS1_MAGIC, BagFolder, bag_folder, scan_bag_folder, scan_ros1_bags
 
@@ -122,12 +121,16 @@ def load(
         mapping = load_mapping(mapping)
     kind = detect_format(path)
     options = {"reference": reference, "gravity": gravity, "drop_nan": drop_nan}
-    if kind == "mcap":
-        return read_mcap(path, mapping, **options)
-    if kind == "rosbag2":
-        scan = scan_bag_folder(bag_folder(path), wanted_channel(mapping))
-        return recording_from_scan(str(path), scan, mapping, **options)
-    if kind == "ros1 bag":
+    if kind in ("mcap", "rosbag2", "ros1 bag"):
+        # the message readers load with the first log that needs them (with scipy: a CSV
+        # log's reader loads scipy beside its parse, io.csv)
+        from .mcap import read_mcap, recording_from_scan, wanted_channel
+
+        if kind == "mcap":
+            return read_mcap(path, mapping, **options)
+        if kind == "rosbag2":
+            scan = scan_bag_folder(bag_folder(path), wanted_channel(mapping))
+            return recording_from_scan(str(path), scan, mapping, **options)
         return recording_from_scan(str(path), scan_ros1_bags([path], wanted_channel(mapping)),
                                    mapping, **options)
     from .csv import read_csv
@@ -136,6 +139,8 @@ def load(
     if kind == "echo folder":
         mcaps = sorted(path.glob("*.mcap"))
         if len(mcaps) == 1:  # a bag folder whose metadata.yaml was not copied
+            from .mcap import read_mcap
+
             return read_mcap(mcaps[0], mapping, **options)
         return read_folder(path, mapping, **options)
     if kind == "plotjuggler csv":

@@ -77,3 +77,27 @@ def test_the_readers_never_import_inspect():
     for path in PKG.glob("*.py"):
         if path.stem != "inspect":
             assert "inspect" not in _io_imports(path), path.name
+
+
+def test_nothing_before_the_csv_parse_imports_scipy():
+    """The modules that ``loadid estimate log.csv`` imports before the parse load no scipy
+    (io.csv imports it on a worker thread beside the parse); reading a CSV loads it."""
+    import json
+    import subprocess
+    import sys
+
+    data = Path(__file__).resolve().parents[2] / "data" / "thesis-sim.csv"
+    code = f"""
+import json, sys
+import loadid_cli.cli.estimate, loadid_cli.io.csv, loadid_cli.io.formats
+before = sorted(m for m in sys.modules if m == "scipy" or m.startswith("scipy."))
+from loadid_cli.io import load
+rec = load({str(data)!r})
+print(json.dumps({{"before": before, "after": "scipy.spatial.transform" in sys.modules,
+                  "samples": int(rec.t.size)}}))
+"""
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["before"] == []
+    assert got["after"] is True and got["samples"] > 0
