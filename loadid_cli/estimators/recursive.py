@@ -32,7 +32,6 @@ from functools import partial
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from scipy.linalg import lapack, solve_triangular
 
 from .._parallel import background, ordered_map, thread_count
 from ..errors import EstimationError, OptionError
@@ -53,8 +52,18 @@ from .core import (
 )
 from .detect import ChiSquareDetector
 
-_dgeqrf = lapack.dgeqrf
-_dtrtrs = lapack.dtrtrs
+#: LAPACK's QR and triangular solve for :meth:`OnlineRLS.update`, resolved by the first
+#: :class:`OnlineRLS` (:func:`_load_lapack`): scipy is imported where it is first needed, so
+#: that a CSV log's reader imports it beside its parse (``io.csv``)
+_dgeqrf = _dtrtrs = None
+
+
+def _load_lapack() -> None:
+    global _dgeqrf, _dtrtrs
+    if _dgeqrf is None:
+        from scipy.linalg import lapack
+
+        _dgeqrf, _dtrtrs = lapack.dgeqrf, lapack.dtrtrs
 
 _KERNELS: object = None  # the module of compiled kernels, False without numba (see _kernels)
 
@@ -154,6 +163,8 @@ def _prior_information(n: int, p0) -> np.ndarray:
         low = np.linalg.cholesky(sym)  # P0 = L Lᵀ  →  P0⁻¹ = L⁻ᵀ L⁻¹
     except np.linalg.LinAlgError as err:
         raise OptionError("p0 must be symmetric positive definite") from err
+    from scipy.linalg import solve_triangular
+
     # R upper with RᵀR = P0⁻¹: the R factor of L⁻¹ (L⁻¹ = Q R, so L⁻ᵀL⁻¹ = RᵀR)
     return np.triu(np.linalg.qr(solve_triangular(low, np.eye(n), lower=True), mode="r"))
 
@@ -243,6 +254,7 @@ class OnlineRLS:
         th0 = np.zeros(n) if theta0 is None else np.asarray(theta0, dtype=float).copy()
         if th0.shape != (n,) or not np.all(np.isfinite(th0)):
             raise OptionError(f"theta0 must be {n} finite numbers")
+        _load_lapack()
         self._n = n
         self._lambda = float(forgetting)
         self._r0 = _prior_information(n, p0)
@@ -324,6 +336,8 @@ class OnlineRLS:
     def covariance(self) -> np.ndarray:
         """``F_k = A_k⁻¹ = R⁻¹R⁻ᵀ``, symmetric positive definite."""
         if self._cov is None:
+            from scipy.linalg import solve_triangular
+
             rinv = solve_triangular(self._r, np.eye(self._n), lower=False)
             cov = rinv @ rinv.T
             self._cov = 0.5 * (cov + cov.T)

@@ -81,7 +81,8 @@ def test_the_readers_never_import_inspect():
 
 def test_nothing_before_the_csv_parse_imports_scipy():
     """The modules that ``loadid estimate log.csv`` imports before the parse load no scipy
-    (io.csv imports it on a worker thread beside the parse); reading a CSV loads it."""
+    (io.csv imports it on a worker thread beside the parse), with ``--method rls`` too;
+    reading a CSV loads it."""
     import json
     import subprocess
     import sys
@@ -90,6 +91,7 @@ def test_nothing_before_the_csv_parse_imports_scipy():
     code = f"""
 import json, sys
 import loadid_cli.cli.estimate, loadid_cli.io.csv, loadid_cli.io.formats
+import loadid_cli.estimators.recursive  # a replay's modules (its preload starts before the read)
 before = sorted(m for m in sys.modules if m == "scipy" or m.startswith("scipy."))
 from loadid_cli.io import load
 rec = load({str(data)!r})
