@@ -454,6 +454,8 @@ class OnlineRLS:
             at = 2 * n
         work[at:, :n] = phi
         work[at:, n] = y
+        if _dgeqrf is None:  # an instance made without __init__ (unpickled in a new process)
+            _load_lapack()
         qr, _, _, info = _dgeqrf(work, overwrite_a=1)
         if info != 0:  # pragma: no cover - LAPACK argument error
             raise RuntimeError(f"QR factorisation failed (LAPACK info {info})")

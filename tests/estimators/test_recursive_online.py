@@ -166,3 +166,24 @@ def test_bad_shapes_are_refused():
         est.update(np.ones((2, 3)), np.ones(3))
     with pytest.raises(ValueError, match="n_parameters"):
         OnlineRLS(0)
+
+
+def test_an_unpickled_filter_updates_in_a_new_process():
+    """LAPACK's routines are resolved by the first filter of a process; one that was pickled
+    elsewhere (no __init__ in this process) resolves them at its first update."""
+    import json
+    import pickle
+    import subprocess
+    import sys
+
+    rng = np.random.default_rng(3)
+    f = OnlineRLS(3, p0=10.0)
+    phi, y = rng.normal(size=(4, 3)), rng.normal(size=4)
+    f.update(phi, y)
+    g = pickle.loads(pickle.dumps(f))
+    g.update(phi, y)
+    code = ("import json, pickle, sys; f, phi, y = pickle.loads(sys.stdin.buffer.read()); "
+            "f.update(phi, y); sys.stdout.write(json.dumps(f.theta.tolist()))")
+    out = subprocess.run([sys.executable, "-c", code], input=pickle.dumps((f, phi, y)),
+                         capture_output=True, check=True)
+    assert json.loads(out.stdout) == g.theta.tolist()
