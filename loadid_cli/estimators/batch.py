@@ -1077,8 +1077,8 @@ class BatchLeastSquares:
 
         With ``spend``, the caller reads ``y_all`` no more: the residuals are written into its
         memory when its transpose has their layout (one channel per row), instead of into
-        new pages (58 MB for twelve channels of ten minutes at 1 kHz, whose first touch costs
-        more than the pass writes in them)."""
+        new pages (a series of the log's length per channel), whose first touch costs more
+        than the pass that writes in them."""
         model = data.model
         noise_std = sigma if self.weighting == "noise" else channel_noise(y_all)
         out = y_all.T if spend else None

@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ..errors import EstimationError, OptionError
 from ..models import inertia_about_origin, inertia_vector
 from .base import Estimate, Estimator, Problem
-
-if TYPE_CHECKING:  # the recursion's modules (scipy.linalg) load where a replay is asked for
-    from .recursive import RecursiveEstimator, Trajectory
+from .recursive import RecursiveEstimator, Trajectory
 
 __all__ = [
     "Sequence",
@@ -346,8 +344,6 @@ def identify(
         Name of the truth file, for messages.
     tolerances : Tolerances, optional
     """
-    from .recursive import RecursiveEstimator
-
     tol = tolerances or Tolerances()
     traj, resets, conv = None, (), None
     if isinstance(estimator, RecursiveEstimator):

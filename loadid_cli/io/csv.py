@@ -104,9 +104,10 @@ def _read_frame(path: Path) -> pd.DataFrame:
     """The parsed file, with scipy imported beside the parse.
 
     pandas' C reader parses without the GIL, while importing scipy (``scipy.spatial``, with
-    ``scipy.linalg``: a quarter of a second) is Python's work: on a worker thread the import
-    takes little of the parse's time (``python benchmarks/bench_batch.py``). Nothing above
-    this reader imports scipy at module level for that reason (``tests/io/test_layout.py``).
+    ``scipy.linalg``; ``python -X importtime`` shows its share of a command's start-up) is
+    Python's work: on a worker thread the import takes little of the parse's time
+    (``python benchmarks/bench_batch.py``). Nothing above this reader imports scipy at module
+    level for that reason (``tests/io/test_layout.py``).
     """
     src = str(path)
     # started first: the checks and the parse below never wait for it, and what follows
