@@ -318,13 +318,17 @@ class _Maps:
 
     def internal_wrench(self, model: LinearModel, scratch: np.ndarray | None = None):
         m = _internal_map(model, self._n_sensors)
-        out = self._take(m)
-        if out is None:
-            fits = (scratch is not None and scratch.shape == (m.shape[1], self._n)
-                    and scratch.dtype == np.float64 and scratch.flags.c_contiguous
-                    and scratch.flags.writeable)
-            out = _z_map(self._chunks(), m, self._n, out=scratch if fits else None)
-        return internal_wrench_summary(out)
+        out = _rows_buffer(scratch, (m.shape[1], self._n))
+        return internal_wrench_summary(_z_map(self._chunks(), m, self._n, out=out))
+
+
+def _rows_buffer(a: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
+    """``a`` when it can take a result of ``shape`` with a row per channel (C-ordered,
+    float64, writeable), else None (the caller then makes a new array)."""
+    if (a is not None and a.shape == shape and a.dtype == np.float64
+            and a.flags.c_contiguous and a.flags.writeable):
+        return a
+    return None
 
 
 def _internal_map(model: LinearModel, n_sensors: int) -> np.ndarray:
@@ -1081,11 +1085,7 @@ class BatchLeastSquares:
         than the pass that writes in them."""
         model = data.model
         noise_std = sigma if self.weighting == "noise" else channel_noise(y_all)
-        out = y_all.T if spend else None
-        if out is not None and not (out.shape == (model.n_outputs, data.n_samples)
-                                    and out.dtype == np.float64 and out.flags.c_contiguous
-                                    and out.flags.writeable):
-            out = None
+        out = _rows_buffer(y_all.T, (model.n_outputs, data.n_samples)) if spend else None
         normal = self._accumulate(data, sigma, self.solver)
         rough = rough_solution(normal)
         both = _Scales(*data.scales(model, rough))

@@ -53,8 +53,8 @@ from .core import (
 from .detect import ChiSquareDetector
 
 #: LAPACK's QR and triangular solve for :meth:`OnlineRLS.update`, resolved by the first
-#: :class:`OnlineRLS` (:func:`_load_lapack`): scipy is imported where it is first needed, so
-#: that a CSV log's reader imports it beside its parse (``io.csv``)
+#: update of the process (:func:`_load_lapack`): scipy is imported where it is first needed,
+#: so that a CSV log's reader imports it beside its parse (``io.csv``)
 _dgeqrf = _dtrtrs = None
 
 
@@ -254,7 +254,6 @@ class OnlineRLS:
         th0 = np.zeros(n) if theta0 is None else np.asarray(theta0, dtype=float).copy()
         if th0.shape != (n,) or not np.all(np.isfinite(th0)):
             raise OptionError(f"theta0 must be {n} finite numbers")
-        _load_lapack()
         self._n = n
         self._lambda = float(forgetting)
         self._r0 = _prior_information(n, p0)
@@ -454,7 +453,7 @@ class OnlineRLS:
             at = 2 * n
         work[at:, :n] = phi
         work[at:, n] = y
-        if _dgeqrf is None:  # an instance made without __init__ (unpickled in a new process)
+        if _dgeqrf is None:  # the first update of the process
             _load_lapack()
         qr, _, _, info = _dgeqrf(work, overwrite_a=1)
         if info != 0:  # pragma: no cover - LAPACK argument error

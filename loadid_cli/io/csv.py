@@ -83,8 +83,8 @@ def _parse(path: Path) -> pd.DataFrame:
     (``na_filter=False``, 5–8 % of the read): its chunked tokenizer yields one consolidated
     float64 block (columns are then views, not copies), and its number parser skips spaces
     around a number by itself. When a column is not numeric (a text column, a quoted
-    number after a space, a bad value, and now also an empty field or a ``NaN`` marker,
-    which this read keeps as text), the file is read again with ``skipinitialspace`` and
+    number after a space, a bad value, or an empty field or a ``NaN`` marker, which this
+    read keeps as text), the file is read again with ``skipinitialspace`` and
     the markers in one piece, so that every value and message is that of the careful read.
     """
     with _warnings.catch_warnings():

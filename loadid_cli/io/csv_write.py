@@ -146,10 +146,12 @@ def _write_compiled(path: str | Path, names: list[str], table: np.ndarray) -> No
     with open(path, "wb") as fh:
         fh.write(head.getvalue().encode("utf-8"))
         for start in range(0, table.shape[0], _BLOCK):
-            # pieces of the block on the worker threads (the kernel runs without the GIL)
-            fh.write(_numtext.rows_text(table[start:start + _BLOCK], False, True, no_counts,
-                                        newline, pieces=2 * thread_count(),
-                                        map_fn=ordered_map))
+            # pieces of the block on the worker threads (the kernel runs without the GIL),
+            # written from the kernel's buffers (no joined copy)
+            for part in _numtext.rows_pieces(table[start:start + _BLOCK], False, True,
+                                             no_counts, newline, pieces=2 * thread_count(),
+                                             map_fn=ordered_map):
+                fh.write(part)
 
 
 def write_csv(recording: Recording, path: str | Path, extras: bool = True) -> None:

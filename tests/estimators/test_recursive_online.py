@@ -169,8 +169,8 @@ def test_bad_shapes_are_refused():
 
 
 def test_an_unpickled_filter_updates_in_a_new_process():
-    """LAPACK's routines are resolved by the first filter of a process; one that was pickled
-    elsewhere (no __init__ in this process) resolves them at its first update."""
+    """LAPACK's routines are resolved by the first update of a process, also of a filter
+    pickled elsewhere (no __init__ in this process)."""
     import json
     import pickle
     import subprocess
