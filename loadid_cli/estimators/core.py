@@ -294,9 +294,10 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
     -----
     The first :data:`_DIRECT_LAGS` lags are summed directly and the search stops at the first
     one below ``level`` (residuals are rarely correlated over more than a few samples); beyond
-    them every lag is taken at once from the mean power spectrum of the columns (two FFTs of
-    the log instead of one pass per lag, by ``numpy.fft``: importing ``scipy.fft`` would cost
-    more than the transforms).
+    them every lag up to the largest searched is taken at once from the mean spectrum of the
+    columns, by ``numpy.fft`` (importing ``scipy.fft`` costs more than it saves): from the
+    spectra of short segments of each column (:func:`_segment_spectra`), which give the same
+    autocorrelation as the transform of the whole log at those lags, in half its time.
     """
     e = np.asarray(e, dtype=float)
     n = e.shape[1] if channels_first else e.shape[0]
@@ -332,18 +333,18 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
             return lag, np.array(rho)
     if max_lag <= _DIRECT_LAGS:
         return max_lag, np.array(rho)
-    # longer correlation: every lag at once from the mean power spectrum (Wiener–Khinchin;
-    # zero padding to n + max_lag leaves no circular wrap-around at the lags used)
-    nfft = _fft_length(n + max_lag)
-
-    def power_of(x: np.ndarray) -> np.ndarray:
-        spec = np.fft.rfft(x[0], nfft)
-        return spec.real**2 + spec.imag**2
-
-    power = None
-    for pj in ordered_map(power_of, [x for x, _ in kept]):  # a channel per worker, in order
-        power = pj if power is None else power + pj
-    acf = np.fft.irfft(power / len(kept), nfft)[: max_lag + 1]
+    # longer correlation: every lag up to max_lag at once from spectra (Wiener–Khinchin), of
+    # segments of the log rather than of the whole of it (exact at these lags; see
+    # _segment_spectra)
+    m = _segment_length(max_lag)
+    total_s, total_c = None, None
+    for sj, cj in ordered_map(lambda x: _segment_spectra(x[0], m),  # a channel per worker
+                              [x for x, _ in kept]):  # summed in the channels' order
+        total_s = sj if total_s is None else total_s + sj
+        total_c = cj if total_c is None else total_c + cj
+    # Σ|U_s|² (from the interleaved re, im) + (−1)^k Σ conj(U_s) U_{s+1}
+    power = (total_s[0::2] + total_s[1::2]) + np.where(np.arange(m + 1) % 2, -1.0, 1.0) * total_c
+    acf = np.fft.irfft(power / len(kept), 2 * m)[: max_lag + 1]
     for lag in range(_DIRECT_LAGS + 1, max_lag + 1):
         r = float(acf[lag])
         rho.append(r)
@@ -352,25 +353,68 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
     return max_lag, np.array(rho)
 
 
-def _fft_length(n: int) -> int:
-    """The smallest ``2^a 3^b 5^c ≥ n``: a length that the FFT transforms fast.
+#: Segments transformed per call by :func:`_segment_spectra` (their spectra stay in cache).
+_SEGMENT_BATCH = 32
 
-    As ``scipy.fft.next_fast_len(n, real=True)``, without importing ``scipy.fft``.
+
+def _segment_length(max_lag: int) -> int:
+    """The segment length of :func:`_segment_spectra` for lags up to ``max_lag``: the
+    smallest power of two above it."""
+    return 1 << int(max_lag).bit_length()
+
+
+def _segment_spectra(x: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The sums over segments of ``x`` that give its autocorrelation at lags below ``m``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        A contiguous series (not modified).
+    m : int
+        The segment length.
+
+    Returns
+    -------
+    s : ndarray, shape (2 (m + 1),)
+        ``Σ_s`` of the squared real and imaginary parts of ``U_s`` (interleaved): their pairs
+        add to ``Σ_s |U_s|²``.
+    c : ndarray of complex, shape (m + 1,)
+        ``Σ_s conj(U_s) U_{s+1}``.
+
+    Notes
+    -----
+    With ``x_s`` the ``s``-th run of ``m`` samples (the last one zero padded) and ``U_s`` the
+    transform of length ``2m`` of ``x_s`` followed by ``m`` zeros, the series
+    ``y_s = [x_s, x_{s+1}]`` has the transform ``U_s + (−1)^k U_{s+1}`` (the second half is
+    ``x_{s+1}``'s padded series delayed by ``m``), and the circular correlation of the padded
+    ``x_s`` with ``y_s`` is ``Σ_{t ∈ s} x_t x_{t+l}`` for ``0 ≤ l < m``: no wrap-around,
+    since the padded series is zero where ``t + l`` would pass ``2m``. Summed over the
+    segments, ``irfft(Σ_s |U_s|² + (−1)^k Σ_s conj(U_s) U_{s+1})`` is the autocorrelation
+    ``Σ_t x_t x_{t+l}`` at those lags, exactly (to rounding), as that of the whole padded log
+    is. The transforms, ``2n`` points in all instead of about ``n``, are short enough to run
+    in cache, which on a long log takes half the time of one transform of its length and
+    its inverse.
     """
-    best = 1
-    while best < n:
-        best *= 2
-    p5 = 1
-    while p5 < best:
-        p35 = p5
-        while p35 < best:
-            m = p35
-            while m < n:
-                m *= 2
-            best = min(best, m)
-            p35 *= 3
-        p5 *= 5
-    return best
+    n = x.size
+    full = n // m
+    rest = n - full * m
+    segs = x[: full * m].reshape(full, m)
+    tail = np.zeros((1, m))
+    tail[0, :rest] = x[full * m :]
+    s = np.zeros(2 * (m + 1))
+    c = np.zeros(m + 1, dtype=complex)
+    for i in range(0, full, _SEGMENT_BATCH):
+        j = min(i + _SEGMENT_BATCH, full)
+        # the segments i … j−1, and the next one for their last pair
+        rows = segs[i : j + 1] if j < full else np.concatenate([segs[i:j], tail])
+        u = np.fft.rfft(rows, 2 * m, axis=1)
+        parts = u[:-1].view(float)
+        s += np.einsum("ij,ij->j", parts, parts)
+        c += np.einsum("ij,ij->j", u[:-1].conj(), u[1:])
+    if rest:  # the padded last segment, followed by nothing
+        u = np.fft.rfft(tail[0], 2 * m).view(float)
+        s += u * u
+    return s, c
 
 
 def long_run_variance_factor(rho: np.ndarray) -> float:

@@ -322,12 +322,36 @@ def test_row_medians_are_numpys_medians(seed, k, n, ties, nan):
     np.testing.assert_array_equal(got, want)
 
 
-@pytest.mark.parametrize("n", [1, 2, 3, 7, 600_000, 602_000, 1_000_001])
-def test_fft_length_is_the_smallest_5_smooth_length(n):
-    """core._fft_length equals scipy's next_fast_len for real transforms."""
-    from scipy.fft import next_fast_len
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 700), log_m=st.integers(0, 6))
+def test_segment_spectra_give_the_direct_autocorrelation(seed, n, log_m):
+    """The segments' spectra against ``Σ_t x_t x_{t+l}`` summed directly, at every lag below
+    the segment length (logs shorter than a segment, whole segments, a partial last one)."""
+    rng = np.random.default_rng(seed)
+    m = 1 << log_m
+    x = np.cumsum(rng.normal(size=n)) * 0.1 + rng.normal(size=n)
+    keep = x.copy()
+    s, c = core._segment_spectra(x, m)
+    power = s[0::2] + s[1::2] + np.where(np.arange(m + 1) % 2, -1.0, 1.0) * c
+    got = np.fft.irfft(power, 2 * m)[:m]
+    want = np.array([x[: n - lag] @ x[lag:] if lag < n else 0.0 for lag in range(m)])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * (x @ x))
+    np.testing.assert_array_equal(x, keep)
 
-    assert core._fft_length(n) == next_fast_len(n, real=True)
+
+def test_correlation_length_of_a_long_correlation_is_the_direct_one(rng):
+    """A correlation longer than the direct lags: the lag and autocorrelation of the spectrum
+    path against the mean of the channels' direct sums, lag by lag."""
+    from scipy.signal import lfilter
+
+    n = 20_000
+    e = lfilter([1.0], [1.0, -0.97], rng.normal(size=(3, n)), axis=1)  # ρ_l ≈ 0.97^l
+    lag, rho = core.residual_correlation_length(e, channels_first=True)
+    x = e - e.mean(axis=1, keepdims=True)
+    x /= np.sqrt(np.einsum("ij,ij->i", x, x))[:, None]
+    want = [np.mean([r[: n - k] @ r[k:] for r in x]) for k in range(lag + 1)]
+    assert lag > core._DIRECT_LAGS and want[lag] < 0.05 <= min(want[:lag])
+    np.testing.assert_allclose(rho, want, rtol=0, atol=1e-13)
 
 
 def test_correlation_length_takes_either_layout(rng):
