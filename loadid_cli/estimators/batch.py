@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .._parallel import for_each, one_blas_thread, ordered_map
+from .._parallel import background, for_each, one_blas_thread, ordered_map
 from ..errors import EstimationError, OptionError
 from ..frames import DerivativeSettings, GraspGeometry, reference_kinematics, savgol_derivative
 from ..identifiability import (
@@ -862,7 +862,6 @@ class BatchLeastSquares:
             zu = np.empty((nb * _MICRO, du))  # the rows' columns, zero padded to micro blocks
             np.take(z, used, axis=1, out=zu[:rows])
             zu[rows:] = 0.0
-            zte = zu[:rows].T @ et.T
             full = rows - rows % _MICRO  # whole micro blocks read ẽ in place; a last one
             e_blocks = et[:, :full].reshape(nout, full // _MICRO, _MICRO).transpose(1, 2, 0)
             if pad:  # that is padded, from a copy
@@ -870,7 +869,8 @@ class BatchLeastSquares:
                 tail[0, : rows - full] = et[:, full:].T
                 e_blocks = np.concatenate([e_blocks, tail])
             blocks = np.matmul(zu.reshape(nb, _MICRO, du).transpose(0, 2, 1), e_blocks)
-            return zte, blocks.reshape(nb, du * nout) @ to_scores
+            # Σ_k z_k ẽ_kᵀ of the chunk is the sum of its micro blocks' (the padding adds zeros)
+            return blocks.sum(axis=0), blocks.reshape(nb, du * nout) @ to_scores
 
         micro = []
         zte = np.zeros((du, nout))
@@ -1133,9 +1133,12 @@ class BatchLeastSquares:
         ``scratch``: memory of the shape (channels, samples) that the internal wrench may be
         written into (:class:`_Maps`).
         """
-        iw = data.internal_wrench(data.model, scratch=scratch)
-        warnings = list(est.warnings) + list(iw.warnings)
+        # two independent passes: the internal wrench on a worker thread while the net fit
+        # runs here (its own passes take the other workers)
+        pending = background(data.internal_wrench, data.model, scratch)
         z, against = self._against_net(data, est)
+        iw = pending.result()
+        warnings = list(est.warnings) + list(iw.warnings)
         details = replace(est.details, internal_wrench_rms=iw.rms,
                           internal_wrench_noise=iw.noise, stacked_vs_net_max_z=z)
         return replace(est, warnings=tuple(warnings + against), details=details)
