@@ -203,6 +203,28 @@ def test_a_batch_fit_gives_the_same_numbers_with_any_number_of_threads(threads, 
         assert est.details == fits[0].details
 
 
+def test_a_failed_stacked_fit_leaves_no_net_fit_running(threads, monkeypatch):
+    """The net fit that a stacked fit runs beside itself has ended when the stacked fit's
+    error reaches the caller (no work is left running behind a failed fit)."""
+    threads(2)
+    fit_measured = BatchLeastSquares._fit_measured
+    ended = []
+
+    def measured(self, data, y_all, net):
+        if data.model.kind == "stacked":
+            raise RuntimeError("stacked fit failed")
+        time.sleep(0.2)  # the net fit, on its worker: slower than the failure
+        est = fit_measured(self, data, y_all, net)
+        ended.append(data.model.kind)
+        return est
+
+    monkeypatch.setattr(BatchLeastSquares, "_fit_measured", measured)
+    problem = make_problem(load(DATA / "thesis-sim.csv"), model="stacked")
+    with pytest.raises(RuntimeError, match="stacked fit failed"):
+        BatchLeastSquares().fit(problem)
+    assert ended == ["net"]
+
+
 @pytest.mark.parametrize("fast", [False, True])
 def test_a_replay_gives_the_same_trajectory_with_any_number_of_threads(threads, fast):
     """RecursiveLeastSquares.replay: the workers build the chunks' rows ahead of the

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import suppress
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .._parallel import background, for_each, one_blas_thread, ordered_map
+from .._parallel import Pending, background, for_each, one_blas_thread, ordered_map
 from ..errors import EstimationError, OptionError
 from ..frames import DerivativeSettings, GraspGeometry, reference_kinematics, savgol_derivative
 from ..identifiability import (
@@ -1018,6 +1019,25 @@ class BatchLeastSquares:
     def _fit_data(self, data: _Data) -> Estimate:
         model = data.model
         y_all = data.measurements(model)
+        # a stacked fit is compared with the net fit of the same samples (_stacked_checks),
+        # which is independent of it: started on a worker thread now that the measurements'
+        # pass has made the net model's too, it runs beside this fit (whose passes take the
+        # other workers)
+        net = (background(self._fit_data, data.with_model(model.with_kind("net")))
+               if model.kind == "stacked" else None)
+        try:
+            return self._fit_measured(data, y_all, net)
+        except BaseException:
+            if net is not None:  # no work left running behind a failed fit
+                with suppress(Exception):
+                    net.result()
+            raise
+
+    def _fit_measured(self, data: _Data, y_all: np.ndarray,
+                      net: Pending[Estimate] | None) -> Estimate:
+        """:meth:`_fit_data` once the measurements ``y_all`` are made (``net``: the net fit
+        that a stacked fit is compared with)."""
+        model = data.model
         data_noise = noise_weights(y_all, "noise")
         sigma = data_noise if self.weighting == "noise" else noise_weights(y_all, "none")
         est = None
@@ -1044,8 +1064,8 @@ class BatchLeastSquares:
         misfit = misfit_warning(est.residual_rms, data_noise, model.output_names)
         if misfit:
             est = replace(est, warnings=(*est.warnings, misfit))
-        if model.kind == "stacked":  # y_all is read no more: the internal wrench may take it
-            est = self._stacked_checks(data, est, scratch=y_all.T)
+        if net is not None:  # y_all is read no more: the internal wrench may take it
+            est = self._stacked_checks(data, est, net, scratch=y_all.T)
         return est
 
     def _light_fit(self, data: _Data, sigma: np.ndarray) -> tuple[np.ndarray, int] | None:
@@ -1126,25 +1146,24 @@ class BatchLeastSquares:
                                noise_std=noise_std)
         return replace(est, information=observable_information(scales, vk, cov.cov_z))
 
-    def _stacked_checks(self, data: _Data, est: Estimate,
+    def _stacked_checks(self, data: _Data, est: Estimate, net: Pending[Estimate],
                         scratch: np.ndarray | None = None) -> Estimate:
         """The internal-wrench check and the comparison with the net model (2.11).
 
-        ``scratch``: memory of the shape (channels, samples) that the internal wrench may be
-        written into (:class:`_Maps`).
+        ``net``: the net fit of the same samples, started by :meth:`_fit_data`. ``scratch``:
+        memory of the shape (channels, samples) that the internal wrench may be written into
+        (:class:`_Maps`).
         """
-        # two independent passes: the internal wrench on a worker thread while the net fit
-        # runs here (its own passes take the other workers)
-        pending = background(data.internal_wrench, data.model, scratch)
-        z, against = self._against_net(data, est)
-        iw = pending.result()
+        iw = data.internal_wrench(data.model, scratch=scratch)
         warnings = list(est.warnings) + list(iw.warnings)
+        z, against = self._against_net(data, est, net.result())
         details = replace(est.details, internal_wrench_rms=iw.rms,
                           internal_wrench_noise=iw.noise, stacked_vs_net_max_z=z)
         return replace(est, warnings=tuple(warnings + against), details=details)
 
-    def _against_net(self, data: _Data, est: Estimate) -> tuple[float, list[str]]:
-        """Compare a stacked estimate with the net model's on the same samples.
+    def _against_net(self, data: _Data, est: Estimate, net: Estimate
+                     ) -> tuple[float, list[str]]:
+        """Compare a stacked estimate with the net model's ``net`` on the same samples.
 
         Notes
         -----
@@ -1160,8 +1179,6 @@ class BatchLeastSquares:
         accumulated for the stacked fit serve the net fit too (only its residual pass reads
         the samples again). It is a net fit, so it runs no further comparison.
         """
-        net_model = data.model.with_kind("net")
-        net = self._fit_data(data.with_model(net_model))
         theta, cov = est.theta, est.covariance
         diff = np.abs(theta[:10] - net.theta[:10])
         spread = np.sqrt(np.diag(cov)[:10] + np.diag(net.covariance)[:10])
