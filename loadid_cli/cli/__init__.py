@@ -96,18 +96,19 @@ def run() -> None:
     instead of mapping new pages (:func:`loadid_cli._parallel.keep_freed_memory`). A command
     that succeeds leaves through :func:`_leave`, without the interpreter's teardown. The
     numpy submodules that scipy's import reads but loadid never uses (``numpy.f2py``,
-    ``numpy.testing``, ``numpy.polynomial``) load only when used
-    (:func:`loadid_cli._deferred.defer_numpy_extras`). The library itself
+    ``numpy.testing``, ``numpy.polynomial``) load only when used, and so does the
+    ``__init__`` of ``scipy.spatial`` (k-d trees, qhull, distances: loadid reads only its
+    rotations) (:func:`loadid_cli._deferred.defer_unused_modules`). The library itself
     (``import loadid_cli``) changes nothing.
     """
-    from .._deferred import defer_numpy_extras
+    from .._deferred import defer_unused_modules
     from .._parallel import keep_freed_memory, note_one_blas_thread, share_malloc_arena
 
     if "numpy" not in sys.modules and not any(v in os.environ for v in _BLAS_THREAD_VARIABLES):
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
         os.environ["MKL_NUM_THREADS"] = "1"
         note_one_blas_thread()  # the fit then needs no threadpoolctl limit
-    defer_numpy_extras()
+    defer_unused_modules()
     share_malloc_arena()
     keep_freed_memory()
     try:
