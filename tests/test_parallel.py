@@ -22,7 +22,7 @@ from loadid_cli._parallel import (
     ordered_map,
     thread_count,
 )
-from loadid_cli.errors import OptionError
+from loadid_cli.errors import EstimationError, OptionError
 from loadid_cli.estimators.base import make_problem
 from loadid_cli.estimators.batch import BatchLeastSquares
 from loadid_cli.io import load
@@ -223,6 +223,28 @@ def test_a_failed_stacked_fit_leaves_no_net_fit_running(threads, monkeypatch):
     with pytest.raises(RuntimeError, match="stacked fit failed"):
         BatchLeastSquares().fit(problem)
     assert ended == ["net"]
+
+
+def test_a_failed_make_problem_leaves_no_kinematics_running(threads, monkeypatch):
+    """make_problem computes the reference kinematics on a worker while it builds the model:
+    when the model fails, the kinematics have ended by the time the error reaches the
+    caller."""
+    from loadid_cli.estimators import base
+
+    threads(2)
+    ended = []
+    kinematics = base.reference_kinematics
+
+    def slow(recording, settings=None):
+        time.sleep(0.2)
+        out = kinematics(recording, settings)
+        ended.append(True)
+        return out
+
+    monkeypatch.setattr(base, "reference_kinematics", slow)
+    with pytest.raises(EstimationError, match="model must be one of"):
+        make_problem(load(DATA / "thesis-sim.csv"), model="bogus")
+    assert ended == [True]
 
 
 @pytest.mark.parametrize("fast", [False, True])

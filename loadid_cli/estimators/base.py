@@ -7,12 +7,14 @@ estimator.
 
 from __future__ import annotations
 
+from contextlib import suppress
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
 from .._json import to_jsonable
+from .._parallel import background
 from ..errors import EstimationError, OptionError
 from ..frames import DerivativeSettings, ReferenceKinematics, reference_kinematics
 from ..identifiability import Combination
@@ -137,20 +139,31 @@ def make_problem(
         When the segment holds no sample or the model is unknown for this recording, or
         ``poses=True`` and the log holds too few held poses.
     """
+    # the reference's kinematics depend on the log alone: computed on a worker thread while
+    # this one measures the grasp (the model) and looks for held poses; a pose set's averaged
+    # log has kinematics of its own, computed below
+    logged = recording
+    kin_pending = background(reference_kinematics, logged, derivative)
     try:
-        lin = build_model(recording, model, offsets=offsets)
-    except ValueError as err:
-        raise EstimationError(f"{recording.source}: {err}") from err
-    need = max(3, int(np.ceil(lin.n_parameters / lin.n_outputs)))
-    pose_set = None
-    if poses is not False:
-        recording, segment, pose_set = _pose_recording(recording, segment, need, poses)
-    if recording.n_samples < need:
-        raise EstimationError(
-            f"{recording.source}: {recording.n_samples} sample(s) for {lin.n_parameters} "
-            f"parameters; expected at least {need} samples"
-        )
-    kin = reference_kinematics(recording, derivative)
+        try:
+            lin = build_model(recording, model, offsets=offsets)
+        except ValueError as err:
+            raise EstimationError(f"{recording.source}: {err}") from err
+        need = max(3, int(np.ceil(lin.n_parameters / lin.n_outputs)))
+        pose_set = None
+        if poses is not False:
+            recording, segment, pose_set = _pose_recording(recording, segment, need, poses)
+        if recording.n_samples < need:
+            raise EstimationError(
+                f"{recording.source}: {recording.n_samples} sample(s) for {lin.n_parameters} "
+                f"parameters; expected at least {need} samples"
+            )
+    except BaseException:
+        with suppress(Exception):  # no work left running behind the error
+            kin_pending.result()
+        raise
+    kin = (kin_pending.result() if recording is logged
+           else reference_kinematics(recording, derivative))
     start, end = segment if segment is not None else (-np.inf, np.inf)
     mask = (recording.t >= start) & (recording.t < end)
     index = np.flatnonzero(mask)

@@ -297,7 +297,8 @@ def residual_correlation_length(e: np.ndarray, level: float = _CORRELATION_LEVEL
     them every lag up to the largest searched is taken at once from the mean spectrum of the
     columns, by ``numpy.fft`` (importing ``scipy.fft`` costs more than it saves): from the
     spectra of short segments of each column (:func:`_segment_spectra`), which give the same
-    autocorrelation as the transform of the whole log at those lags, in half its time.
+    autocorrelation as the transform of the whole log at those lags, with transforms short
+    enough to run in cache.
     """
     e = np.asarray(e, dtype=float)
     n = e.shape[1] if channels_first else e.shape[0]
@@ -392,8 +393,7 @@ def _segment_spectra(x: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
     segments, ``irfft(Σ_s |U_s|² + (−1)^k Σ_s conj(U_s) U_{s+1})`` is the autocorrelation
     ``Σ_t x_t x_{t+l}`` at those lags, exactly (to rounding), as that of the whole padded log
     is. The transforms, ``2n`` points in all instead of about ``n``, are short enough to run
-    in cache, which on a long log takes half the time of one transform of its length and
-    its inverse.
+    in cache, where those of a long log's length run from memory.
     """
     n = x.size
     full = n // m
