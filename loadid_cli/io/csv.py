@@ -76,21 +76,38 @@ def _header(path: Path, src: str) -> list[str]:
     return names
 
 
-def _parse(path: Path) -> pd.DataFrame:
+def _parse(path: Path, quotes: bool = True, names: list[str] | None = None) -> pd.DataFrame:
     """The file parsed by pandas' C reader, fast when every column is numeric.
 
     The first read uses pandas' defaults but for the search for missing-value markers
     (``na_filter=False``, 5–8 % of the read): its chunked tokenizer yields one consolidated
     float64 block (columns are then views, not copies), and its number parser skips spaces
-    around a number by itself. When a column is not numeric (a text column, a quoted
-    number after a space, a bad value, or an empty field or a ``NaN`` marker, which this
-    read keeps as text), the file is read again with ``skipinitialspace`` and
-    the markers in one piece, so that every value and message is that of the careful read.
+    around a number by itself. When the start of the file holds no quote character
+    (``quotes`` False), that read also tokenizes without quoting (``csv.QUOTE_NONE``: a few
+    per cent of the tokenizer's time); a quote further down then makes a column text (a
+    quoted field), a row too long (a quoted separator) or a column name other than the
+    header's as the ``csv`` module reads it (``names``: a quote in a long header), and each
+    leads to the careful read below. When a column is not numeric (a text column, a quoted
+    number, a number after a space and a quote, a bad value, or an empty field or a ``NaN``
+    marker, which this read keeps as text), the file is read again with
+    ``skipinitialspace``, the quoting of a CSV and the markers in one piece, so that every
+    value and message is that of the careful read.
     """
+    fast: dict = {"na_filter": False}
+    if not quotes:
+        fast["quoting"] = _csv.QUOTE_NONE
+    df = None
     with _warnings.catch_warnings():
         _warnings.simplefilter("ignore", pd.errors.DtypeWarning)
-        df = pd.read_csv(path, na_filter=False)
-    if all(pd.api.types.is_numeric_dtype(d) for d in df.dtypes):
+        try:
+            df = pd.read_csv(path, **fast)
+        except pd.errors.ParserError:
+            if quotes:
+                raise
+            # a quoted separator or line break further down: the careful read below
+    if (df is not None and all(pd.api.types.is_numeric_dtype(d) for d in df.dtypes)
+            and (quotes or names is None
+                 or [printable(str(c).strip()) for c in df.columns] == names)):
         return df
     return pd.read_csv(path, skipinitialspace=True, low_memory=False)
 
@@ -120,8 +137,8 @@ def _read_frame(path: Path) -> pd.DataFrame:
             head = fh.read(4096)
         if b"\x00" in head:
             raise DataFormatError(f"{src}: binary data; expected a CSV text file")
-        _header(path, src)
-        df = _parse(path)
+        names = _header(path, src)
+        df = _parse(path, quotes=b'"' in head, names=names)
     except FileNotFoundError as err:
         raise DataFormatError(f"{src}: no such file") from err
     except pd.errors.EmptyDataError as err:

@@ -236,3 +236,47 @@ def test_missing_value_markers_read_as_before(tmp_path, frame):
         assert rec.n_samples == plain.n_samples - 1
         keep = np.arange(plain.n_samples) != 3
         np.testing.assert_array_equal(rec.sensor("arm1").force, plain.sensor("arm1").force[keep])
+
+
+def _same_recording(a, b):
+    np.testing.assert_array_equal(a.t, b.t)
+    for s in ("arm1", "arm2"):
+        np.testing.assert_array_equal(a.sensor(s).force, b.sensor(s).force)
+        np.testing.assert_array_equal(a.sensor(s).position, b.sensor(s).position)
+        np.testing.assert_array_equal(a.sensor(s).rotation.as_quat(),
+                                      b.sensor(s).rotation.as_quat())
+
+
+def test_quotes_past_the_start_of_the_file_read_as_a_csv(tmp_path, frame):
+    """The fast read tokenizes without quoting when the file's first 4 KB hold no quote: a
+    quote further down (a quoted number, a quoted field with a comma or a line break in a
+    text column, a quoted name in a header longer than 4 KB) gives what a CSV reader gives."""
+    plain = read_csv(_write(tmp_path, frame, "plain.csv"))
+    text = frame.to_csv(index=False).splitlines()
+    assert len("\n".join(text[:12])) > 4096 and '"' not in "\n".join(text)
+    head = text[0].split(",")
+    j = head.index("arm1.fx")
+    rows = [r.split(",") for r in text[1:]]
+    rows[300][j] = f'"{rows[300][j]}"'  # a quoted number
+    p = tmp_path / "quoted_number.csv"
+    p.write_text("\n".join([text[0], *(",".join(r) for r in rows)]) + "\n")
+    _same_recording(read_csv(p), plain)
+
+    lines = [text[0] + ",note"] + [r + ",x" for r in text[1:]]
+    lines[300] = text[300] + ',"a, b"'
+    lines[301] = text[301] + ',"first\nsecond"'
+    p = tmp_path / "quoted_text.csv"
+    p.write_text("\n".join(lines) + "\n")
+    got = read_csv(p)
+    _same_recording(got, plain)
+    assert "note" not in got.extras  # a text column: not a number
+
+    pad = [f"extra{i:04d}" for i in range(450)]  # a header past 4 KB
+    header = ",".join(head + pad[:-1] + ['"quoted name"'])
+    assert header.index('"') > 4096
+    zeros = ",0" * len(pad)
+    p = tmp_path / "long_header.csv"
+    p.write_text("\n".join([header, *(r + zeros for r in text[1:])]) + "\n")
+    got = read_csv(p)
+    _same_recording(got, plain)
+    assert "quoted name" in got.extras and '"quoted name"' not in got.extras
