@@ -5,14 +5,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from .._fmt import format_value
 from ..errors import PriorError
-from ..estimators.base import Estimate, Problem
-from ..priors import BoxPrior, PriorSpec, parse_prior
+
+if TYPE_CHECKING:  # the estimators and priors load where used: `estimate` imports them
+    # beside the reading of its log (cli.estimate)
+    from ..estimators.base import Estimate, Problem
+    from ..priors import PriorSpec
 
 __all__ = ["PriorType", "consistent_options", "prior_input", "consistent_result",
            "consistent_text", "format_consistent"]
@@ -26,6 +29,8 @@ class PriorType(click.ParamType):
     def convert(self, value: Any, param: Any, ctx: Any) -> Any:
         if not isinstance(value, str):
             return value
+        from ..priors import parse_prior
+
         try:
             return parse_prior(value)
         except PriorError as err:
@@ -49,7 +54,11 @@ def consistent_options(func: Callable[..., Any]) -> Callable[..., Any]:
 
 def prior_input(prior: PriorSpec | None) -> list[str]:
     """The prior's file, if any, as an input that no output may replace."""
-    if prior is None or isinstance(prior, BoxPrior):
+    if prior is None:
+        return []
+    from ..priors import BoxPrior
+
+    if isinstance(prior, BoxPrior):
         return []
     return [str(Path(prior.source))]
 

@@ -8,9 +8,7 @@ from typing import Any
 
 import click
 
-from ..estimators.base import make_problem
-from ..estimators.batch import BatchLeastSquares
-from ..estimators.sequences import Identification, Tolerances, identify, identify_sequences
+from .._parallel import background
 from ..identifiability import DEFAULT_THRESHOLD
 from ..io import detect_format, load, load_mapping
 from ._common import (
@@ -68,6 +66,8 @@ class _ToleranceType(click.ParamType):
     name = "KEY=V,..."
 
     def convert(self, value: Any, param: Any, ctx: Any):
+        from ..estimators.sequences import Tolerances
+
         if isinstance(value, Tolerances):
             return value
         try:
@@ -219,10 +219,16 @@ def _check_streamable(log: str, whole_log: dict[str, bool]) -> None:
                                "the whole log (--no-stream)")
 
 
+def _import_fit_modules() -> None:
+    """Import the estimators (for :func:`~loadid_cli._parallel.background`)."""
+    from ..estimators import base, batch, sequences  # noqa: F401
+
+
 def _streamed_estimate(log, mapping, reference, gravity, drop_nan, model, offsets,  # noqa: PLR0913 - the options of one fit
                        segment, settings, threshold) -> dict[str, Any]:
     """The batch fit of an MCAP log read window by window (``--stream``)."""
-    from ..estimators.batch import stream_log
+    from ..estimators.batch import BatchLeastSquares, stream_log
+    from ..estimators.sequences import Identification, Tolerances
     from ..io.mcap_stream import stream_mcap
 
     windows = stream_mcap(log, mapping, reference=reference, gravity=gravity,
@@ -359,7 +365,16 @@ def estimate(  # noqa: PLR0913 - click passes one parameter per option
         from ..estimators.recursive import preload_kernels
 
         preload_kernels()
+    # the fit's modules load on a worker thread while the log is read: importing them is
+    # Python's work, which the parse of a CSV (without the GIL) hides, where before it the
+    # start-up ran them on one core
+    fit_modules = background(_import_fit_modules)
     rec = load(log, m, reference=reference, gravity=gravity, drop_nan=drop_nan)
+    fit_modules.result()
+    from ..estimators.base import make_problem
+    from ..estimators.batch import BatchLeastSquares
+    from ..estimators.sequences import identify, identify_sequences
+
     problem = make_problem(rec, model=model, offsets=offsets, segment=segment, poses=poses,
                            derivative=settings)
     if method == "batch":
