@@ -162,6 +162,7 @@ def make_problem(
         with suppress(Exception):  # no work left running behind the error
             kin_pending.result()
         raise
+    # (a pose set's speculative kinematics are left to finish on their worker, unused)
     kin = (kin_pending.result() if recording is logged
            else reference_kinematics(recording, derivative))
     start, end = segment if segment is not None else (-np.inf, np.inf)
