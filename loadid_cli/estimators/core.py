@@ -97,7 +97,7 @@ _MAX_CORRELATION_LAG = 2000
 #: long lags is all estimation error).
 _CORRELATION_FRACTION = 20
 #: Lags summed directly by :func:`residual_correlation_length` before it takes every lag at
-#: once from the power spectrum (a few direct sums are cheaper than two FFTs of the log).
+#: once from the spectra (a few direct sums are cheaper than the transforms of the log).
 _DIRECT_LAGS = 4
 #: Autocorrelation below which the residuals are taken as uncorrelated.
 _CORRELATION_LEVEL = 0.05
