@@ -301,6 +301,18 @@ class Pending(Generic[_R]):
             return self._future.result()
         return self._fn(*self._args)
 
+    def wait(self) -> None:
+        """Wait until a call that a worker thread runs has ended, dropping its outcome; a call
+        left to the calling thread (one thread, or started from a worker) is not run.
+
+        For a caller that no longer needs the result (it fails, or has another way): no work
+        is left running behind it, and none is done for nothing.
+        """
+        if self._future is not None:
+            from concurrent.futures import wait
+
+            wait([self._future])
+
 
 def background(fn: Callable[..., _R], *args: object) -> Pending[_R]:
     """Start ``fn(*args)`` on a worker thread; its result is taken by ``.result()``.

@@ -203,6 +203,22 @@ def test_a_batch_fit_gives_the_same_numbers_with_any_number_of_threads(threads, 
         assert est.details == fits[0].details
 
 
+@pytest.mark.parametrize("n", [1, 2])
+def test_wait_ends_a_started_call_and_runs_no_inline_one(threads, n):
+    """Pending.wait: a call on a worker thread has ended when it returns, its error dropped;
+    a call left to the calling thread (one thread) is not run at all."""
+    threads(n)
+    ended = []
+
+    def slow_failure():
+        time.sleep(0.1)
+        ended.append(True)
+        raise RuntimeError("dropped")
+
+    background(slow_failure).wait()
+    assert ended == ([True] if n == 2 else [])
+
+
 def test_a_failed_stacked_fit_leaves_no_net_fit_running(threads, monkeypatch):
     """The net fit that a stacked fit runs beside itself has ended when the stacked fit's
     error reaches the caller (no work is left running behind a failed fit)."""

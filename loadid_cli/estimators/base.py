@@ -7,7 +7,6 @@ estimator.
 
 from __future__ import annotations
 
-from contextlib import suppress
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -159,12 +158,13 @@ def make_problem(
                 f"parameters; expected at least {need} samples"
             )
     except BaseException:
-        with suppress(Exception):  # no work left running behind the error
-            kin_pending.result()
+        kin_pending.wait()  # no work left running behind the error
         raise
-    # (a pose set's speculative kinematics are left to finish on their worker, unused)
-    kin = (kin_pending.result() if recording is logged
-           else reference_kinematics(recording, derivative))
+    if recording is logged:
+        kin = kin_pending.result()
+    else:  # a pose set: the full log's kinematics are not needed
+        kin_pending.wait()
+        kin = reference_kinematics(recording, derivative)
     start, end = segment if segment is not None else (-np.inf, np.inf)
     mask = (recording.t >= start) & (recording.t < end)
     index = np.flatnonzero(mask)

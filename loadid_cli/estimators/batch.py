@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
-from contextlib import suppress
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -1029,8 +1028,7 @@ class BatchLeastSquares:
             return self._fit_measured(data, y_all, net)
         except BaseException:
             if net is not None:  # no work left running behind a failed fit
-                with suppress(Exception):
-                    net.result()
+                net.wait()
             raise
 
     def _fit_measured(self, data: _Data, y_all: np.ndarray,

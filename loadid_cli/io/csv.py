@@ -76,7 +76,7 @@ def _header(path: Path, src: str) -> list[str]:
     return names
 
 
-def _parse(path: Path, quotes: bool = True, names: list[str] | None = None) -> pd.DataFrame:
+def _parse(path: Path, quotes: bool, names: list[str]) -> pd.DataFrame:
     """The file parsed by pandas' C reader, fast when every column is numeric.
 
     The first read uses pandas' defaults but for the search for missing-value markers
@@ -106,8 +106,7 @@ def _parse(path: Path, quotes: bool = True, names: list[str] | None = None) -> p
                 raise
             # a quoted separator or line break further down: the careful read below
     if (df is not None and all(pd.api.types.is_numeric_dtype(d) for d in df.dtypes)
-            and (quotes or names is None
-                 or [printable(str(c).strip()) for c in df.columns] == names)):
+            and (quotes or [printable(str(c).strip()) for c in df.columns] == names)):
         return df
     return pd.read_csv(path, skipinitialspace=True, low_memory=False)
 
