@@ -17,7 +17,7 @@ from ..frames import rotate
 from ..types import SensorStream
 from .mapping import SensorConventions
 
-if TYPE_CHECKING:  # imported where used: io.csv loads scipy beside the parse
+if TYPE_CHECKING:  # imported where used: the readers load scipy beside the parse or scan
     from scipy.spatial.transform import Rotation
 
 __all__ = [
@@ -33,6 +33,7 @@ __all__ = [
     "check_span",
     "one_line",
     "seconds_to_ns",
+    "import_rotations",
 ]
 
 #: Quaternions whose norm differs from 1 by more than this are rejected, not normalised.
@@ -179,6 +180,18 @@ def check_span(t: np.ndarray, accelerations: bool, source: str, what: str,
         f"{span / dt if dt > 0 else float('inf'):.3g} points): fix the stamps or cut the log "
         "with --segment"
     )
+
+
+def import_rotations() -> None:
+    """Import scipy's rotations, which a reader builds its streams with after the file is read.
+
+    For :func:`~loadid_cli._parallel.background`: the CSV reader runs it beside pandas' parse,
+    the MCAP reader beside its scan (both mostly without the GIL); importing scipy is Python's
+    work, which the reading then hides, where before it the start-up ran it on one core. No
+    module that a reader imports before the file is read imports scipy at module level for
+    that reason (``tests/io/test_layout.py``).
+    """
+    import scipy.spatial.transform  # noqa: F401
 
 
 def quaternion_rotation(

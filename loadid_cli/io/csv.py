@@ -24,6 +24,7 @@ from .common import (
     check_span,
     check_time,
     describe_rows,
+    import_rotations,
     one_line,
     quaternion_rotation,
     sensor_stream,
@@ -111,11 +112,6 @@ def _parse(path: Path, quotes: bool, names: list[str]) -> pd.DataFrame:
     return pd.read_csv(path, skipinitialspace=True, low_memory=False)
 
 
-def _import_rotations() -> None:
-    """Import scipy's rotations, which the streams are built with after the parse."""
-    import scipy.spatial.transform  # noqa: F401
-
-
 def _read_frame(path: Path) -> pd.DataFrame:
     """The parsed file, with scipy imported beside the parse.
 
@@ -128,7 +124,7 @@ def _read_frame(path: Path) -> pd.DataFrame:
     src = str(path)
     # started first: the checks and the parse below never wait for it, and what follows
     # the read (quaternion_rotation) finds scipy loaded
-    scipy_loaded = background(_import_rotations)
+    scipy_loaded = background(import_rotations)
     try:
         if path.stat().st_size == 0:
             raise DataFormatError(f"{src}: empty file; expected a CSV log with a header row")

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._parallel import background
 from ..errors import DataFormatError
 from ..frames import rotate
 from ..types import Recording
@@ -53,6 +54,7 @@ from .assemble import (
     frames_table,
     role_topics,
 )
+from .common import import_rotations
 from .mapping import Mapping
 from .mcap_container import ChannelData, McapScan, scan_mcap
 from .messages import ROLE_TYPES, ROLES, SUPPORTED_TYPES, printable
@@ -105,7 +107,11 @@ def read_mcap(
     path = Path(path)
     src = str(path)
     mapping = mapping or Mapping()
+    # scipy's import (Python's work) beside the scan, which decompresses, checks the CRCs and
+    # decodes mostly without the GIL; the recording is built with it after the scan
+    scipy_loaded = background(import_rotations)
     scan = scan_mcap(path, wanted_channel(mapping))
+    scipy_loaded.result()
     return recording_from_scan(src, scan, mapping, reference=reference, gravity=gravity,
                                drop_nan=drop_nan)
 

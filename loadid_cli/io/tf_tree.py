@@ -23,15 +23,18 @@ not reach the fixed frame is an error that names the frames.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import DataFormatError
 from .align import interpolate, slerp, support_mask, timing_summary
 from .common import quaternion_rotation
 from .mcap_container import McapScan
 from .messages import printable
+
+if TYPE_CHECKING:  # imported where used: the MCAP reader loads scipy beside its scan
+    from scipy.spatial.transform import Rotation
 
 __all__ = ["TF_TOPICS", "TfLink", "tf_links", "tf_chain", "compose_chain",
            "static_wrench_transform", "tf_tree_summary"]
@@ -200,6 +203,8 @@ def compose_chain(src: str, chain: list[TfLink], stamp: np.ndarray, max_gap: flo
     if not np.any(keep):
         raise DataFormatError(f"{src}: the tf links {', '.join(k.name for k in chain)} have no "
                               "common time span with the wrench")
+    from scipy.spatial.transform import Rotation
+
     qk = q[keep]
     rot = Rotation.identity(qk.size)
     pos = np.zeros((qk.size, 3))
@@ -217,6 +222,8 @@ def compose_chain(src: str, chain: list[TfLink], stamp: np.ndarray, max_gap: flo
 
 
 def _static_pose(chain: list[TfLink]) -> tuple[np.ndarray, Rotation]:
+    from scipy.spatial.transform import Rotation
+
     rot, pos = Rotation.identity(), np.zeros(3)
     for link in chain:
         pos = pos + rot.apply(link.position[-1])

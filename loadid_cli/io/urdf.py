@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import DataFormatError, MappingError
 from ..frames import DerivativeSettings, derivative
@@ -232,5 +231,7 @@ class UrdfKinematics:
             pos = (pos - p_b) @ r_b
             rot = np.einsum("ji,kjl->kil", r_b, rot)
             lin, ang = lin @ r_b, ang @ r_b
+        from scipy.spatial.transform import Rotation
+
         return stamp[keep], {"position": pos, "orientation": Rotation.from_matrix(rot).as_quat(),
                              "linear": lin, "angular": ang}

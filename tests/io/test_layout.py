@@ -103,3 +103,33 @@ print(json.dumps({{"before": before, "after": "scipy.spatial.transform" in sys.m
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got["before"] == []
     assert got["after"] is True and got["samples"] > 0
+
+
+def test_nothing_before_the_mcap_scan_imports_scipy(tmp_path):
+    """The modules that ``loadid estimate log.mcap`` imports before the scan load no scipy
+    (io.mcap imports it on a worker thread beside the scan: tf_tree and urdf import it where
+    they use it); reading an MCAP log loads it."""
+    import json
+    import subprocess
+    import sys
+
+    from loadid_cli.io import load
+    from loadid_cli.io.mcap_write import write_mcap
+
+    log = tmp_path / "run.mcap"
+    rec = load(Path(__file__).resolve().parents[2] / "data" / "thesis-sim.csv")
+    write_mcap(rec.take(slice(0, 500)), log)
+    code = f"""
+import json, sys
+import loadid_cli.cli.estimate, loadid_cli.io.formats, loadid_cli.io.mcap, loadid_cli.io.inspect
+before = sorted(m for m in sys.modules if m == "scipy" or m.startswith("scipy."))
+from loadid_cli.io import load
+rec = load({str(log)!r})
+print(json.dumps({{"before": before, "after": "scipy.spatial.transform" in sys.modules,
+                  "samples": int(rec.t.size)}}))
+"""
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["before"] == []
+    assert got["after"] is True and got["samples"] > 0
