@@ -146,19 +146,47 @@ def make_recording(
                      source="<newton-euler>")
 
 
+def _quat_product(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton products p ⊗ q of quaternions (x, y, z, w): the rotation q, then p."""
+    pv, pw, qv, qw = p[..., :3], p[..., 3:], q[..., :3], q[..., 3:]
+    return np.concatenate([pw * qv + qw * pv + np.cross(pv, qv),
+                           pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)], axis=-1)
+
+
+#: steps composed one after the other inside a block (see :func:`_left_products`)
+_BLOCK = 64
+
+
 def _left_products(steps: np.ndarray) -> np.ndarray:
     """Quaternions (x, y, z, w) of identity, q₁, q₂q₁, q₃q₂q₁, … for the rows q_j of ``steps``.
 
-    A prefix product by doubling (Hillis–Steele): after the pass with stride d, entry j holds
-    the product of steps j−2d+1 … j, so log₂(n) vectorised compositions instead of n Python
-    steps; rounding grows with log n rather than n.
+    A blocked prefix product: the steps are cut into blocks of :data:`_BLOCK`; the running
+    products inside every block are formed at once for all blocks (one vectorised product per
+    position in a block), then each block's products are composed with the product of the
+    blocks before it (itself such a prefix product of the block totals, recursively). That is
+    a few passes over the steps instead of n Python steps, or the log₂(n) passes of the
+    doubling scan this replaced; the rounding grows with the block length and log n, and the
+    products are renormalised after each level.
     """
-    c = Rotation.from_quat(steps)
-    d = 1
-    while d < len(steps):
-        c = Rotation.concatenate([c[:d], c[d:] * c[:-d]])  # later segment ⊗ earlier one
-        d *= 2
-    return np.vstack([[0.0, 0.0, 0.0, 1.0], c.as_quat()])
+    q = np.asarray(steps, dtype=float)
+    n = q.shape[0]
+    if n <= _BLOCK:
+        out = q.copy()
+        for j in range(1, n):
+            out[j] = _quat_product(out[j], out[j - 1])
+        return np.vstack([[0.0, 0.0, 0.0, 1.0], out])
+    m = -(-n // _BLOCK)
+    blocks = np.zeros((m, _BLOCK, 4))
+    blocks[..., 3] = 1.0  # identity past the last step
+    blocks.reshape(-1, 4)[:n] = q
+    for j in range(1, _BLOCK):
+        blocks[:, j] = _quat_product(blocks[:, j], blocks[:, j - 1])
+    blocks /= np.linalg.norm(blocks, axis=-1, keepdims=True)
+    # before[k]: the product of every block before block k (identity for the first)
+    before = _left_products(blocks[:, -1])[:-1]
+    out = _quat_product(blocks, before[:, None, :]).reshape(-1, 4)[:n]
+    out /= np.linalg.norm(out, axis=-1, keepdims=True)
+    return np.vstack([[0.0, 0.0, 0.0, 1.0], out])
 
 
 def smooth_motion(t: np.ndarray, amplitude=(1.0, 1.0, 1.0), periods=(5.0, 3.0, 2.0),
