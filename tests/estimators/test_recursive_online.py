@@ -168,6 +168,7 @@ def test_bad_shapes_are_refused():
         OnlineRLS(0)
 
 
+@pytest.mark.slow  # a fresh interpreter that loads numba's kernels: seconds
 def test_an_unpickled_filter_updates_in_a_new_process():
     """LAPACK's routines are resolved by the first update of a process, also of a filter
     pickled elsewhere (no __init__ in this process)."""

@@ -12,8 +12,9 @@ CliRunner. Each run must
   truncated MCAP with a warning;
 - under exit 2, print one ``error:`` line (or click's usage message for a bad option).
 
-The CI runs 100 examples per test (about 10 s); ``pytest tests/fuzz --hypothesis-profile=long``
-many more.
+The mutations are the slow set (``pytest -m slow``, which CI runs): 100 examples per test
+(about 10 s); ``pytest tests/fuzz -m slow --hypothesis-profile=long`` many more. The default
+``pytest`` checks only that the unmutated inputs are valid.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import tempfile
 from functools import cache
 from pathlib import Path
 
+import pytest
 from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -95,6 +97,7 @@ def _full_amount(command: str) -> int:
         return _amount(command, json.loads(r.stdout))
 
 
+@pytest.mark.slow
 @FUZZ
 @given(m=csv_mutation(csv_bytes()), command=st.sampled_from(["estimate", "observability"]))
 def test_damaged_csv(m, command):
@@ -106,6 +109,7 @@ def test_damaged_csv(m, command):
             assert out["mass"] is None or abs(out["mass"]) < 1e12
 
 
+@pytest.mark.slow
 @FUZZ
 @given(m=mcap_mutation(mcap_bytes()),
        command=st.sampled_from(["estimate", "observability", "inspect"]))
@@ -118,6 +122,7 @@ def test_damaged_mcap(m, command):
             assert out["warnings"], (m, command, out)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(m=toml_mutation(MAPPING), command=st.sampled_from(["estimate", "inspect"]))
 def test_damaged_mapping(m, command):

@@ -2,8 +2,9 @@
 
 Every outcome must be a :class:`Recording` with finite arrays (with a warning when data was
 lost) or a :class:`LoadidError`; never another exception, and the input is never modified.
-The number of examples scales with the hypothesis profile: ``ci`` (the default) runs about 150
-in all, ``pytest --hypothesis-profile=long`` twenty times more.
+The mutations are the slow set (``pytest -m slow``, which CI runs). The number of examples
+scales with the hypothesis profile: ``ci`` (the default) runs about 150 in all,
+``pytest -m slow --hypothesis-profile=long`` twenty times more.
 """
 
 from __future__ import annotations
@@ -130,6 +131,7 @@ def _assert_finite(rec: Recording) -> None:
 # MCAP
 # ------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 @_FUZZ
 @given(data=st.data(),
        name=st.sampled_from(["flat.mcap", "chunked.mcap", "zstd.mcap", "tree.mcap",
@@ -162,6 +164,7 @@ def test_mutated_mcap(tmp_path, seeds, data, name, kind):
     _check_outcome(p, bytes(raw), mapping=mapping, container=True)
 
 
+@pytest.mark.slow
 @_FUZZ
 @given(data=st.data(), name=st.sampled_from(["run.bag", "bag.db3"]),
        kind=st.sampled_from(["flip", "cut"]))
@@ -237,6 +240,7 @@ def _csv_mutation(data, text: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+@pytest.mark.slow
 @_FUZZ
 @given(data=st.data(), n=st.integers(1, 3), name=st.sampled_from(["seed.csv",
                                                                   "plotjuggler.csv"]))
@@ -300,6 +304,7 @@ def _mapping_mutation(data, text: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+@pytest.mark.slow
 @_FUZZ
 @given(data=st.data(), log=st.sampled_from(["seed.csv", "flat.mcap", "tree.mcap"]),
        n=st.integers(1, 3))
