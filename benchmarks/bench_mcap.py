@@ -227,7 +227,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=60.0,
                     help="seconds of the comparison log (60)")
-    ap.add_argument("--repeat", type=int, default=3, help="runs of each reader (3)")
+    # five, as bench_batch.py: the end-to-end run (two seconds, both cores) and the decodes alike
+    ap.add_argument("--repeat", type=int, default=5, help="runs of each reader and of the "
+                    "end-to-end estimate, the best kept (5)")
     ap.add_argument("--quick", action="store_true", help="skip the one-hour log")
     ap.add_argument("--estimate", action="store_true",
                     help=argparse.SUPPRESS)  # the estimate always runs now; kept for old commands

@@ -30,7 +30,7 @@ out of the rates.
 - **End to end:** ``loadid estimate`` of the 10-minute two-arm CSV
   (:func:`benchmarks._common.long_csv`) with ``--model stacked --method rls --trajectory
   --every 0.01``, against ``pandas.read_csv`` of the same file, each in a fresh process, the
-  two taking turns, the best of three runs each.
+  two taking turns, the best of :data:`E2E_RUNS` runs each (as ``bench_batch.py``).
 
 BLAS runs one thread, as in the ``loadid`` program, unless the environment sets its threads.
 It prints the ``TARGET`` lines of issue 13 (:func:`benchmarks._common.target`).
@@ -68,6 +68,10 @@ NOISE = np.sqrt(0.005)
 #: bench_all run and 0.279 s in the next, at commits with the same kernels), while the
 #: textbook loop, 40 times longer, averages them out
 REPLAYS = 5
+#: fresh processes of each end-to-end case, interleaved, the best kept: five, as in
+#: bench_batch.py (a run of two and a half seconds needs both cores free, which three turns
+#: did not always find on the shared machine)
+E2E_RUNS = 5
 
 
 def _chunk_recording(t: np.ndarray, rng: np.random.Generator) -> Recording:
@@ -468,7 +472,7 @@ def main() -> None:  # noqa: C901 - one report, section by section
         target(f"OnlineRLS.update (p=22, 12 rows, lambda={lam:g})", upd[lam, True], "<=", 10,
                unit="us")
     if not args.no_end_to_end:
-        t_rls, m_rls, t_base, m_base = end_to_end(1 if args.quick else 3)
+        t_rls, m_rls, t_base, m_base = end_to_end(1 if args.quick else E2E_RUNS)
         print(f"end to end, 10-minute two-arm CSV: loadid estimate --model stacked --method rls "
               f"--trajectory --every 0.01 {t_rls:.2f} s ({m_rls:.0f} MiB); pandas.read_csv "
               f"{t_base:.2f} s ({m_base:.0f} MiB)")
