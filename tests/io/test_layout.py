@@ -79,49 +79,15 @@ def test_the_readers_never_import_inspect():
             assert "inspect" not in _io_imports(path), path.name
 
 
-def test_nothing_before_the_csv_parse_imports_scipy():
-    """The modules that ``loadid estimate log.csv`` imports before the parse load no scipy
-    (io.csv imports it on a worker thread beside the parse), with ``--method rls`` too;
-    reading a CSV loads it."""
+def _scipy_around_the_read(imports: str, log: Path) -> None:
+    """In a fresh interpreter, ``imports`` load no scipy, and reading ``log`` then loads it."""
     import json
     import subprocess
     import sys
 
-    data = Path(__file__).resolve().parents[2] / "data" / "thesis-sim.csv"
     code = f"""
 import json, sys
-import loadid_cli.cli.estimate, loadid_cli.io.csv, loadid_cli.io.formats
-import loadid_cli.estimators.recursive  # a replay's modules (its preload starts before the read)
-before = sorted(m for m in sys.modules if m == "scipy" or m.startswith("scipy."))
-from loadid_cli.io import load
-rec = load({str(data)!r})
-print(json.dumps({{"before": before, "after": "scipy.spatial.transform" in sys.modules,
-                  "samples": int(rec.t.size)}}))
-"""
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                         text=True)
-    got = json.loads(out.stdout.strip().splitlines()[-1])
-    assert got["before"] == []
-    assert got["after"] is True and got["samples"] > 0
-
-
-def test_nothing_before_the_mcap_scan_imports_scipy(tmp_path):
-    """The modules that ``loadid estimate log.mcap`` imports before the scan load no scipy
-    (io.mcap imports it on a worker thread beside the scan: tf_tree and urdf import it where
-    they use it); reading an MCAP log loads it."""
-    import json
-    import subprocess
-    import sys
-
-    from loadid_cli.io import load
-    from loadid_cli.io.mcap_write import write_mcap
-
-    log = tmp_path / "run.mcap"
-    rec = load(Path(__file__).resolve().parents[2] / "data" / "thesis-sim.csv")
-    write_mcap(rec.take(slice(0, 500)), log)
-    code = f"""
-import json, sys
-import loadid_cli.cli.estimate, loadid_cli.io.formats, loadid_cli.io.mcap, loadid_cli.io.inspect
+{imports}
 before = sorted(m for m in sys.modules if m == "scipy" or m.startswith("scipy."))
 from loadid_cli.io import load
 rec = load({str(log)!r})
@@ -133,3 +99,28 @@ print(json.dumps({{"before": before, "after": "scipy.spatial.transform" in sys.m
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got["before"] == []
     assert got["after"] is True and got["samples"] > 0
+
+
+def test_nothing_before_the_csv_parse_imports_scipy():
+    """The modules that ``loadid estimate log.csv`` imports before the parse load no scipy
+    (io.csv imports it on a worker thread beside the parse), with ``--method rls`` too;
+    reading a CSV loads it."""
+    _scipy_around_the_read(
+        "import loadid_cli.cli.estimate, loadid_cli.io.csv, loadid_cli.io.formats\n"
+        # a replay's modules (its preload starts before the read)
+        "import loadid_cli.estimators.recursive",
+        Path(__file__).resolve().parents[2] / "data" / "thesis-sim.csv")
+
+
+def test_nothing_before_the_mcap_scan_imports_scipy(tmp_path):
+    """The modules that ``loadid estimate log.mcap`` imports before the scan load no scipy
+    (io.mcap imports it on a worker thread beside the scan: tf_tree and urdf import it where
+    they use it); reading an MCAP log loads it."""
+    from loadid_cli.io import load
+    from loadid_cli.io.mcap_write import write_mcap
+
+    log = tmp_path / "run.mcap"
+    rec = load(Path(__file__).resolve().parents[2] / "data" / "thesis-sim.csv")
+    write_mcap(rec.take(slice(0, 500)), log)
+    _scipy_around_the_read("import loadid_cli.cli.estimate, loadid_cli.io.formats, "
+                           "loadid_cli.io.mcap, loadid_cli.io.inspect", log)
