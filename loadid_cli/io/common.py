@@ -186,8 +186,10 @@ def import_rotations() -> None:
     """Import scipy's rotations, which a reader builds its streams with after the file is read.
 
     For :func:`~loadid_cli._parallel.background`: the CSV reader runs it beside pandas' parse,
-    the MCAP reader beside its scan (both mostly without the GIL); importing scipy is Python's
-    work, which the reading then hides, where before it the start-up ran it on one core. No
+    the MCAP reader beside its scan (both mostly without the GIL); importing scipy
+    (``scipy.spatial`` with ``scipy.linalg``: ``python -X importtime`` shows its share of a
+    command's start-up) is Python's work, which the reading then hides, where before it the
+    start-up ran it on one core (``python benchmarks/bench_batch.py``). No
     module that a reader imports before the file is read imports scipy at module level for
     that reason (``tests/io/test_layout.py``).
     """

@@ -113,14 +113,8 @@ def _parse(path: Path, quotes: bool, names: list[str]) -> pd.DataFrame:
 
 
 def _read_frame(path: Path) -> pd.DataFrame:
-    """The parsed file, with scipy imported beside the parse.
-
-    pandas' C reader parses without the GIL, while importing scipy (``scipy.spatial``, with
-    ``scipy.linalg``; ``python -X importtime`` shows its share of a command's start-up) is
-    Python's work: on a worker thread the import takes little of the parse's time
-    (``python benchmarks/bench_batch.py``). Nothing above this reader imports scipy at module
-    level for that reason (``tests/io/test_layout.py``).
-    """
+    """The parsed file, with scipy imported beside the parse (:func:`.common.import_rotations`
+    says why): pandas' C reader parses without the GIL."""
     src = str(path)
     # started first: the checks and the parse below never wait for it, and what follows
     # the read (quaternion_rotation) finds scipy loaded
