@@ -79,6 +79,31 @@ def rotate(rotation: Rotation | np.ndarray, v: np.ndarray, inverse: bool = False
     return np.einsum(f"{mat},...j->...i", m, np.asarray(v, dtype=float))
 
 
+def _rotate_back_into(m: np.ndarray, v: np.ndarray, out: np.ndarray,
+                     scratch: np.ndarray) -> None:
+    """``out = rotate(m, v, inverse=True)`` for a block of matrices ``m`` (T, 3, 3) and ``v``
+    (T, 3) or (3,), with ``scratch`` a float64 array of T elements.
+
+    The same numbers as :func:`rotate` (whose einsum sums ``R_ji v_j`` over ``j`` in order,
+    as the products here do; the tests compare them bit for bit), and faster on blocks of a
+    few ten thousand samples, whose columns stay in cache between the products (on a whole
+    long log, read from memory three times, the einsum is faster: :func:`rotate` is kept for
+    those).
+    """
+    for i in range(3):
+        o = out[:, i]
+        if v.ndim == 1:
+            np.multiply(m[:, 0, i], v[0], out=o)
+            for j in (1, 2):
+                np.multiply(m[:, j, i], v[j], out=scratch)
+                o += scratch
+        else:
+            np.multiply(m[:, 0, i], v[:, 0], out=o)
+            for j in (1, 2):
+                np.multiply(m[:, j, i], v[:, j], out=scratch)
+                o += scratch
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrix ``S(v)`` with ``S(v) @ u == cross(v, u)``; works on (..., 3)."""
     v = np.asarray(v, dtype=float)
@@ -490,8 +515,9 @@ def reference_kinematics(
 
         def local(sl: slice) -> None:
             m = rot[sl].as_matrix()
+            scratch = np.empty(m.shape[0])
             for v, out in zip(vectors, (acc, w, dw, g), strict=True):
-                out[sl] = rotate(m, v if v.ndim == 1 else v[sl], inverse=True)
+                _rotate_back_into(m, v if v.ndim == 1 else v[sl], out[sl], scratch)
 
         for_each(local, _blocks(n))
     return ReferenceKinematics(acceleration=acc, angular_velocity=w, angular_acceleration=dw,

@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from loadid_cli.frames import (
     DerivativeSettings,
+    _rotate_back_into,
     derivative,
     grasp_geometry,
     reference_kinematics,
@@ -276,6 +277,20 @@ def test_rotate_agrees_with_scipy_apply(rng, rotations, vectors):
     if rotations == vectors == 40:
         with pytest.raises(ValueError):
             rotate(rot, v[:-1])
+
+
+@pytest.mark.parametrize("n", [1, 7, 1000])
+def test_blocked_inverse_rotation_is_rotate_bit_for_bit(rng, n):
+    """reference_kinematics' products of a block are rotate(m, v, inverse=True), to the bit
+    (the same sums, in the same order), for series of vectors and for one vector."""
+    m = Rotation.from_rotvec(rng.normal(size=(n, 3))).as_matrix()
+    m[: n // 2] *= rng.uniform(0.5, 2.0, size=(n // 2, 3, 3))  # any matrices, not only rotations
+    scratch = np.empty(n)
+    for v in (rng.normal(size=(n, 3)) * 10.0 ** rng.integers(-8, 8, size=(n, 1)),
+              np.array([0.0, 0.0, -9.81])):
+        out = np.full((n, 3), np.nan)
+        _rotate_back_into(m, v, out, scratch)
+        np.testing.assert_array_equal(out, rotate(m, v, inverse=True))
 
 
 def test_reference_kinematics_of_read_only_columns(rng):

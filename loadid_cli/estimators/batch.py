@@ -843,6 +843,7 @@ class BatchLeastSquares:
         c = (q - np.einsum("jpd,p->jd", b, theta)).T / sigma[None, :]  # (d, r): whitened e
         used = np.flatnonzero(np.any(b != 0.0, axis=(0, 1)))  # the columns in the rows
         du = used.size
+        runs = _runs(used)
         bs = b[:, :, used] / sigma[:, None, None]  # whitened rows A_j = B_j / σ_j
         # (du·r, k): block sums of z ẽᵀ to scores in observable scaled coordinates
         to_scores = np.einsum("jpd,p,pk->djk", bs, ident.scales,
@@ -860,7 +861,8 @@ class BatchLeastSquares:
             np.matmul(ct, z.T, out=et)
             nb, pad = -(-rows // _MICRO), -rows % _MICRO
             zu = np.empty((nb * _MICRO, du))  # the rows' columns, zero padded to micro blocks
-            np.take(z, used, axis=1, out=zu[:rows])
+            for (lo, hi), (src_lo, src_hi) in runs:  # slices: np.take is several times slower
+                zu[:rows, lo:hi] = z[:, src_lo:src_hi]
             zu[rows:] = 0.0
             full = rows - rows % _MICRO  # whole micro blocks read ẽ in place; a last one
             e_blocks = et[:, :full].reshape(nout, full // _MICRO, _MICRO).transpose(1, 2, 0)
@@ -1192,6 +1194,18 @@ class BatchLeastSquares:
                 "--model net"
             ]
         return float(z[worst]), []
+
+
+def _runs(cols: np.ndarray) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """The runs of consecutive indices in the increasing ``cols``, as pairs of slice bounds:
+    ``((a, b), (c, e))`` for ``out[:, a:b] = z[:, c:e]`` gathers ``z[:, cols]`` into ``out``."""
+    if cols.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(cols) != 1) + 1
+    starts = np.concatenate([[0], breaks]).astype(int)
+    ends = np.concatenate([breaks, [cols.size]]).astype(int)
+    return [((int(a), int(b)), (int(cols[a]), int(cols[b - 1]) + 1))
+            for a, b in zip(starts, ends, strict=True)]
 
 
 def _row_mean_squares(x: np.ndarray) -> np.ndarray:

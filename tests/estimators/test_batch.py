@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from loadid_cli.errors import EstimationError, OptionError
 from loadid_cli.estimators.base import inertial_quantities, make_problem, physical_consistency
-from loadid_cli.estimators.batch import BatchLeastSquares
+from loadid_cli.estimators.batch import BatchLeastSquares, _runs
 from loadid_cli.estimators.core import channel_noise
 from tests.helpers.newton_euler import (
     make_recording,
@@ -209,6 +209,22 @@ def test_stacked_is_checked_against_net_on_the_bundled_logs():
     ok = BatchLeastSquares().fit(make_problem(sim, model="stacked"))
     assert ok.details.stacked_vs_net_max_z < 4
     assert not any("stacked and net estimates" in w for w in ok.warnings)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_runs_gather_the_columns_they_are_made_of(seed):
+    """The residual pass's slices of the columns in the rows gather what np.take does."""
+    rng = np.random.default_rng(seed)
+    d = int(rng.integers(1, 30))
+    cols = np.flatnonzero(rng.random(d) < rng.uniform(0.1, 1.0))
+    z = rng.normal(size=(5, d))
+    out = np.full((5, cols.size), np.nan)
+    runs = _runs(cols)
+    for (a, b), (c, e) in runs:
+        out[:, a:b] = z[:, c:e]
+    np.testing.assert_array_equal(out, np.take(z, cols, axis=1))
+    # one slice per run of consecutive columns
+    assert len(runs) == (0 if cols.size == 0 else 1 + int(np.sum(np.diff(cols) != 1)))
 
 
 def test_row_mean_squares_are_numpys_mean_bit_for_bit():
