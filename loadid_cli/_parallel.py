@@ -31,7 +31,7 @@ if TYPE_CHECKING:  # concurrent.futures is imported with the first pool (start-u
 
 __all__ = ["MAX_THREADS", "MMAP_THRESHOLD", "THREADS_VARIABLE", "TRIM_THRESHOLD", "Pending",
            "background", "for_each", "keep_freed_memory", "note_one_blas_thread",
-           "one_blas_thread", "ordered_map", "share_malloc_arena", "thread_count"]
+           "one_blas_thread", "ordered_map", "share_malloc_arena", "thread_count", "warm_heap"]
 
 #: Default ceiling of the worker threads: the passes are memory-bound beyond a few cores.
 MAX_THREADS = 4
@@ -77,11 +77,7 @@ def thread_count() -> int:
             raise OptionError(f"{THREADS_VARIABLE}={text!r}: expected a positive integer "
                               "(the number of worker threads)")
         return n
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        usable = os.cpu_count() or 1
-    return max(1, min(MAX_THREADS, usable))
+    return max(1, min(MAX_THREADS, _usable_cpus()))
 
 
 #: glibc's ``mallopt`` parameter for the largest number of malloc arenas
@@ -116,7 +112,13 @@ def share_malloc_arena() -> bool:
     if "MALLOC_ARENA_MAX" in os.environ:
         return False
     mallopt = _mallopt()
-    return mallopt is not None and bool(mallopt(_M_ARENA_MAX, 1))
+    global _arena_shared
+    _arena_shared = mallopt is not None and bool(mallopt(_M_ARENA_MAX, 1))
+    return _arena_shared
+
+
+#: whether :func:`share_malloc_arena` made its setting (:func:`warm_heap` relies on it)
+_arena_shared = False
 
 
 def keep_freed_memory() -> bool:
@@ -152,7 +154,90 @@ def keep_freed_memory() -> bool:
         return False
     # the trim threshold first: setting either turns off glibc's own raising of both
     trimmed = bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
-    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and trimmed
+    global _freed_memory_kept
+    _freed_memory_kept = bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and trimmed
+    return _freed_memory_kept
+
+
+#: whether :func:`keep_freed_memory` made its settings (:func:`warm_heap` relies on them)
+_freed_memory_kept = False
+#: the blocks that :func:`warm_heap` touches: below :data:`MMAP_THRESHOLD`, so from the heap
+_WARM_BLOCK = 16 * 1024 * 1024
+#: below this, warming is not worth a thread
+_MIN_WARM_BYTES = 2 * _WARM_BLOCK
+
+
+def warm_heap(nbytes: int) -> threading.Thread | None:
+    """Write ``nbytes`` of heap memory on a background thread and free it again, for a large
+    read that follows.
+
+    Parameters
+    ----------
+    nbytes : int
+        The memory to prepare, taken at most ``TRIM_THRESHOLD − 16 MiB`` (what glibc keeps).
+
+    Returns
+    -------
+    threading.Thread or None
+        The (daemon) thread, for a caller that wants to wait for it; None when nothing was
+        started: without the settings of :func:`keep_freed_memory` (freed blocks would go back
+        to the system) and :func:`share_malloc_arena` (they would stay in the thread's own
+        arena), with fewer than two usable CPUs, or for less than 32 MiB.
+
+    Notes
+    -----
+    The first write to a page of new memory costs a page fault in which the kernel finds and
+    zeroes the page (and, for the huge pages that numpy asks for on large arrays, may first
+    compact memory): on the two-core virtual machines of ``benchmarks/`` a first touch of
+    fresh memory costs about as much as the product that fills it, and the parse of a long
+    CSV and the passes after it take a few hundred MB of it. While the program imports pandas
+    (on one core) the other core is idle. So the ``loadid`` program, before a large read,
+    writes that memory there: blocks of 16 MiB (below the mmap threshold, so they come from
+    the heap), written by ``memset`` through ctypes (which releases the GIL: the imports go on
+    meanwhile) and then freed. With :func:`keep_freed_memory`'s trim threshold glibc keeps
+    them, and the parse's and the fit's arrays reuse written pages instead of faulting in new
+    ones. Moving the faults changes no number, and the memory is reused, so the peak does not
+    grow (``python benchmarks/bench_batch.py`` prints both). A setting of the process, like
+    the others: the ``loadid`` program makes it (:func:`loadid_cli.cli._common.warm_for_read`),
+    the library does not.
+    """
+    nbytes = min(int(nbytes), TRIM_THRESHOLD - _WARM_BLOCK)
+    if (not (_freed_memory_kept and _arena_shared) or nbytes < _MIN_WARM_BYTES
+            or _usable_cpus() < 2):
+        return None
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None)
+        malloc, free = libc.malloc, libc.free
+    except (OSError, AttributeError):
+        return None
+    malloc.argtypes, malloc.restype = [ctypes.c_size_t], ctypes.c_void_p
+    free.argtypes, free.restype = [ctypes.c_void_p], None
+
+    def write() -> None:
+        blocks = []
+        try:
+            for _ in range(nbytes // _WARM_BLOCK):
+                p = malloc(_WARM_BLOCK)
+                if not p:
+                    break
+                ctypes.memset(p, 0, _WARM_BLOCK)
+                blocks.append(p)
+        finally:
+            for p in reversed(blocks):  # into one free run at the top of the heap
+                free(p)
+
+    thread = threading.Thread(target=write, name="loadid-warm-heap", daemon=True)
+    thread.start()
+    return thread
+
+
+def _usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 #: whether the BLAS was started with one thread (:func:`note_one_blas_thread`)

@@ -385,6 +385,72 @@ def test_the_program_reuses_freed_arrays_instead_of_new_pages():
     assert _refaults("keep", GLIBC_TUNABLES="glibc.malloc.mmap_threshold=65536")[0] == "False"
 
 
+_WARMED = """
+import resource, sys
+import numpy as np
+from loadid_cli._parallel import keep_freed_memory, share_malloc_arena, warm_heap
+share_malloc_arena()
+keep_freed_memory()
+thread = warm_heap(64 << 20) if sys.argv[1] == "warm" else None
+if thread is not None:
+    thread.join()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+columns = [np.ones(600_000 * 3) for _ in range(4)]  # 14 MB each, every page written
+print(thread is not None, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+def _warmed(mode: str, **env: str) -> tuple[str, int]:
+    return _malloc_probe(_WARMED, mode, ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_",
+                                         "GLIBC_TUNABLES", "MALLOC_ARENA_MAX"), **env)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
+def test_warmed_heap_serves_the_arrays_that_follow_without_page_faults():
+    """warm_heap (called by the loadid program before a large read): the arrays allocated
+    after it reuse the pages it wrote, where new heap memory faults a page at a time."""
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("warm_heap needs a second CPU")
+    warmed, faults = _warmed("warm")
+    _, cold = _warmed("cold")
+    pages = 4 * 600_000 * 3 * 8 // 4096
+    if cold < pages // 20:
+        pytest.skip("this system maps new memory without a fault per page")
+    assert warmed == "True"
+    assert faults < cold // 10, (faults, cold)
+
+
+def test_warm_heap_starts_nothing_it_cannot_use(monkeypatch):
+    """No thread without keep_freed_memory's settings (freed blocks would go back to the
+    system) or share_malloc_arena's (they would stay in the thread's arena), with one usable
+    CPU (it would slow the imports it runs beside), or for a small read."""
+    import loadid_cli._parallel as par
+
+    monkeypatch.setattr(par, "_arena_shared", True)
+    monkeypatch.setattr(par, "_freed_memory_kept", False)
+    assert par.warm_heap(1 << 30) is None
+    monkeypatch.setattr(par, "_freed_memory_kept", True)
+    monkeypatch.setattr(par, "_arena_shared", False)
+    assert par.warm_heap(1 << 30) is None
+    monkeypatch.setattr(par, "_arena_shared", True)
+    assert par.warm_heap(par._MIN_WARM_BYTES - 1) is None
+    monkeypatch.setattr(par, "_usable_cpus", lambda: 1)
+    assert par.warm_heap(1 << 30) is None
+    monkeypatch.setattr(par, "_usable_cpus", lambda: 2)
+    started = []
+
+    class Thread:  # records the start, writes nothing
+        def __init__(self, target, name, daemon):
+            self.target, self.daemon = target, daemon
+
+        def start(self):
+            started.append(self.target)
+
+    monkeypatch.setattr(par.threading, "Thread", Thread)
+    thread = par.warm_heap(1 << 40)
+    assert isinstance(thread, Thread) and thread.daemon and len(started) == 1
+
+
 _FORK = """
 import os, sys
 os.environ["LOADID_NUM_THREADS"] = "2"

@@ -16,6 +16,7 @@ import numpy as np
 
 from .._atomic import check_output, check_outputs, write_bytes_atomic, write_text_atomic
 from .._json import dumps, to_jsonable
+from .._parallel import warm_heap
 from ..errors import DataFormatError, LoadidError
 from ..frames import DerivativeSettings
 from ..io.mapping import Mapping
@@ -52,6 +53,7 @@ __all__ = [
     "emit",
     "to_jsonable",
     "dumps",
+    "warm_for_read",
 ]
 
 
@@ -291,6 +293,22 @@ def load_options(func: Callable[..., Any]) -> Callable[..., Any]:
     for opt in reversed([map_option, reference_option, gravity_option, drop_nan_option]):
         func = opt(func)
     return func
+
+
+def warm_for_read(path: str | os.PathLike[str]) -> None:
+    """Before a log is read: as much heap memory as the file's size written beside the imports
+    that come first (:func:`loadid_cli._parallel.warm_heap`, which says why and bounds it).
+
+    A CSV spells a number in 8 to 20 characters, which take 8 bytes once parsed, and the passes
+    after the parse (the kinematics, the fit's blocks and its measurements) take about as much
+    again: about the file's size of new memory in all. A file that cannot be read here is
+    reported by its reader.
+    """
+    try:
+        size = os.stat(path).st_size
+    except OSError:
+        return
+    warm_heap(size)
 
 
 def emit(text: str, output: str | None) -> None:

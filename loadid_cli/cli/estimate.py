@@ -29,6 +29,7 @@ from ._common import (
     read_truth,
     run_guarded,
     segment_option,
+    warm_for_read,
     write_bytes_atomic,
 )
 from ._consistent import consistent_options, consistent_result, consistent_text, prior_input
@@ -354,6 +355,8 @@ def estimate(  # noqa: PLR0913 - click passes one parameter per option
     whole_log = {"--method rls/gradient": method != "batch", "--poses": bool(poses),
                  "--sequence": bool(sequences), "--holdout": holdout is not None,
                  "--consistent/--prior": bool(consistent) or prior is not None}
+    # memory for the read, written on an idle core while the readers' modules (pandas) load
+    warm_for_read(log)
     if _use_stream(log, stream, whole_log):
         result = _streamed_estimate(log, m, reference, gravity, drop_nan, model, offsets,
                                     segment, settings, threshold)

@@ -128,3 +128,37 @@ def test_a_profiler_still_reports():
                           "loadid_cli", "inspect", _DATA], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "function calls" in out.stdout and "Ordered by: cumulative time" in out.stdout
+
+
+_WARM_PROBE = """
+import json, sys
+import loadid_cli._parallel as par
+calls = []
+par.warm_heap = lambda n: calls.append([n, "pandas" in sys.modules])
+from click.testing import CliRunner
+from loadid_cli.cli import main
+r = CliRunner().invoke(main, sys.argv[1:])
+print(json.dumps({"exit": r.exit_code, "calls": calls}))
+"""
+
+
+def test_estimate_warms_memory_for_the_read_before_pandas_loads():
+    """loadid estimate asks for the log's size of heap memory (_parallel.warm_heap) before it
+    imports pandas, whose import leaves the second core idle for the warming to use."""
+    out = subprocess.run([sys.executable, "-c", _WARM_PROBE, "estimate", _DATA],
+                         capture_output=True, text=True, check=True)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["exit"] == 0
+    assert got["calls"] == [[os.path.getsize(_DATA), False]]
+
+
+def test_warm_for_read_leaves_a_missing_file_to_its_reader(tmp_path, monkeypatch):
+    import loadid_cli.cli._common as common
+
+    calls = []
+    monkeypatch.setattr(common, "warm_heap", calls.append)
+    common.warm_for_read(tmp_path / "absent.csv")
+    assert calls == []
+    (tmp_path / "log.csv").write_text("t\n0\n")
+    common.warm_for_read(tmp_path / "log.csv")
+    assert calls == [4]
