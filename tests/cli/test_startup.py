@@ -152,7 +152,9 @@ def test_estimate_warms_memory_for_the_read_before_pandas_loads():
     assert got["calls"] == [[os.path.getsize(_DATA), False]]
 
 
-def test_warm_for_read_leaves_a_missing_file_to_its_reader(tmp_path, monkeypatch):
+def test_warm_for_read_warms_for_text_logs_only(tmp_path, monkeypatch):
+    """A missing file is left to its reader, a binary log (MCAP) to its own reader, a CSV
+    gets its size."""
     import loadid_cli.cli._common as common
 
     calls = []
@@ -161,4 +163,7 @@ def test_warm_for_read_leaves_a_missing_file_to_its_reader(tmp_path, monkeypatch
     assert calls == []
     (tmp_path / "log.csv").write_text("t\n0\n")
     common.warm_for_read(tmp_path / "log.csv")
+    assert calls == [4]
+    (tmp_path / "log.mcap").write_bytes(b"\x89MCAP0\r\n\x01\x00\x00")  # MCAP magic, a record
+    common.warm_for_read(tmp_path / "log.mcap")
     assert calls == [4]
