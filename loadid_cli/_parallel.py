@@ -9,8 +9,9 @@ bit for bit, with any number of threads.
 ``LOADID_NUM_THREADS`` sets the number of threads (1: everything in the calling thread);
 by default it is the number of CPUs the process may use, at most :data:`MAX_THREADS`. The
 ``loadid`` program also keeps all threads on one malloc arena (:func:`share_malloc_arena`),
-makes malloc reuse freed arrays (:func:`keep_freed_memory`) and starts the BLAS with one
-thread, which :func:`one_blas_thread` then need not ask threadpoolctl for.
+makes malloc reuse freed arrays (:func:`keep_freed_memory`), writes heap memory ahead of a
+large read on an idle core (:func:`warm_heap`) and starts the BLAS with one thread, which
+:func:`one_blas_thread` then need not ask threadpoolctl for.
 """
 
 from __future__ import annotations
