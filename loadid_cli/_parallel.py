@@ -208,13 +208,10 @@ def warm_heap(nbytes: int) -> threading.Thread | None:
         return None
     import ctypes
 
-    try:
-        libc = ctypes.CDLL(None)
-        malloc, free = libc.malloc, libc.free
-    except (OSError, AttributeError):
+    malloc = _libc_function("malloc", [ctypes.c_size_t], ctypes.c_void_p)
+    free = _libc_function("free", [ctypes.c_void_p], None)
+    if malloc is None or free is None:
         return None
-    malloc.argtypes, malloc.restype = [ctypes.c_size_t], ctypes.c_void_p
-    free.argtypes, free.restype = [ctypes.c_void_p], None
 
     def write() -> None:
         blocks = []
@@ -296,17 +293,24 @@ def _blas_controller():
         return _controller[0]
 
 
+def _libc_function(name: str, argtypes: list, restype: object):
+    """The C library's function ``name`` through ctypes, typed, or None where the process has
+    no such symbol (``mallopt`` off glibc: macOS, Windows)."""
+    import ctypes
+
+    try:
+        func = getattr(ctypes.CDLL(None), name)
+    except (OSError, AttributeError, TypeError):
+        return None
+    func.argtypes, func.restype = argtypes, restype
+    return func
+
+
 def _mallopt():
     """glibc's ``mallopt`` through ctypes, or None off glibc (macOS, Windows)."""
     import ctypes
 
-    try:
-        mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError, TypeError):
-        return None
-    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
-    mallopt.restype = ctypes.c_int
-    return mallopt
+    return _libc_function("mallopt", [ctypes.c_int, ctypes.c_int], ctypes.c_int)
 
 
 def _pool(workers: int) -> ThreadPoolExecutor:

@@ -90,18 +90,13 @@ def _rotate_back_into(m: np.ndarray, v: np.ndarray, out: np.ndarray,
     long log, read from memory three times, the einsum is faster: :func:`rotate` is kept for
     those).
     """
+    comp = v if v.ndim == 1 else v.T  # comp[j]: v_j, a number or a series (a view)
     for i in range(3):
         o = out[:, i]
-        if v.ndim == 1:
-            np.multiply(m[:, 0, i], v[0], out=o)
-            for j in (1, 2):
-                np.multiply(m[:, j, i], v[j], out=scratch)
-                o += scratch
-        else:
-            np.multiply(m[:, 0, i], v[:, 0], out=o)
-            for j in (1, 2):
-                np.multiply(m[:, j, i], v[:, j], out=scratch)
-                o += scratch
+        np.multiply(m[:, 0, i], comp[0], out=o)
+        for j in (1, 2):
+            np.multiply(m[:, j, i], comp[j], out=scratch)
+            o += scratch
 
 
 def skew(v: np.ndarray) -> np.ndarray:
