@@ -296,25 +296,27 @@ def load_options(func: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def warm_for_read(path: str | os.PathLike[str]) -> None:
-    """Before a text log (a CSV) is read: as much heap memory as the file's size written beside
-    the imports that come first (:func:`loadid_cli._parallel.warm_heap`, which says why and
-    bounds it).
+    """Before a CSV log is read: as much heap memory as the file's size written beside the
+    imports that come first (:func:`loadid_cli._parallel.warm_heap`, which says why and bounds
+    it).
 
     A CSV spells a number in 8 to 20 characters, which take 8 bytes once parsed, and the passes
     after the parse (the kinematics, the fit's blocks and its measurements) take about as much
-    again: about the file's size of new memory in all. A binary log (a NUL byte in its first
-    4 KiB: MCAP, bags) is left alone: its reader imports no pandas, so no core waits idle
-    before its scan, and on the 10-minute MCAP of ``benchmarks/bench_mcap.py`` warming gained
-    nothing. A file that cannot be read here is reported by its reader.
+    again: about the file's size of new memory in all. The other logs (MCAP, bags, folders:
+    :func:`loadid_cli.io.formats.csv_file`) are left alone: their readers import no pandas, so
+    no core waits idle before their scan, and on the 10-minute MCAP of
+    ``benchmarks/bench_mcap.py`` warming gained nothing. A file that cannot be read here is
+    reported by its reader.
     """
+    from ..io.formats import csv_file  # the commands that read no log do not load it
+
+    if not csv_file(path):
+        return
     try:
         size = os.stat(path).st_size
-        with open(path, "rb") as fh:
-            head = fh.read(4096)
     except OSError:
         return
-    if b"\x00" not in head:
-        warm_heap(size)
+    warm_heap(size)
 
 
 def emit(text: str, output: str | None) -> None:

@@ -22,7 +22,7 @@ from .mapping import Mapping, load_mapping
 from .mcap_container import MAGIC
 from .rosbag import ROS1_MAGIC, BagFolder, bag_folder, scan_bag_folder, scan_ros1_bags
 
-__all__ = ["FORMATS", "detect_format", "bag_data_file", "load"]
+__all__ = ["FORMATS", "detect_format", "csv_file", "bag_data_file", "load"]
 
 #: What :func:`detect_format` returns.
 FORMATS = ("mcap", "rosbag2", "ros1 bag", "echo folder", "plotjuggler csv", "csv")
@@ -37,19 +37,51 @@ def detect_format(path: str | Path) -> str:
         No such file, or an ``.mcap`` file without the MCAP magic bytes.
     """
     path = Path(path)
+    fmt, head = _container_format(path)
+    if fmt is not None:
+        return fmt
+    from .ros_csv import is_plotjuggler, read_header
+
+    if b"\x00" not in head and is_plotjuggler(read_header(path)):
+        return "plotjuggler csv"
+    return "csv"
+
+
+def csv_file(path: str | Path) -> bool:
+    """Whether :func:`detect_format` takes ``path`` for a CSV file (canonical or PlotJuggler),
+    decided without importing pandas; False for a path that it rejects.
+
+    For work that should start before a CSV reader's import (``loadid estimate`` writes memory
+    for the parse beside it: :func:`loadid_cli.cli._common.warm_for_read`).
+    """
+    try:
+        return _container_format(Path(path))[0] is None
+    except DataFormatError:
+        return False
+
+
+def _container_format(path: Path) -> tuple[str | None, bytes]:
+    """The format of a folder or of a file with magic bytes, else None (a CSV file), and the
+    first bytes of a file.
+
+    Raises
+    ------
+    DataFormatError
+        As :func:`detect_format`.
+    """
     if not path.exists():
         raise DataFormatError(f"{path}: no such file")
     if path.is_dir():
-        return "rosbag2" if bag_folder(path) is not None else "echo folder"
+        return ("rosbag2" if bag_folder(path) is not None else "echo folder"), b""
     try:
         with open(path, "rb") as fh:
             head = fh.read(len(ROS1_MAGIC))
     except OSError as err:
         raise DataFormatError(f"{path}: cannot be read ({err})") from err
     if head.startswith(MAGIC):
-        return "mcap"
+        return "mcap", head
     if head == ROS1_MAGIC:
-        return "ros1 bag"
+        return "ros1 bag", head
     if path.suffix.lower() == ".mcap":
         raise DataFormatError(
             f"{path}: not an MCAP file (its first bytes are not the MCAP magic "
@@ -58,11 +90,7 @@ def detect_format(path: str | Path) -> str:
     if path.suffix.lower() == ".bag":
         raise DataFormatError(f"{path}: not a ROS 1 bag (its first bytes are not "
                               f"{ROS1_MAGIC!r}); expected a file from `rosbag record`")
-    from .ros_csv import is_plotjuggler, read_header
-
-    if b"\x00" not in head and is_plotjuggler(read_header(path)):
-        return "plotjuggler csv"
-    return "csv"
+    return None, head
 
 
 def bag_data_file(bag: BagFolder) -> Path:

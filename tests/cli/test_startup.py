@@ -152,9 +152,9 @@ def test_estimate_warms_memory_for_the_read_before_pandas_loads():
     assert got["calls"] == [[os.path.getsize(_DATA), False]]
 
 
-def test_warm_for_read_warms_for_text_logs_only(tmp_path, monkeypatch):
-    """A missing file is left to its reader, a binary log (MCAP) to its own reader, a CSV
-    gets its size."""
+def test_warm_for_read_warms_for_csv_logs_only(tmp_path, monkeypatch):
+    """A missing file is left to its reader, an MCAP log (io.formats.csv_file) to its own
+    reader, a CSV gets its size."""
     import loadid_cli.cli._common as common
 
     calls = []

@@ -16,6 +16,7 @@ from ingest_helpers import json_numbers, make_recording, ros_messages, rosbag_wr
 from loadid_cli.cli import main
 from loadid_cli.errors import DataFormatError
 from loadid_cli.io import detect_format, load
+from loadid_cli.io.formats import csv_file
 from loadid_cli.io.inspect import inspect_log
 
 pytest.importorskip("rosbags")
@@ -77,6 +78,7 @@ def logs(tmp_path_factory):
 def test_every_container_reads_the_same_recording(logs, kind, fmt):
     rec, paths = logs
     assert detect_format(paths[kind]) == fmt
+    assert csv_file(paths[kind]) is False
     ref = load(paths["mcap"])
     got = load(paths[kind])
     assert got.sensor_names == ref.sensor_names == ("arm1", "arm2")

@@ -383,6 +383,27 @@ def test_mcap_time_base_with_a_huge_gap_and_no_twist(tmp_path, rng):
 # rosbag2 bag folders
 # ------------------------------------------------------------------------------------------
 
+def test_csv_file_is_what_detect_format_takes_for_a_csv(tmp_path, rng):
+    """io.formats.csv_file (decided without pandas) agrees with detect_format: True for the CSV
+    formats, False for an MCAP, a folder, and the paths that detect_format rejects."""
+    from loadid_cli.io.formats import csv_file, detect_format
+    from loadid_cli.io.mcap_write import write_mcap
+
+    rec = make_recording(rng, n_arms=2, n=50)
+    write_csv(rec, tmp_path / "run.csv")
+    write_mcap(rec, tmp_path / "run.mcap")
+    (tmp_path / "text.mcap").write_text("t\n0\n")  # an .mcap without the magic bytes
+    cases = {"run.csv": True, "run.mcap": False, ".": False}
+    for name, want in cases.items():
+        path = tmp_path / name
+        assert csv_file(path) is want, name
+        assert (detect_format(path) in ("csv", "plotjuggler csv")) is want, name
+    for rejected in ("text.mcap", "absent.csv"):
+        with pytest.raises(DataFormatError):
+            detect_format(tmp_path / rejected)
+        assert csv_file(tmp_path / rejected) is False
+
+
 def test_db3_bag_folder_is_not_taken_for_an_echo_folder(tmp_path, messages):
     folder = rosbag_write(tmp_path / "db3bag", messages[1], storage="sqlite3")
     assert (folder / "metadata.yaml").is_file()
