@@ -123,13 +123,30 @@ def channel_noise(y: np.ndarray, order: int = 3) -> np.ndarray:
     y = np.asarray(y, dtype=float)
 
     def mad(j: int) -> float:
-        d = np.diff(y[:, j], n=order)[None, :]
+        d = _differences(y[:, j], order)[None, :]
         d -= _row_medians(d)[:, None]
         np.abs(d, out=d)
         return float(_row_medians(d)[0])
 
     mads = np.array(list(ordered_map(mad, range(y.shape[1]))))
     return _MAD_TO_STD * mads / np.sqrt(comb(2 * order, order))
+
+
+def _differences(x: np.ndarray, order: int) -> np.ndarray:
+    """``np.diff(x, n=order)`` of a series, in one array instead of one per order.
+
+    The same subtractions in the same order (bit for bit; the tests compare them): each
+    order is taken in place, ``d[i] = d[i + 1] − d[i]`` from the front, which numpy's overlap
+    handling does right. Two temporaries of the log's length fewer: on a long log their pages
+    cost more than the subtractions.
+    """
+    if order < 1 or x.size <= order:
+        return np.diff(x, n=order)
+    d = np.subtract(x[1:], x[:-1])
+    for k in range(1, order):
+        m = d.size - k + 1  # the length of the (k)-th differences
+        np.subtract(d[1:m], d[: m - 1], out=d[: m - 1])
+    return d[: x.size - order]
 
 
 def _row_medians(x: np.ndarray) -> np.ndarray:
@@ -399,20 +416,32 @@ def _segment_spectra(x: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
     full = n // m
     rest = n - full * m
     segs = x[: full * m].reshape(full, m)
-    tail = np.zeros((1, m))
-    tail[0, :rest] = x[full * m :]
+    # the padded segments of a batch, and their transforms, in buffers used by every batch:
+    # the rows' second halves stay zero (the padding that ``rfft(rows, 2 m)`` would copy
+    # for each call)
+    padded = np.zeros((_SEGMENT_BATCH + 1, 2 * m))
+    spectra = np.empty((_SEGMENT_BATCH + 1, m + 1), dtype=complex)
     s = np.zeros(2 * (m + 1))
     c = np.zeros(m + 1, dtype=complex)
     for i in range(0, full, _SEGMENT_BATCH):
         j = min(i + _SEGMENT_BATCH, full)
-        # the segments i … j−1, and the next one for their last pair
-        rows = segs[i : j + 1] if j < full else np.concatenate([segs[i:j], tail])
-        u = np.fft.rfft(rows, 2 * m, axis=1)
+        # the segments i … j−1, and the next one for their last pair (the padded rest of the
+        # log, or zeros, after the last whole segment)
+        k = j - i + 1
+        if j < full:
+            padded[:k, :m] = segs[i : j + 1]
+        else:
+            padded[: k - 1, :m] = segs[i:j]
+            padded[k - 1, :m] = 0.0
+            padded[k - 1, :rest] = x[full * m :]
+        u = np.fft.rfft(padded[:k], axis=1, out=spectra[:k])
         parts = u[:-1].view(float)
         s += np.einsum("ij,ij->j", parts, parts)
         c += np.einsum("ij,ij->j", u[:-1].conj(), u[1:])
     if rest:  # the padded last segment, followed by nothing
-        u = np.fft.rfft(tail[0], 2 * m).view(float)
+        tail = np.zeros(2 * m)
+        tail[:rest] = x[full * m :]
+        u = np.fft.rfft(tail).view(float)
         s += u * u
     return s, c
 

@@ -322,6 +322,24 @@ def test_row_medians_are_numpys_medians(seed, k, n, ties, nan):
     np.testing.assert_array_equal(got, want)
 
 
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 40), order=st.integers(0, 5),
+       spread=st.floats(0, 12))
+def test_differences_are_numpys_diff_bit_for_bit(seed, n, order, spread):
+    """The in-place differences of channel_noise against ``np.diff(x, n=order)``: the same
+    numbers to the bit (values over ``spread`` decades, so that a changed order of the
+    subtractions would round differently), and ``x`` untouched."""
+    from loadid_cli.estimators.core import _differences
+
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=n) * 10.0 ** rng.uniform(-spread, spread, size=n)
+    keep = x.copy()
+    got, want = _differences(x, order), np.diff(x, n=order)
+    assert got.shape == want.shape
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(x, keep)
+
+
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 700), log_m=st.integers(0, 6))
 def test_segment_spectra_give_the_direct_autocorrelation(seed, n, log_m):
