@@ -46,6 +46,42 @@ def _run(name: str, quick: bool) -> tuple[list[str], int, float]:
     return lines, rc, time.perf_counter() - t0
 
 
+def machine() -> str:
+    """One line naming the machine a run measured: its CPU model, the CPUs the run may use, the
+    load average, and the versions of Python and the libraries that set the floors.
+
+    The absolute targets (µs per call, seconds, real-time factors) depend on the hardware, and
+    the ratios somewhat too (a slower core stretches Python's share of a run more than a C
+    parse): two runs' figures compare only on the same line.
+    """
+    import os
+    import platform
+    from importlib import metadata
+
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            first = fh.read().split("\n\n", 1)[0]  # the first CPU's fields
+        info = dict(ln.split(":", 1) for ln in first.splitlines() if ":" in ln)
+        info = {k.strip(): v.strip() for k, v in info.items()}
+        # a virtual machine's model name may be only the vendor's ("AMD EPYC"): the family
+        # and model numbers tell the generation
+        model = (f"{info.get('model name', model)} (family {info.get('cpu family', '?')}, "
+                 f"model {info.get('model', '?')}, {info.get('cpu MHz', '?')} MHz)")
+    except (OSError, ValueError):
+        pass
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
+    versions = []
+    for dist in ("numpy", "pandas", "scipy", "numba"):  # from the metadata: nothing imported
+        try:
+            versions.append(f"{dist} {metadata.version(dist)}")
+        except metadata.PackageNotFoundError:
+            versions.append(f"{dist} missing")
+    return (f"{model}; {cpus} usable CPUs; load average {load}; Python "
+            f"{platform.python_version()}, {', '.join(versions)}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the benchmarks' quick variants")
@@ -53,6 +89,8 @@ def main() -> int:
     args = ap.parse_args()
     summary: list[str] = []
     failed = False
+    host = machine()
+    print(f"== machine: {host}", flush=True)
     for name in args.only or SCRIPTS:
         if not (HERE / f"{name}.py").exists():
             summary.append(f"{name}: script missing")
@@ -68,7 +106,7 @@ def main() -> int:
             summary.append(f"{name}: printed no TARGET line")
         summary.extend(f"{name}: {line}" for line in lines)
         failed |= any(line.endswith("FAIL") for line in lines)
-    print("\nSummary of the targets:")
+    print(f"\nSummary of the targets ({host}):")
     for line in summary:
         print(f"  {line}")
     return 1 if failed else 0
