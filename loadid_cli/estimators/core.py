@@ -416,11 +416,9 @@ def _segment_spectra(x: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
     full = n // m
     rest = n - full * m
     segs = x[: full * m].reshape(full, m)
-    # the padded segments of a batch, and their transforms, in buffers used by every batch:
-    # the rows' second halves stay zero (the padding that ``rfft(rows, 2 m)`` would copy
-    # for each call)
+    # the padded segments of a batch in one buffer that every batch uses: the rows' second
+    # halves stay zero (the padding that ``rfft(rows, 2 m)`` would copy for each call)
     padded = np.zeros((_SEGMENT_BATCH + 1, 2 * m))
-    spectra = np.empty((_SEGMENT_BATCH + 1, m + 1), dtype=complex)
     s = np.zeros(2 * (m + 1))
     c = np.zeros(m + 1, dtype=complex)
     for i in range(0, full, _SEGMENT_BATCH):
@@ -434,7 +432,7 @@ def _segment_spectra(x: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
             padded[: k - 1, :m] = segs[i:j]
             padded[k - 1, :m] = 0.0
             padded[k - 1, :rest] = x[full * m :]
-        u = np.fft.rfft(padded[:k], axis=1, out=spectra[:k])
+        u = np.fft.rfft(padded[:k], axis=1)
         parts = u[:-1].view(float)
         s += np.einsum("ij,ij->j", parts, parts)
         c += np.einsum("ij,ij->j", u[:-1].conj(), u[1:])

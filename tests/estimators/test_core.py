@@ -357,6 +357,35 @@ def test_segment_spectra_give_the_direct_autocorrelation(seed, n, log_m):
     np.testing.assert_array_equal(x, keep)
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3000), log_m=st.integers(0, 8))
+def test_segment_spectra_are_those_of_numpys_own_padding_bit_for_bit(seed, n, log_m):
+    """The segments copied into one zero-padded buffer give the spectra sums that
+    ``rfft(rows, 2 m)`` (numpy padding each batch itself) gives, to the bit: batches of
+    :data:`core._SEGMENT_BATCH`, the next segment of each batch's last pair, the partial
+    rest."""
+    rng = np.random.default_rng(seed)
+    m = 1 << log_m
+    x = rng.normal(size=n) * 10.0 ** rng.uniform(-6, 6)
+    full, rest = n // m, n % m
+    segs = x[: full * m].reshape(full, m)
+    tail = np.zeros((1, m))
+    tail[0, :rest] = x[full * m :]
+    s, c = np.zeros(2 * (m + 1)), np.zeros(m + 1, dtype=complex)
+    for i in range(0, full, core._SEGMENT_BATCH):
+        j = min(i + core._SEGMENT_BATCH, full)
+        rows = segs[i : j + 1] if j < full else np.concatenate([segs[i:j], tail])
+        u = np.fft.rfft(rows, 2 * m, axis=1)
+        s += np.einsum("ij,ij->j", u[:-1].view(float), u[:-1].view(float))
+        c += np.einsum("ij,ij->j", u[:-1].conj(), u[1:])
+    if rest:
+        u = np.fft.rfft(tail[0], 2 * m).view(float)
+        s += u * u
+    got_s, got_c = core._segment_spectra(x, m)
+    np.testing.assert_array_equal(got_s, s)
+    np.testing.assert_array_equal(got_c, c)
+
+
 def test_correlation_length_of_a_long_correlation_is_the_direct_one(rng):
     """A correlation longer than the direct lags: the lag and autocorrelation of the spectrum
     path against the mean of the channels' direct sums, lag by lag."""
